@@ -1,0 +1,18 @@
+# The two commands of the README: `make demo` (the main job) and `make test` (the tests).
+.PHONY: setup demo test test-all bench
+
+setup: .venv/.installed
+.venv/.installed: pyproject.toml constraints-cpu.txt scripts/setup.sh
+	bash scripts/setup.sh
+
+demo: setup
+	bash scripts/demo.sh
+
+test: setup
+	.venv/bin/python -m pytest -q
+
+test-all: setup
+	.venv/bin/python -m pytest -q --run-slow
+
+bench: setup
+	.venv/bin/python -m pytest -q --run-benchmark -m benchmark -s

@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# Installs everything from scratch: Debian's OSMesa, a virtual environment in .venv, the project,
+# PyOpenGL 3.1.10 (after pyrender, whose pin 3.1.0 fails under OSMesa) and the nuscenes-devkit test
+# dependency (on its own: it pins numpy<2, which rerun-sdk cannot live with; it reads fine under 2).
+# Idempotent: a second run only checks.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PY=${PYTHON:-python3}
+
+if ! ldconfig -p 2>/dev/null | grep -q libOSMesa; then
+  SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
+  $SUDO apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq libosmesa6 >/dev/null
+fi
+
+if [ ! -x .venv/bin/python ]; then
+  "$PY" -m venv .venv
+  .venv/bin/pip install -q --upgrade pip
+fi
+PIP=".venv/bin/pip"
+# constraints-cpu.txt pins torch to the CPU build that lies on this machine's disk.
+$PIP install -q -c constraints-cpu.txt -e '.[test]'
+$PIP install -q --no-deps 'PyOpenGL==3.1.10'
+if ! .venv/bin/python -c 'import nuscenes' 2>/dev/null; then
+  $PIP install -q --no-deps 'nuscenes-devkit==1.2.0'
+  $PIP install -q -c constraints-cpu.txt cachetools descartes fire opencv-python-headless \
+    pyquaternion scikit-learn pycocotools parameterized
+fi
+touch .venv/.installed
+echo "setup: done (.venv)"

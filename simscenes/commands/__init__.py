@@ -1,0 +1,1 @@
+"""One module per `simscenes` subcommand."""

@@ -1,0 +1,21 @@
+"""Shared pytest set-up: opt-in marks for slow tests and benchmarks, OSMesa for every test."""
+import os
+
+os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
+
+import pytest
+
+
+def pytest_addoption(parser):
+    parser.addoption("--run-slow", action="store_true", help="also run tests marked slow")
+    parser.addoption("--run-benchmark", action="store_true", help="also run benchmarks")
+
+
+def pytest_collection_modifyitems(config, items):
+    skip_slow = pytest.mark.skip(reason="slow: pass --run-slow")
+    skip_bench = pytest.mark.skip(reason="benchmark: pass --run-benchmark")
+    for item in items:
+        if "benchmark" in item.keywords and not config.getoption("--run-benchmark"):
+            item.add_marker(skip_bench)
+        elif "slow" in item.keywords and not config.getoption("--run-slow"):
+            item.add_marker(skip_slow)

@@ -1,0 +1,1 @@
+"""vip3d package."""
