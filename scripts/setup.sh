@@ -21,10 +21,12 @@ PIP=".venv/bin/pip"
 # constraints-cpu.txt pins torch to the CPU build that lies on this machine's disk.
 $PIP install -q -c constraints-cpu.txt -e '.[test]'
 $PIP install -q --no-deps 'PyOpenGL==3.1.10'
-if ! .venv/bin/python -c 'import nuscenes' 2>/dev/null; then
+if ! .venv/bin/python -c 'import nuscenes, motmetrics' 2>/dev/null; then
   $PIP install -q --no-deps 'nuscenes-devkit==1.2.0'
+  # The devkit's own dependencies, less its numpy<2 pin; motmetrics for its tracking evaluation
+  # (1.1.3, which the devkit names, no longer imports on Python 3.11).
   $PIP install -q -c constraints-cpu.txt cachetools descartes fire opencv-python-headless \
-    pyquaternion scikit-learn pycocotools parameterized
+    pyquaternion scikit-learn pycocotools parameterized 'motmetrics==1.4.0' xmltodict
 fi
 touch .venv/.installed
 echo "setup: done (.venv)"
