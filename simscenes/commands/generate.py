@@ -1,0 +1,40 @@
+"""`simscenes generate --out DIR --scenes N --seed S [--preset P] [--hide-cues] [--workers W]`."""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of `simscenes generate`."""
+    parser.add_argument("--out", required=True, type=Path, help="dataset root folder (created; resumable)")
+    parser.add_argument("--scenes", required=True, type=int, help="number of scenes")
+    parser.add_argument("--seed", type=int, default=0, help="dataset seed (default 0)")
+    parser.add_argument("--preset", default="mini", help="world preset: mini, small, default (default mini)")
+    parser.add_argument("--hide-cues", action="store_true",
+                        help="render with cues hidden (lamps dark, heads fixed); behaviour unchanged")
+    parser.add_argument("--workers", type=int, default=1, help="processes, each with its own renderer")
+    parser.add_argument("--version", default=None,
+                        help="table folder v1.0-NAME (default: the preset name)")
+    parser.add_argument("--keyframes", type=int, default=None,
+                        help="keyframes per scene instead of the preset's (shorter scenes)")
+    parser.add_argument("--camera-scale", type=float, default=0.25,
+                        help="image size as a share of nuScenes' 1600x900 (default 0.25: 400x225)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Generate or resume the dataset and print a one-line summary."""
+    from simscenes.generate import GenerateConfig, generate_dataset, keyframe_override
+
+    overrides = keyframe_override(args.preset, args.keyframes) if args.keyframes is not None else ()
+    cfg = GenerateConfig(out_dir=args.out, scenes=args.scenes, seed=args.seed, preset=args.preset,
+                         hide_cues=args.hide_cues, workers=args.workers, version=args.version,
+                         rig_scale=args.camera_scale, world_overrides=overrides,
+                         progress=not args.no_progress)
+    summary = generate_dataset(cfg)
+    c = summary["counts"]
+    print(f"{summary['root']}/{summary['version']}: {c['scene']} scenes, {c['sample']} samples, "
+          f"{c['sample_annotation']} annotations ({len(summary['generated'])} generated, "
+          f"{summary['skipped']} already there)")
+    return 0

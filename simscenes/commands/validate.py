@@ -1,0 +1,30 @@
+"""`simscenes validate DIR [--version NAME]`: one line per problem, exit code 1 if there are any."""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of `simscenes validate`."""
+    parser.add_argument("root", type=Path, help="dataset root (holds v1.0-*/, samples/, maps/)")
+    parser.add_argument("--version", default=None,
+                        help="table folder to check, e.g. v1.0-mini (default: the only v1.0-* folder)")
+    parser.add_argument("--max-problems", type=int, default=200, help="stop listing after this many")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Validate and print the problems (or a one-line OK)."""
+    from simscenes.validate import validate_dataset
+
+    report = validate_dataset(args.root, args.version)
+    for line in report.problems[: args.max_problems]:
+        print(line)
+    if len(report.problems) > args.max_problems:
+        print(f"... and {len(report.problems) - args.max_problems} more problems")
+    if report.problems:
+        print(f"{args.root}: {len(report.problems)} problem(s)", file=sys.stderr)
+        return 1
+    print(f"{report.table_dir}: OK ({report.summary})")
+    return 0

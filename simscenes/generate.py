@@ -1,0 +1,361 @@
+"""`simscenes generate`: simulate, render and write a nuScenes-format dataset, resumably.
+
+Each scene is simulated, rendered and written into its own staging folder
+(`<out>/.simscenes/staging/<scene>`), then moved in file by file; its table parts land last, as
+`<out>/.simscenes/scenes/<scene>.json`, and their presence is what marks the scene finished. The
+global tables are assembled from all parts at the end (temp file + os.replace each). So a crash or
+Ctrl-C never leaves half a scene or half a table, and rerunning the same command skips finished
+scenes and ends with the same bytes as an uninterrupted run. `<out>/.simscenes/manifest.json`
+holds the configuration hash; a different configuration in an existing folder is an error.
+"""
+from __future__ import annotations
+
+import dataclasses
+import enum
+import hashlib
+import json
+import os
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")  # before anything imports OpenGL
+
+from simscenes.errors import UserError
+from simscenes.writer.config import WriterConfig
+from simscenes.writer.dataset import assemble_dataset
+from simscenes.writer.jsonio import atomic_write_bytes, atomic_write_json, round_floats
+from simscenes.writer.scene_writer import SceneWriter
+
+GENERATOR_VERSION = "simscenes 0.1.0"
+STATE_DIR = ".simscenes"
+
+
+@dataclass(frozen=True)
+class GenerateConfig:
+    """One `simscenes generate` run.
+
+    Attributes:
+        out_dir: dataset root.
+        scenes: number of scenes.
+        seed: dataset seed; scene i is simulated with `scene_seed(seed, i)`.
+        preset: world preset name (simscenes.config).
+        hide_cues: render with cues hidden (lamps dark, heads fixed); behaviour is unchanged.
+        workers: processes (each with its own renderer); 1 = in this process.
+        version: table folder name, "v1.0-<version>" (default: the preset name).
+        rig_scale: camera resolution as a share of 1600x900.
+        world_overrides: fields of the preset's WorldConfig to replace (e.g. a shorter scene in tests).
+        writer: writer settings.
+        progress: show a progress bar.
+    """
+
+    out_dir: Path
+    scenes: int
+    seed: int = 0
+    preset: str = "mini"
+    hide_cues: bool = False
+    workers: int = 1
+    version: str | None = None
+    rig_scale: float = 0.25
+    world_overrides: tuple[tuple[str, object], ...] = ()
+    writer: WriterConfig = field(default_factory=WriterConfig)
+    progress: bool = True
+
+    def __post_init__(self):
+        if self.scenes < 1:
+            raise UserError(f"--scenes must be at least 1, got {self.scenes}")
+        if self.workers < 1:
+            raise UserError(f"--workers must be at least 1, got {self.workers}")
+        if self.seed < 0:
+            raise UserError(f"--seed must be >= 0, got {self.seed}")
+        if not 0.0 < self.rig_scale <= 4.0:
+            raise UserError(f"--camera-scale must be in (0, 4], got {self.rig_scale}")
+
+    @property
+    def version_dir(self) -> str:
+        """Name of the table folder, e.g. "v1.0-mini"."""
+        name = self.version or self.preset
+        return name if name.startswith("v1.0-") else f"v1.0-{name}"
+
+
+def scene_seed(dataset_seed: int, index: int) -> int:
+    """Seed of scene `index`: independent streams per (dataset seed, index), same on every machine."""
+    return int(np.random.SeedSequence([dataset_seed, index]).generate_state(1, dtype=np.uint32)[0])
+
+
+def scene_name(index: int) -> str:
+    """Name of scene `index` (also the prefix of its file names)."""
+    return f"scene-{index:04d}"
+
+
+def _jsonable(obj):
+    """Plain JSON structure of a config (dataclasses, enums, numpy, tuples, paths)."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: _jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, enum.Enum):
+        return _jsonable(obj.value)
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
+
+
+# ---- the world and the renderer (simscenes.config / simscenes.scene / renderers.renderer) ----
+
+def world_config(cfg: GenerateConfig):
+    """The preset's WorldConfig with the overrides applied (unknown preset or field: UserError)."""
+    from simscenes import config as world
+
+    presets = world.PRESETS
+    if cfg.preset not in presets:
+        raise UserError(f"unknown preset {cfg.preset!r}; choose one of {', '.join(sorted(presets))}")
+    wcfg = presets[cfg.preset]
+    overrides = dict(cfg.world_overrides)
+    names = {f.name for f in dataclasses.fields(wcfg)}
+    unknown = sorted(set(overrides) - names)
+    if unknown:
+        raise UserError(f"unknown world config field(s) {unknown}; known: {sorted(names)}")
+    return dataclasses.replace(wcfg, **overrides) if overrides else wcfg
+
+
+def keyframe_override(preset: str, keyframes: int) -> tuple[tuple[str, object], ...]:
+    """World override for a shorter (or longer) scene: `keyframes` keyframes instead of the preset's."""
+    if keyframes < 1:
+        raise UserError(f"--keyframes must be at least 1, got {keyframes}")
+    return (("num_keyframes", int(keyframes)),)
+
+
+def config_record(cfg: GenerateConfig) -> dict:
+    """Everything that determines the dataset's bytes except the number of scenes."""
+    return {"generator_version": GENERATOR_VERSION, "preset": cfg.preset, "seed": cfg.seed,
+            "hide_cues": cfg.hide_cues, "version": cfg.version_dir, "rig_scale": cfg.rig_scale,
+            "world": _jsonable(world_config(cfg)), "writer": _jsonable(cfg.writer)}
+
+
+def config_hash(record: dict) -> str:
+    """md5 of the canonical JSON of a config record."""
+    return hashlib.md5(json.dumps(record, sort_keys=True).encode()).hexdigest()
+
+
+_PROCESS_RENDERER = {}  # one SixCameraRenderer per process and rig scale
+
+
+def _renderer(scale: float):
+    if scale not in _PROCESS_RENDERER:
+        from renderers.renderer import SixCameraRenderer
+        from renderers.rig import nuscenes_rig
+
+        _PROCESS_RENDERER[scale] = SixCameraRenderer(nuscenes_rig(scale))
+    return _PROCESS_RENDERER[scale]
+
+
+def _town_for_scene(wcfg, dataset_seed: int, index: int):
+    """The town scene `index` plays in (the world decides which towns a dataset spans)."""
+    from simscenes.scene import town_for_scene
+
+    return town_for_scene(wcfg, dataset_seed, index)
+
+
+_PROCESS_SILHOUETTES = {}  # one silhouette counter (asset cache) per process and rig scale
+
+
+def _visibility(cfg: GenerateConfig, frames, T_global_ego, visuals, hide_cues: bool) -> dict[int, float]:
+    """Visible fraction per instance id from the instance masks, for agents the writer may annotate."""
+    from renderers.visibility import SilhouetteCounter, visibility_fractions
+
+    renderer = _renderer(cfg.rig_scale)
+    if cfg.rig_scale not in _PROCESS_SILHOUETTES:
+        _PROCESS_SILHOUETTES[cfg.rig_scale] = SilhouetteCounter(renderer.rig, znear_m=renderer.znear_m)
+    seen = set()
+    for f in frames:
+        seen.update(np.unique(f.instance).tolist())
+    ego_xy = np.asarray(T_global_ego)[:2, 3]
+    # Agents out of range are not annotated and agents in no image have fraction 0: skip both,
+    # the silhouette count is the costly part.
+    near = [a for a in visuals if a.instance_id in seen and
+            np.hypot(*(np.asarray(a.translation)[:2] - ego_xy)) <= cfg.writer.annotate_range_m]
+    return visibility_fractions(frames, renderer.rig, T_global_ego, near, hide_cues=hide_cues,
+                                counter=_PROCESS_SILHOUETTES[cfg.rig_scale])
+
+
+# ---- one scene ----
+
+def generate_scene(cfg: GenerateConfig, index: int) -> dict[str, float]:
+    """Simulate, render and write scene `index`, then move it into `cfg.out_dir`; returns timings [s]."""
+    from simscenes.scene import simulate_scene
+
+    t_start = time.perf_counter()
+    cpu_start = time.process_time()
+    out = Path(cfg.out_dir)
+    name = scene_name(index)
+    staging = out / STATE_DIR / "staging" / name
+    if staging.exists():
+        shutil.rmtree(staging)  # left by an interrupted run
+    staging.mkdir(parents=True)
+    try:
+        wcfg = world_config(cfg)
+        seed = scene_seed(cfg.seed, index)
+        town = _town_for_scene(wcfg, cfg.seed, index)
+        record = simulate_scene(wcfg, town, seed)
+        t_sim, cpu_sim = time.perf_counter(), time.process_time()
+        renderer = _renderer(cfg.rig_scale)
+        writer = SceneWriter(scene_name=name, scene_seed=seed, town_name=town.name, rig=renderer.rig,
+                             cfg=cfg.writer, staging_dir=staging,
+                             description=f"{town.name}, seed {seed}")
+        # Every agent that appears anywhere in the scene gets its mesh once (first appearance).
+        visuals = {}
+        for kf in record.keyframes:
+            for a in kf.agents:
+                visuals.setdefault(a.visual.instance_id, a.visual)
+        t_set = time.perf_counter()
+        renderer.set_scene(record.static_world, [visuals[k] for k in sorted(visuals)])
+        render_s, visibility_s = time.perf_counter() - t_set, 0.0
+        render_cpu_s = visibility_cpu_s = 0.0
+        for k, kf in enumerate(record.keyframes):
+            t0, c0 = time.perf_counter(), time.process_time()
+            agent_visuals = [a.visual for a in kf.agents]
+            frames = renderer.render(kf.T_global_ego, agent_visuals, hide_cues=cfg.hide_cues)
+            t1, c1 = time.perf_counter(), time.process_time()
+            vis = _visibility(cfg, frames, kf.T_global_ego, agent_visuals, cfg.hide_cues)
+            render_s += t1 - t0
+            render_cpu_s += c1 - c0
+            visibility_s += time.perf_counter() - t1
+            visibility_cpu_s += time.process_time() - c1
+            writer.add_keyframe(k, kf, frames, vis)
+        t_written = time.perf_counter()
+        parts = writer.finish(record.intents)
+        parts["config_hash"] = config_hash(config_record(cfg))
+        map_bytes = (json.dumps(_jsonable(town.hd_map()), sort_keys=True, allow_nan=False) + "\n").encode()
+        (staging / "maps" / "expansion").mkdir(parents=True, exist_ok=True)
+        (staging / "maps" / "expansion" / f"{town.name}.json").write_bytes(map_bytes)
+        parts_bytes = json.dumps(round_floats(parts, cfg.writer.float_decimals)).encode()
+        t_tables = time.perf_counter()
+        _commit(staging, out, name, parts_bytes)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        try:
+            staging.parent.rmdir()  # only if no other worker is still staging a scene
+        except OSError:
+            pass
+        raise
+    t_end = time.perf_counter()
+    wt = writer.timings
+    return {"simulate_s": t_sim - t_start, "render_s": render_s, "visibility_s": visibility_s, "lidar_s": wt.lidar_s,
+            "encode_s": wt.encode_s, "write_s": wt.write_s + (t_end - t_tables),
+            "tables_s": wt.tables_s + (t_tables - t_written), "total_s": t_end - t_start,
+            "cpu_s": time.process_time() - cpu_start, "simulate_cpu_s": cpu_sim - cpu_start,
+            "render_cpu_s": render_cpu_s, "visibility_cpu_s": visibility_cpu_s,
+            "keyframes": len(record.keyframes),
+            "agents_per_keyframe": sum(len(kf.agents) for kf in record.keyframes) / max(1, len(record.keyframes))}
+
+
+def _commit(staging: Path, out: Path, name: str, parts_bytes: bytes) -> None:
+    """Move a scene's files into the dataset, then its parts file, which marks it finished."""
+    for path in sorted(p for p in staging.rglob("*") if p.is_file()):
+        target = out / path.relative_to(staging)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        os.replace(path, target)
+    atomic_write_bytes(out / STATE_DIR / "scenes" / f"{name}.json", parts_bytes)
+    shutil.rmtree(staging, ignore_errors=True)
+
+
+def _scene_job(args) -> tuple[int, dict]:
+    cfg, index = args
+    return index, generate_scene(cfg, index)
+
+
+# ---- the dataset ----
+
+def _check_manifest(cfg: GenerateConfig, record: dict) -> None:
+    """Create the manifest, or check that an existing folder was made with this configuration."""
+    out = Path(cfg.out_dir)
+    manifest = out / STATE_DIR / "manifest.json"
+    digest = config_hash(record)
+    if manifest.exists():
+        try:
+            old = json.loads(manifest.read_text())
+        except (OSError, ValueError) as err:
+            raise UserError(f"{manifest}: unreadable manifest ({err}); use a new --out folder") from None
+        if old.get("config_hash") != digest:
+            diff = sorted(k for k in set(old.get("config", {})) | set(record)
+                          if old.get("config", {}).get(k) != record.get(k))
+            raise UserError(f"{out} was generated with a different configuration (differs in: "
+                            f"{', '.join(diff) or 'config hash'}); use a new --out folder or the same options")
+        return
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out {out} is a file; give a folder")
+    if out.exists() and any(out.iterdir()):
+        raise UserError(f"{out} is not empty and holds no simscenes dataset ({manifest} is missing); "
+                        "use an empty or new --out folder")
+    atomic_write_json(manifest, {"config_hash": digest, "config": record})
+
+
+def _load_parts(out: Path, name: str, digest: str) -> dict | None:
+    """A finished scene's parts, or None if it is not (validly) finished."""
+    path = out / STATE_DIR / "scenes" / f"{name}.json"
+    if not path.exists():
+        return None
+    try:
+        parts = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return parts if parts.get("config_hash") == digest else None
+
+
+def generate_dataset(cfg: GenerateConfig) -> dict:
+    """Generate (or resume) the dataset; returns a summary with per-scene timings of this run."""
+    out = Path(cfg.out_dir)
+    record = config_record(cfg)
+    _check_manifest(cfg, record)
+    digest = config_hash(record)
+    done_dir = out / STATE_DIR / "scenes"
+    extra = sorted(p.stem for p in done_dir.glob("scene-*.json")
+                   if p.stem[6:].isdigit() and int(p.stem[6:]) >= cfg.scenes) if done_dir.exists() else []
+    if extra:
+        raise UserError(f"{out} already holds {extra[-1]} (more scenes than --scenes {cfg.scenes}); "
+                        "pass a larger --scenes or use a new --out folder")
+    todo = [i for i in range(cfg.scenes) if _load_parts(out, scene_name(i), digest) is None]
+    timings: dict[int, dict] = {}
+    from tqdm import tqdm
+
+    bar = tqdm(total=cfg.scenes, initial=cfg.scenes - len(todo), unit="scene", desc="generate",
+               disable=not cfg.progress)
+    try:
+        if cfg.workers == 1 or len(todo) <= 1:
+            for i in todo:
+                timings[i] = generate_scene(cfg, i)
+                bar.update(1)
+        else:
+            import multiprocessing as mp
+
+            # spawn: every worker starts clean and builds its own OpenGL context and renderer.
+            with mp.get_context("spawn").Pool(min(cfg.workers, len(todo))) as pool:
+                for i, t in pool.imap_unordered(_scene_job, [(cfg, i) for i in todo]):
+                    timings[i] = t
+                    bar.update(1)
+    finally:
+        bar.close()
+    staging_root = out / STATE_DIR / "staging"
+    if staging_root.is_dir() and not any(staging_root.iterdir()):
+        staging_root.rmdir()
+    parts = []
+    for i in range(cfg.scenes):
+        p = _load_parts(out, scene_name(i), digest)
+        if p is None:
+            raise RuntimeError(f"scene {scene_name(i)} is missing after generation")
+        parts.append(p)
+    generator = {"version": GENERATOR_VERSION, "dataset_version": cfg.version_dir, "preset": cfg.preset,
+                 "seed": cfg.seed, "hide_cues": cfg.hide_cues, "scenes": cfg.scenes, "config": record}
+    counts = assemble_dataset(out, cfg.version_dir, parts, generator, cfg.writer, cfg.seed)
+    return {"root": str(out), "version": cfg.version_dir, "generated": sorted(timings),
+            "skipped": cfg.scenes - len(todo), "timings": timings, "counts": counts}

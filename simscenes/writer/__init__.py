@@ -1,0 +1,1 @@
+"""The nuScenes v1.0 writer: per-scene table parts, JPEGs, point clouds, then the global tables."""

@@ -1,0 +1,82 @@
+"""Global tables from per-scene parts: the 13 nuScenes tables, the extensions, the map records.
+
+Every table is written to a temporary file and moved into place with os.replace, so a reader (or
+a crash) never sees half a table.
+"""
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+from PIL import Image
+
+from simscenes.writer.config import WriterConfig
+from simscenes.writer.jsonio import atomic_write_bytes, atomic_write_json, round_floats
+from simscenes.writer.scene_writer import SCENE_TABLES
+from simscenes.writer.static_tables import attribute_table, category_table, sensor_table, visibility_table
+from simscenes.writer.tokens import make_token
+
+NUSCENES_TABLES = ("category", "attribute", "visibility", "instance", "sensor", "calibrated_sensor",
+                   "ego_pose", "log", "scene", "sample", "sample_data", "sample_annotation", "map")
+EXTENSION_TABLES = ("simscenes_cues", "simscenes_intents", "simscenes_splits", "simscenes_generator")
+
+
+def semantic_prior_png() -> bytes:
+    """A small all-background PNG: the devkit opens one semantic-prior mask per map record.
+
+    The towns' global frame has negative coordinates, which a nuScenes map mask (origin at its
+    bottom-left pixel) cannot hold, so the real geometry is only in maps/expansion/<town>.json.
+    """
+    buf = io.BytesIO()
+    Image.new("L", (16, 16), 0).save(buf, format="PNG", optimize=False)
+    return buf.getvalue()
+
+
+def map_filename(town_name: str) -> str:
+    """Dataset-relative path of a town's semantic-prior PNG (nuScenes: maps/<token>.png)."""
+    return f"maps/{make_token('map', town_name)}.png"
+
+
+def split_scenes(scene_names: list[str], train_fraction: float, seed: int) -> dict[str, list[str]]:
+    """Deterministic train/val split: scenes ordered by a seeded hash, the first share goes to val.
+
+    With two or more scenes both splits get at least one scene.
+    """
+    n = len(scene_names)
+    n_val = round(n * (1.0 - train_fraction))
+    if n >= 2:
+        n_val = min(max(n_val, 1), n - 1)
+    ordered = sorted(scene_names, key=lambda s: make_token("split", seed, s))
+    val = set(ordered[:n_val])
+    return {"train": [s for s in scene_names if s not in val], "val": [s for s in scene_names if s in val]}
+
+
+def assemble_dataset(root: Path, version: str, scene_parts: list[dict], generator: dict,
+                     cfg: WriterConfig, seed: int) -> dict[str, int]:
+    """Write `<root>/<version>/*.json` from scene parts (in scene order); returns record counts.
+
+    `generator` is the content of simscenes_generator.json. The maps/expansion files are expected to
+    be in place already (each scene brings its town's map).
+    """
+    root = Path(root)
+    tables: dict[str, list] = {t: [] for t in NUSCENES_TABLES + EXTENSION_TABLES[:2]}
+    tables["category"] = category_table()
+    tables["attribute"] = attribute_table()
+    tables["visibility"] = visibility_table()
+    tables["sensor"] = sensor_table()
+    logs_by_town: dict[str, list[str]] = {}
+    for part in scene_parts:
+        for name in SCENE_TABLES:
+            tables[name].extend(part["tables"][name])
+        logs_by_town.setdefault(part["town_name"], []).append(part["log_token"])
+    for town in sorted(logs_by_town):
+        tables["map"].append({"category": "semantic_prior", "token": make_token("map", town),
+                              "filename": map_filename(town), "log_tokens": logs_by_town[town]})
+        atomic_write_bytes(root / map_filename(town), semantic_prior_png())
+    names = [p["scene_name"] for p in scene_parts]
+    tables["simscenes_splits"] = split_scenes(names, cfg.train_fraction, seed)
+    tables["simscenes_generator"] = generator
+    table_dir = root / version
+    for name, records in tables.items():
+        atomic_write_json(table_dir / f"{name}.json", round_floats(records, cfg.float_decimals))
+    return {name: len(records) for name, records in tables.items() if isinstance(records, list)}

@@ -1,0 +1,47 @@
+"""Deterministic JSON text and crash-safe file writes (temp file + os.replace)."""
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+
+
+def round_floats(obj, decimals: int):
+    """Copy of a JSON-able structure with floats rounded (numpy scalars become Python numbers)."""
+    if isinstance(obj, dict):
+        return {k: round_floats(v, decimals) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [round_floats(v, decimals) for v in obj]
+    if isinstance(obj, bool) or obj is None or isinstance(obj, str):
+        return obj
+    if hasattr(obj, "item") and not isinstance(obj, (int, float)):
+        obj = obj.item()  # numpy scalar
+    if isinstance(obj, float):
+        if not math.isfinite(obj):
+            raise ValueError(f"non-finite number {obj} in a table")
+        r = round(obj, decimals)
+        return 0.0 if r == 0 else r  # no "-0.0": one spelling per value
+    return obj
+
+
+def dumps_table(records) -> bytes:
+    """The bytes of a table file: nuScenes-like indented JSON, keys in insertion order, trailing newline."""
+    return (json.dumps(records, indent=1, allow_nan=False, ensure_ascii=True) + "\n").encode("utf-8")
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write `data` to `path` so that readers see either the old file or the whole new one."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def atomic_write_json(path: Path, records) -> None:
+    """Write a JSON table atomically (see `dumps_table`)."""
+    atomic_write_bytes(path, dumps_table(records))

@@ -1,0 +1,215 @@
+"""`simscenes generate` end to end on the real world and renderer: devkit, validity, projection,
+determinism, resume after a kill, config mismatch, no overlapping boxes."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import numpy as np
+import pytest
+import shapely
+
+from simscenes.errors import UserError
+from simscenes.generate import GenerateConfig, generate_dataset, keyframe_override, scene_name
+from simscenes.validate import validate_dataset
+
+SCENES, KEYFRAMES, SEED, SCALE = 2, 3, 11, 0.25
+CLI = ["--scenes", str(SCENES), "--seed", str(SEED), "--preset", "mini", "--keyframes", str(KEYFRAMES),
+       "--camera-scale", str(SCALE), "--no-progress"]
+
+
+def _config(out: Path) -> GenerateConfig:
+    return GenerateConfig(out_dir=out, scenes=SCENES, seed=SEED, preset="mini", rig_scale=SCALE,
+                          world_overrides=keyframe_override("mini", KEYFRAMES), progress=False)
+
+
+def _tree(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    root = tmp_path_factory.mktemp("gen") / "ds"
+    summary = generate_dataset(_config(root))
+    return root, summary
+
+
+def test_generated_dataset_is_valid(dataset):
+    root, summary = dataset
+    assert summary["generated"] == [0, 1] and summary["counts"]["scene"] == 2
+    assert summary["counts"]["sample"] == SCENES * KEYFRAMES
+    assert validate_dataset(root).problems == []
+    assert not (root / ".simscenes" / "staging").exists() or not any((root / ".simscenes" / "staging").iterdir())
+    gen = json.loads((root / "v1.0-mini" / "simscenes_generator.json").read_text())
+    assert gen["preset"] == "mini" and gen["seed"] == SEED and gen["hide_cues"] is False
+    assert gen["config"]["world"]["num_keyframes"] == KEYFRAMES
+    splits = json.loads((root / "v1.0-mini" / "simscenes_splits.json").read_text())
+    assert sorted(splits["train"] + splits["val"]) == ["scene-0000", "scene-0001"]
+
+
+def test_devkit_opens_and_boxes_cover_instance_pixels(dataset):
+    """Every instance mask seen in a camera lies inside its annotation's projected box."""
+    from nuscenes.nuscenes import NuScenes
+    from nuscenes.utils.geometry_utils import view_points
+
+    from simscenes.generate import _renderer, _town_for_scene, scene_seed, world_config
+    from simscenes.scene import simulate_scene
+    from simscenes.writer.tokens import make_token
+
+    root, _ = dataset
+    nusc = NuScenes(version="v1.0-mini", dataroot=str(root), verbose=False)
+    assert len(nusc.scene) == SCENES and len(nusc.sample) == SCENES * KEYFRAMES
+    assert len(nusc.sample_annotation) > 0
+    wcfg = world_config(_config(root))
+    renderer = _renderer(SCALE)
+    checked = 0
+    for index, scene in enumerate(nusc.scene):
+        seed = scene_seed(SEED, index)
+        record = simulate_scene(wcfg, _town_for_scene(wcfg, SEED, index), seed)
+        kf = record.keyframes[1]
+        visuals = {a.visual.instance_id: a.visual for k in record.keyframes for a in k.agents}
+        renderer.set_scene(record.static_world, [visuals[i] for i in sorted(visuals)])
+        frames = renderer.render(kf.T_global_ego, [a.visual for a in kf.agents])
+        sample = nusc.get("sample", nusc.get("sample", scene["first_sample_token"])["next"])
+        for frame in frames:
+            _path, boxes, K = nusc.get_sample_data(sample["data"][frame.name])
+            by_token = {b.token: b for b in boxes}
+            for iid in np.unique(frame.instance):
+                if iid == 0 or (frame.instance == iid).sum() < 10:
+                    continue
+                ann_token = make_token(f"{scene_name(index)}:{seed}", "sample_annotation", int(iid), 1)
+                if ann_token not in nusc._token2ind["sample_annotation"]:
+                    continue  # beyond the annotation range
+                box = by_token.get(ann_token)
+                assert box is not None, f"instance {iid} seen in {frame.name} has no box there"
+                uv = view_points(box.corners(), K, normalize=True)[:2]
+                vs, us = np.nonzero(frame.instance == iid)
+                inside = ((us >= uv[0].min() - 1) & (us <= uv[0].max() + 1) &
+                          (vs >= uv[1].min() - 1) & (vs <= uv[1].max() + 1))
+                assert inside.mean() > 0.98, f"instance {iid} in {frame.name}: {inside.mean():.2f} inside its box"
+                checked += 1
+    assert checked >= 5
+
+
+def test_render_sample_data_writes_an_image(dataset, tmp_path):
+    from nuscenes.nuscenes import NuScenes
+
+    root, _ = dataset
+    nusc = NuScenes(version="v1.0-mini", dataroot=str(root), verbose=False)
+    sample = nusc.sample[0]
+    out = tmp_path / "front.png"
+    nusc.render_sample_data(sample["data"]["CAM_FRONT"], out_path=str(out), verbose=False)
+    assert out.stat().st_size > 5000
+
+
+def test_no_box_overlaps(dataset):
+    root, _ = dataset
+    anns = json.loads((root / "v1.0-mini" / "sample_annotation.json").read_text())
+    by_sample: dict[str, list] = {}
+    for a in anns:
+        w, l, _h = a["size"]
+        qw, _, _, qz = a["rotation"]
+        yaw = 2 * np.arctan2(qz, qw)
+        c, s = np.cos(yaw), np.sin(yaw)
+        corners = [(a["translation"][0] + c * dx - s * dy, a["translation"][1] + s * dx + c * dy)
+                   for dx, dy in ((l / 2, w / 2), (-l / 2, w / 2), (-l / 2, -w / 2), (l / 2, -w / 2))]
+        by_sample.setdefault(a["sample_token"], []).append(shapely.Polygon(corners))
+    for polys in by_sample.values():
+        for i in range(len(polys)):
+            for j in range(i + 1, len(polys)):
+                assert polys[i].intersection(polys[j]).area < 1e-6
+
+
+def test_same_command_twice_is_byte_identical(dataset, tmp_path):
+    root, _ = dataset
+    other = tmp_path / "again"
+    generate_dataset(_config(other))
+    assert _tree(other) == _tree(root)
+
+
+def test_resume_after_kill_matches_uninterrupted_run(dataset, tmp_path):
+    root, _ = dataset
+    out = tmp_path / "killed"
+    env = dict(os.environ, PYOPENGL_PLATFORM="osmesa")
+    proc = subprocess.Popen([sys.executable, "-m", "simscenes.cli", "generate", "--out", str(out), *CLI],
+                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    first = out / ".simscenes" / "scenes" / f"{scene_name(0)}.json"
+    deadline = time.time() + 120
+    while not first.exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.05)
+    proc.kill()
+    proc.wait()
+    assert first.exists(), "the first scene was never finished"
+    assert not (out / "v1.0-mini" / "scene.json").exists(), "killed too late: the run had finished"
+    summary = generate_dataset(_config(out))
+    assert summary["skipped"] == 1 and summary["generated"] == [1]
+    assert _tree(out) == _tree(root)
+
+
+def test_hide_cues_changes_pixels_only(dataset, tmp_path):
+    """Cues hidden: same behaviour, same annotations and cue ground truth; a new config hash."""
+    root, _ = dataset
+    out = tmp_path / "hidden"
+    generate_dataset(GenerateConfig(out_dir=out, scenes=1, seed=SEED, preset="mini", rig_scale=SCALE,
+                                    hide_cues=True, world_overrides=keyframe_override("mini", KEYFRAMES),
+                                    progress=False))
+    part = lambda r: json.loads((r / ".simscenes" / "scenes" / "scene-0000.json").read_text())
+    shown, hidden = part(root), part(out)
+    assert shown["config_hash"] != hidden["config_hash"]
+    for table in ("sample", "sample_annotation", "instance", "ego_pose", "simscenes_cues", "simscenes_intents"):
+        assert shown["tables"][table] == hidden["tables"][table], table
+    gen = json.loads((out / "v1.0-mini" / "simscenes_generator.json").read_text())
+    assert gen["hide_cues"] is True
+
+
+def test_validator_reports_corruption_of_a_generated_copy(dataset, tmp_path):
+    import shutil
+
+    root, _ = dataset
+    bad = tmp_path / "bad"
+    shutil.copytree(root, bad)
+    table = bad / "v1.0-mini" / "sample_annotation.json"
+    anns = json.loads(table.read_text())
+    anns[5]["translation"][2] = float("nan")
+    table.write_text(json.dumps(anns))
+    sd = json.loads((bad / "v1.0-mini" / "sample_data.json").read_text())
+    jpg = next(s for s in sd if s["fileformat"] == "jpg")
+    (bad / jpg["filename"]).unlink()
+    assert validate_dataset(bad).problems == [
+        f"v1.0-mini/sample_annotation.json: record {anns[5]['token']}: translation [2] is nan",
+        f"v1.0-mini/sample_data.json: record {jpg['token']}: file {jpg['filename']} is missing"]
+
+
+def test_other_config_in_same_folder_is_an_error(dataset, capsys):
+    from simscenes.cli import main
+
+    root, _ = dataset
+    args = ["generate", "--out", str(root), *CLI]
+    args[args.index("--seed") + 1] = str(SEED + 1)
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "error:" in err and "different configuration (differs in: seed)" in err and "Traceback" not in err
+    cfg = GenerateConfig(out_dir=root, scenes=SCENES, seed=SEED + 1, preset="mini", rig_scale=SCALE,
+                         world_overrides=keyframe_override("mini", KEYFRAMES), progress=False)
+    with pytest.raises(UserError, match="different configuration .*seed"):
+        generate_dataset(cfg)
+    with pytest.raises(UserError, match="unknown preset 'huge'"):
+        generate_dataset(GenerateConfig(out_dir=root / "x", scenes=1, preset="huge"))
+
+
+@pytest.mark.slow
+def test_two_workers_give_the_same_bytes(dataset, tmp_path):
+    root, _ = dataset
+    out = tmp_path / "workers"
+    generate_dataset(GenerateConfig(out_dir=out, scenes=SCENES, seed=SEED, preset="mini", rig_scale=SCALE,
+                                    world_overrides=keyframe_override("mini", KEYFRAMES), progress=False,
+                                    workers=2))
+    assert _tree(out) == _tree(root)
