@@ -1,0 +1,157 @@
+"""`vip3d eval` on the fake dataset with results built from its ground truth (answers worked out by hand).
+
+Val split = scene 1, 6 samples; with a 2-step horizon samples 0..3 are scored for prediction. GT agents
+with a full 2-step future there: vehicles 10 (car_ahead 4, parked 4, truck_late 1 at sample 1, car_gap 1
+at sample 3), pedestrians 4. The fake cue records mark samples 0 and 1 as ambiguous (5 vehicles, 2 peds).
+"""
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+from fake_nuscenes import make_fake_nuscenes  # noqa: E402
+
+from vip3d.cli import main  # noqa: E402
+from vip3d.data.ground_truth import GroundTruth  # noqa: E402
+from vip3d.errors import UserError  # noqa: E402
+from vip3d.evaluate import EvalConfig, evaluate, format_markdown  # noqa: E402
+from vip3d.metrics.results_file import ResultsFile, SamplePredictions, load_results, save_results  # noqa: E402
+
+T = 2
+
+
+@pytest.fixture(scope="module")
+def gt(tmp_path_factory):
+    return GroundTruth(make_fake_nuscenes(tmp_path_factory.mktemp("ds")), future_steps=T)
+
+
+def results_from_gt(gt, final_offset=None, extra_fp=False, ped_id_switch_at=None) -> ResultsFile:
+    """Perfect predictions (1 mode = the GT future), then the requested perturbations."""
+    samples = {}
+    for k, token in enumerate(gt.sample_tokens("val")):
+        agents = gt.agents(token)
+        rows = []
+        for a in agents:
+            fut = np.where(a.future_valid[:, None], a.future_xy, a.translation[:2])  # (T, 2)
+            if final_offset and a.instance_token.endswith("car_ahead"):
+                fut = fut.copy()
+                fut[-1, 1] += final_offset
+            tid = a.instance_token
+            if ped_id_switch_at is not None and tid.endswith("ped") and k >= ped_id_switch_at:
+                tid = "new_ped_track"
+            rows.append((a.translation, a.size_wlh, a.rotation, a.label, tid, fut[None]))
+        if extra_fp:
+            ego = gt.reader.sample(token).T_global_ego[:3, 3]
+            rows.append((ego + [0.0, 30.0, 0.0], np.ones(3), np.array([1.0, 0, 0, 0]), 0, f"fp{k}",
+                         np.tile(ego[:2], (1, gt.future_steps, 1))))
+        n = len(rows)
+        ids = np.empty(n, dtype=object)
+        ids[:] = [r[4] for r in rows]
+        samples[token] = SamplePredictions(
+            np.array([r[0] for r in rows]), np.array([r[1] for r in rows]), np.array([r[2] for r in rows]),
+            np.zeros((n, 2)), np.array([r[3] for r in rows]), np.ones(n), ids, np.ones(n),
+            np.stack([r[5] for r in rows]), np.ones((n, 1)))
+    return ResultsFile({"method": "gt"}, samples)
+
+
+CFG = EvalConfig(future_steps=T)
+
+
+def test_perfect_results(gt):
+    m = evaluate(results_from_gt(gt), gt, "val", CFG)
+    assert m["meta"]["num_samples"] == 6 and m["meta"]["num_samples_prediction"] == 4
+    assert m["per_class"]["vehicle"]["counts"]["num_gt"] == 10
+    assert m["per_class"]["pedestrian"]["counts"]["num_gt"] == 4
+    for c in ("vehicle", "pedestrian"):
+        r = m["per_class"][c]
+        assert (r["EPA"], r["minADE"], r["minFDE"], r["MR"]) == (1.0, 0.0, 0.0, 0.0)
+        assert r["AMOTA"] == pytest.approx(1.0) and r["AMOTP"] == pytest.approx(0.0) and r["IDS"] == 0
+        assert r["mAP"] == pytest.approx(1.0)
+    assert m["mean"]["EPA"] == 1.0 and m["mean"]["IDS"] == 0.0
+
+
+def test_false_positives_and_misses(gt):
+    m = evaluate(results_from_gt(gt, extra_fp=True), gt, "val", CFG)
+    assert m["per_class"]["vehicle"]["counts"]["num_fp"] == 4
+    assert m["per_class"]["vehicle"]["EPA"] == pytest.approx((10 - 0.5 * 4) / 10)
+    assert m["mean"]["EPA"] == pytest.approx((0.8 + 1.0) / 2)
+    m = evaluate(results_from_gt(gt, final_offset=3.0), gt, "val", CFG)
+    v = m["per_class"]["vehicle"]
+    assert v["EPA"] == pytest.approx(6 / 10)  # car_ahead misses in all 4 scored samples
+    assert v["MR"] == pytest.approx(4 / 10)
+    assert v["minFDE"] == pytest.approx(4 * 3.0 / 10)
+    # 13 matched vehicles with a valid step (truck_late at sample 3 has none); car_ahead ADE (0 + 3) / 2
+    assert v["minADE"] == pytest.approx(4 * 1.5 / 13)
+    assert v["mAP"] == pytest.approx(1.0)  # boxes untouched
+
+
+def test_ambiguous_only(gt):
+    m = evaluate(results_from_gt(gt, extra_fp=True), gt, "val", EvalConfig(future_steps=T, ambiguous_only=True))
+    v = m["per_class"]["vehicle"]["counts"]
+    assert (v["num_gt"], v["num_gt_all"], v["num_hit"], v["num_fp"]) == (5, 10, 5, 4)
+    assert m["per_class"]["vehicle"]["EPA"] == pytest.approx(1 - 0.5 * 4 / 10)
+    assert m["meta"]["subset"] == "ambiguous"
+
+
+def test_identity_switch(gt):
+    # The pedestrian's track id changes at sample 3: 1 switch among 6 boxes, 5 matches. TP scores reach
+    # recall 5/6, so 32 of 40 recall levels (0.1 + i * 0.9 / 39 <= 5/6) are reached, each with
+    # MOTAR = 1 - (0 + 1 + 0 - (1/6) * 6) / 5 = 1; AMOTA = 32 / 40.
+    m = evaluate(results_from_gt(gt, ped_id_switch_at=3), gt, "val", CFG)
+    p = m["per_class"]["pedestrian"]
+    assert p["IDS"] == 1 and p["AMOTA"] == pytest.approx(32 / 40)
+    assert m["per_class"]["vehicle"]["AMOTA"] == pytest.approx(1.0)
+
+
+def test_markdown_table(gt):
+    md = format_markdown(evaluate(results_from_gt(gt, extra_fp=True), gt, "val", CFG))
+    assert "| EPA ↑ | 0.800 | 1.000 | 0.900 |" in md
+    assert "Evaluation time" in md
+
+
+def test_missing_sample_is_a_user_error(gt):
+    r = results_from_gt(gt)
+    del r.samples["sample_1_3"]
+    with pytest.raises(UserError, match="lack 1 of the 6 samples.*sample_1_3"):
+        evaluate(r, gt, "val", CFG)
+
+
+def test_cli_writes_json_and_markdown(gt, tmp_path, capsys):
+    res = tmp_path / "results.json"
+    save_results(res, results_from_gt(gt, extra_fp=True))
+    out = tmp_path / "metrics.json"
+    rc = main(["eval", "--results", str(res), "--data", str(gt.reader.root), "--future-steps", str(T),
+               "--out", str(out)])
+    assert rc == 0
+    m = json.loads(out.read_text())
+    assert m["per_class"]["vehicle"]["EPA"] == pytest.approx(0.8)
+    assert out.with_suffix(".md").read_text().startswith("Split `val`")
+    assert "| EPA ↑ | 0.800 |" in capsys.readouterr().out
+
+
+def test_cli_malformed_results_names_sample_and_field(gt, tmp_path, capsys):
+    res = tmp_path / "results.json"
+    save_results(res, results_from_gt(gt))
+    data = json.loads(res.read_text())
+    data["results"]["sample_1_2"][0]["translation"] = [1.0, 2.0]
+    res.write_text(json.dumps(data))
+    rc = main(["eval", "--results", str(res), "--data", str(gt.reader.root)])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "sample sample_1_2, box 0: field 'translation'" in err
+    res.write_text("{not json")
+    assert main(["eval", "--results", str(res), "--data", str(gt.reader.root)]) == 2
+    assert "not valid JSON" in capsys.readouterr().err
+
+
+def test_results_file_round_trip(gt, tmp_path):
+    r = results_from_gt(gt)
+    save_results(tmp_path / "r.json", r)
+    back = load_results(tmp_path / "r.json")
+    a, b = r.samples["sample_1_1"], back.samples["sample_1_1"]
+    np.testing.assert_allclose(a.trajectories, b.trajectories, atol=1e-4)
+    assert list(b.tracking_ids) == list(a.tracking_ids) and back.meta == {"method": "gt"}
+    assert not list(tmp_path.glob(".*tmp"))  # no temporary file left behind

@@ -1,0 +1,107 @@
+"""`vip3d predict`: ego -> global conversion by hand, and an online run of a tiny untrained model."""
+import json
+import math
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+sys.path.insert(0, str(Path(__file__).parent))
+from fake_nuscenes import make_fake_nuscenes  # noqa: E402
+
+from vip3d.predict import ego_to_global  # noqa: E402
+
+
+def test_ego_to_global_by_hand():
+    # ego at (100, 200, 0) heading north (yaw 90 deg)
+    T = np.eye(4)
+    T[:3, :3] = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
+    T[:3, 3] = [100.0, 200.0, 0.0]
+    boxes = np.array([[1.0, 0.0, 0.5, 2.0, 4.0, 1.5, 0.0, 1.0, 0.0]])  # 1 m ahead, facing ego +x
+    trajs = np.array([[[[2.0, 0.0], [2.0, 1.0]]]])  # (1, 1, 2, 2)
+    tr, size, rot, vel, tj = ego_to_global(boxes, trajs, T)
+    np.testing.assert_allclose(tr, [[100.0, 201.0, 0.5]], atol=1e-12)
+    np.testing.assert_allclose(size, [[2.0, 4.0, 1.5]])
+    np.testing.assert_allclose(rot, [[math.cos(math.pi / 4), 0.0, 0.0, math.sin(math.pi / 4)]], atol=1e-12)
+    np.testing.assert_allclose(vel, [[0.0, 1.0]], atol=1e-12)
+    np.testing.assert_allclose(tj, [[[[100.0, 202.0], [99.0, 202.0]]]], atol=1e-12)
+    empty = ego_to_global(np.zeros((0, 9)), np.zeros((0, 3, 12, 2)), T)
+    assert empty[0].shape == (0, 3) and empty[4].shape == (0, 3, 12, 2)
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    """A tiny untrained model whose every query is reported (birth and miss score 0)."""
+    from vip3d.config import CPU_TINY, to_dict
+    from vip3d.model import build_model
+
+    tmp = tmp_path_factory.mktemp("predict")
+    root = make_fake_nuscenes(tmp / "ds")
+    cfg = replace(CPU_TINY, model=replace(CPU_TINY.model, tracker=replace(CPU_TINY.model.tracker, birth_score=0.0,
+                                                                           miss_score=0.0)))
+    torch.manual_seed(0)
+    model = build_model(cfg.model)
+    ckpt = tmp / "checkpoint.pt"
+    torch.save({"model": model.state_dict(), "config": to_dict(cfg)}, ckpt)
+    return root, ckpt, tmp
+
+
+def test_predict_writes_every_sample_in_the_global_frame(tiny_run):
+    from vip3d.cli import main
+    from vip3d.data.dataset import scene_frames
+    from vip3d.data.nuscenes_reader import NuScenesReader
+    from vip3d.inference import StreamingInference
+    from vip3d.train import load_checkpoint
+
+    root, ckpt, tmp = tiny_run
+    out = tmp / "results.json"
+    torch.set_num_threads(1)
+    assert main(["predict", "--checkpoint", str(ckpt), "--data", str(root), "--out", str(out), "--no-progress"]) == 0
+    data = json.loads(out.read_text())
+    reader = NuScenesReader(root)
+    tokens = list(reader.scene("scene-0001").sample_tokens)
+    assert sorted(data["results"]) == sorted(tokens) and data["meta"]["method"] == "vip3d"
+    first = data["results"][tokens[0]]
+    assert len(first) == 16  # every newborn query of CPU_TINY is born at birth score 0
+    assert np.array(first[0]["trajectories"]).shape == (3, 12, 2)
+    # Track ids carry over: the ids of frame 0 are still there at frame 1 (miss score 0: nobody dies)
+    ids0 = {r["tracking_id"] for r in first}
+    assert ids0 <= {r["tracking_id"] for r in data["results"][tokens[1]]}
+    # Same numbers as running StreamingInference by hand and converting with the sample's ego pose
+    model, cfg = load_checkpoint(ckpt)
+    stream = StreamingInference(model, cfg)
+    frame = next(iter(scene_frames(reader, "val", cfg.data)))
+    pred = stream.step(frame)
+    T = reader.sample(tokens[0]).T_global_ego
+    expect = pred.boxes[:, :3].double().numpy() @ T[:3, :3].T + T[:3, 3]
+    got = np.array([r["translation"] for r in first])
+    np.testing.assert_allclose(got, expect, atol=1e-4)
+    assert all(r["detection_name"] in ("vehicle", "pedestrian") for r in first)
+    assert not list(tmp.glob(".results.json.*"))
+
+
+def test_predict_then_eval(tiny_run, capsys):
+    from vip3d.cli import main
+
+    root, ckpt, tmp = tiny_run
+    out = tmp / "results_eval.json"
+    assert main(["predict", "--checkpoint", str(ckpt), "--data", str(root), "--out", str(out), "--no-progress"]) == 0
+    assert main(["eval", "--results", str(out), "--data", str(root), "--future-steps", "2", "--no-progress",
+                 "--out", str(tmp / "m.json")]) == 0
+    m = json.loads((tmp / "m.json").read_text())
+    c = m["per_class"]["vehicle"]["counts"]
+    assert c["num_gt"] == 10 and c["num_pred"] > 0  # an untrained model: numbers, not quality
+
+
+def test_unknown_method_and_missing_predictor_are_user_errors(tiny_run):
+    from vip3d.errors import UserError
+    from vip3d.predict import PredictRun
+
+    root, ckpt, tmp = tiny_run
+    with pytest.raises(UserError, match="unknown method"):
+        PredictRun(ckpt, root, tmp / "x.json", method="magic")
+    with pytest.raises(UserError, match="needs --predictor"):
+        PredictRun(ckpt, root, tmp / "x.json", method="traditional-kf")

@@ -1,0 +1,237 @@
+"""Baseline pipelines behind `vip3d predict --method ...`, run through the same results/eval path as ViP3D.
+
+traditional-kf / traditional-centerpoint (the paper's "Traditional" column):
+    ViP3D checkpoint's detector, run as a single-frame DETR3D (no track queries carried: every frame
+    starts from an empty tracker state, so only the newborn detection queries fire)
+    -> boxes in the global frame -> KalmanTracker or CenterPointTracker -> tracked past centres
+    -> TrajectoryPredictor (trained on GT trajectories of the train split) with the map.
+trajectories / trajectories+queries (the paper's Table 2, prediction inputs): ViP3D's own query-based tracks, whose
+    past centres (and detached agent queries) feed a separately trained TrajectoryPredictor instead of
+    ViP3D's trajectory decoder: the non-differentiable interfaces.
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from vip3d.baselines.inputs import build_agent_batch, frame_yaws, to_global
+from vip3d.baselines.predictor import TrajectoryPredictor, load_predictor
+from vip3d.baselines.trackers import CenterPointTracker, Detections, KalmanTracker, Track, TrackerConfig
+from vip3d.data.geometry import matrix_to_quat
+from vip3d.metrics.results_file import SamplePredictions
+from vip3d.predict import ego_to_global, yaw_matrix
+
+
+def _map_pieces(frame_reader, token: str, data_cfg):
+    from vip3d.data.maps import cached_map_pieces
+    info = frame_reader.sample(token)
+    path = frame_reader.map_path(info.location)
+    return cached_map_pieces(path, data_cfg.map_resolution_m, data_cfg.vectors_per_polyline) if path.is_file() else None
+
+
+def detect(model, frame, T_global_ego: np.ndarray, with_features: bool = False) -> Detections:
+    """Single-frame detections of the ViP3D detector (empty track state), global frame."""
+    from vip3d.model.boxes import decode_boxes
+
+    state = model.tracker.initial_state(1, frame.images.device)
+    out = model.forward_frame(frame, state)
+    boxes = decode_boxes(out.codes[-1][0]).double().cpu().numpy()  # (Q, 9) ego
+    scores = out.scores[0].double().cpu().numpy()
+    labels = out.logits[-1][0].argmax(-1).cpu().numpy()
+    tr, size, rot, vel, _ = ego_to_global(boxes, np.zeros((len(boxes), 0, 0, 2)), T_global_ego)
+    yaw_ego = np.arctan2(T_global_ego[1, 0], T_global_ego[0, 0])
+    feats = out.query[0].detach().cpu().numpy() if with_features else None
+    return Detections(tr, size, boxes[:, 6] + yaw_ego, vel, labels, scores, feats)
+
+
+def _past(history: list, steps: int) -> np.ndarray:
+    """(steps, 2) oldest first, NaN-padded, from a list of past xy."""
+    out = np.full((steps, 2), np.nan)
+    h = history[-steps:]
+    if h:
+        out[steps - len(h):] = np.array(h)
+    return out
+
+
+def _ego_yaw(T_global_ego: np.ndarray) -> float:
+    return float(np.arctan2(T_global_ego[1, 0], T_global_ego[0, 0]))
+
+
+def _predictions(tracks: list[Track], predictor: TrajectoryPredictor, pieces, use_queries: bool,
+                 ego_yaw: float) -> SamplePredictions:
+    """SamplePredictions of reported tracks with the predictor's trajectories (global frame)."""
+    if not tracks:
+        return SamplePredictions.empty()
+    cfg = predictor.cfg
+    xy = np.array([t.xyz[:2] for t in tracks])
+    yaw = np.array([t.yaw for t in tracks])
+    batch = build_agent_batch(cfg, pieces, xy, yaw, np.array([t.label for t in tracks]),
+                              np.array([t.size_wlh for t in tracks]), np.array([t.velocity for t in tracks]),
+                              np.array([_past(t.history, cfg.past_steps) for t in tracks]),
+                              queries=np.array([t.feature for t in tracks]) if use_queries else None,
+                              ego_yaw=ego_yaw)
+    with torch.no_grad():
+        local, logits = predictor(batch)
+    trajs = to_global(local.double().numpy(), xy, frame_yaws(cfg, yaw, ego_yaw))
+    ids = np.empty(len(tracks), dtype=object)
+    ids[:] = [str(t.track_id) for t in tracks]
+    scores = np.array([t.score for t in tracks])
+    rot = np.array([matrix_to_quat(yaw_matrix(y)) for y in yaw])
+    return SamplePredictions(np.array([t.xyz for t in tracks]), np.array([t.size_wlh for t in tracks]), rot,
+                             np.array([t.velocity for t in tracks]), np.array([t.label for t in tracks]), scores,
+                             ids, scores.copy(), trajs, logits.softmax(-1).double().numpy())
+
+
+class TraditionalPipeline:
+    """Detector -> box tracker -> trajectory-only predictor."""
+
+    def __init__(self, model, cfg, tracker, predictor: TrajectoryPredictor, reader):
+        self.model, self.cfg, self.tracker, self.predictor, self.reader = model, cfg, tracker, predictor, reader
+
+    def reset(self) -> None:
+        """New scene."""
+        self.tracker.reset()
+
+    def step(self, frame, T_global_ego: np.ndarray) -> SamplePredictions:
+        """One frame."""
+        det = detect(self.model, frame, T_global_ego)
+        tracks = self.tracker.step(det, float(frame.timestamp_s[0]))
+        pieces = _map_pieces(self.reader, frame.sample_token[0], self.cfg.data)
+        return _predictions(tracks, self.predictor, pieces, use_queries=False, ego_yaw=_ego_yaw(T_global_ego))
+
+
+class QueryTrackPipeline:
+    """ViP3D's query-based tracks; trajectories from a separate predictor (Table 2 inputs)."""
+
+    def __init__(self, model, cfg, predictor: TrajectoryPredictor | None, reader, use_queries: bool,
+                 past_steps: int | None = None):
+        from vip3d.inference import StreamingInference
+        self.stream = StreamingInference(model, cfg)
+        self.model, self.cfg, self.predictor, self.reader, self.use_queries = model, cfg, predictor, reader, use_queries
+        self.past_steps = past_steps if past_steps is not None else predictor.cfg.past_steps
+        self._last_out = None
+        inner = model.forward_frame
+
+        def capture(*args, **kwargs):  # keep the frame output to read the reported queries' features
+            out = inner(*args, **kwargs)
+            self._last_out = out
+            return out
+
+        model.forward_frame = capture
+        self.reset()
+
+    def reset(self) -> None:
+        """New scene."""
+        self.stream.reset()
+        self.history: dict[str, list] = {}
+
+    def tracks(self, frame, T_global_ego: np.ndarray) -> list[Track]:
+        """ViP3D's reported tracks of this frame with their past centres (and query features)."""
+        from vip3d.model.boxes import decode_boxes
+        from vip3d.predict import frame_prediction_to_global
+
+        pred = self.stream.step(frame)
+        g = frame_prediction_to_global(pred, T_global_ego)
+        feats = None
+        if self.use_queries and len(pred):
+            # the reported queries are those whose decoded box equals a reported box
+            all_boxes = decode_boxes(self._last_out.codes[-1][0])
+            idx = [int(torch.nonzero((all_boxes == b).all(dim=1))[0, 0]) for b in pred.boxes]
+            feats = self._last_out.query[0, idx].detach().cpu().numpy()
+        yaw = np.arctan2(T_global_ego[1, 0], T_global_ego[0, 0]) + pred.boxes[:, 6].double().cpu().numpy()
+        out = []
+        for i, tid in enumerate(g.tracking_ids):
+            out.append(Track(int(tid), int(g.labels[i]), g.translation[i], g.size_wlh[i], float(yaw[i]),
+                             g.velocity[i], float(g.scores[i]), history=list(self.history.get(tid, [])),
+                             feature=None if feats is None else feats[i]))
+        # history: one slot per frame, NaN where a track was not reported
+        for tid in self.history:
+            self.history[tid].append(np.full(2, np.nan))
+        for i, tid in enumerate(g.tracking_ids):
+            h = self.history.setdefault(tid, [np.full(2, np.nan)])
+            h[-1] = g.translation[i, :2].copy()
+            self.history[tid] = h[-self.past_steps:]
+        return out
+
+    def step(self, frame, T_global_ego: np.ndarray) -> SamplePredictions:
+        """One frame: ViP3D tracks + the predictor's trajectories."""
+        tracks = self.tracks(frame, T_global_ego)
+        pieces = _map_pieces(self.reader, frame.sample_token[0], self.cfg.data)
+        return _predictions(tracks, self.predictor, pieces, use_queries=self.use_queries,
+                            ego_yaw=_ego_yaw(T_global_ego))
+
+
+def build_baseline_pipeline(method: str, model, cfg, predictor_path, device: str = "cpu", reader=None):
+    """The pipeline of ``method`` (see vip3d.predict.METHODS)."""
+    from vip3d.errors import UserError
+
+    predictor = load_predictor(predictor_path, device)
+    if reader is None:
+        raise UserError("baseline pipelines need the dataset reader")
+    tcfg = TrackerConfig(birth_score=cfg.model.tracker.birth_score, min_score=cfg.model.tracker.miss_score,
+                         max_misses=cfg.model.tracker.max_misses, history_frames=predictor.cfg.past_steps)
+    if method == "traditional-kf":
+        return TraditionalPipeline(model, cfg, KalmanTracker(tcfg), predictor, reader)
+    if method == "traditional-centerpoint":
+        return TraditionalPipeline(model, cfg, CenterPointTracker(tcfg), predictor, reader)
+    if method in ("trajectories", "trajectories+queries"):
+        use_q = method == "trajectories+queries"
+        if use_q != bool(predictor.cfg.query_dim):
+            raise UserError(f"{predictor_path}: method {method!r} needs a predictor "
+                            f"{'with' if use_q else 'without'} query inputs")
+        return QueryTrackPipeline(model, cfg, predictor, reader, use_queries=use_q)
+    raise UserError(f"unknown baseline method {method!r}")
+
+
+def tracked_training_batch(model, cfg, reader, gt, split: str, pcfg, use_queries: bool,
+                           match_threshold_m: float = 2.0, progress: bool = False):
+    """Predictor training data from ViP3D's own tracks on ``split`` (Table 2 baselines, prediction inputs).
+
+    ViP3D runs online over the split; each reported track is matched to a GT agent of its class on
+    the current centre (Hungarian, <= ``match_threshold_m``), and that agent's GT future is the
+    target; the inputs are the track's own past centres (and its detached query).
+    """
+    from vip3d.baselines.inputs import concat_batches
+    from vip3d.data.dataset import scene_frames
+    from vip3d.errors import UserError
+    from vip3d.metrics.epa import match_agents
+
+    pipe = QueryTrackPipeline(model, cfg, None, reader, use_queries, past_steps=pcfg.past_steps)
+    batches, current = [], None
+    frames = scene_frames(reader, split, cfg.data)
+    if progress:
+        from tqdm import tqdm
+        frames = tqdm(frames, desc="tracks for predictor", unit="frame")
+    with torch.no_grad():
+        for frame in frames:
+            if frame.scene_name[0] != current:
+                pipe.reset()
+                current = frame.scene_name[0]
+            token = frame.sample_token[0]
+            T = reader.sample(token).T_global_ego
+            tracks = pipe.tracks(frame, T)
+            agents = gt.agents(token)
+            pairs = []
+            for label in (0, 1):
+                tr = [t for t in tracks if t.label == label]
+                ag = [a for a in agents if a.label == label]
+                m = match_agents(np.array([t.xyz[:2] for t in tr]).reshape(-1, 2),
+                                 np.array([a.translation[:2] for a in ag]).reshape(-1, 2), match_threshold_m)
+                pairs += [(tr[p], ag[g]) for g, p in enumerate(m) if p >= 0
+                          and ag[g].future_valid[:pcfg.future_steps].any()]
+            if not pairs:
+                continue
+            pieces = _map_pieces(reader, token, cfg.data)
+            tr = [p[0] for p in pairs]
+            batches.append(build_agent_batch(
+                pcfg, pieces, np.array([t.xyz[:2] for t in tr]), np.array([t.yaw for t in tr]),
+                np.array([t.label for t in tr]), np.array([t.size_wlh for t in tr]),
+                np.array([t.velocity for t in tr]), np.array([_past(t.history, pcfg.past_steps) for t in tr]),
+                queries=np.array([t.feature for t in tr]) if use_queries else None,
+                future_xy=np.array([p[1].future_xy[:pcfg.future_steps] for p in pairs]),
+                future_valid=np.array([p[1].future_valid[:pcfg.future_steps] for p in pairs]),
+                ego_yaw=_ego_yaw(T)))
+    if not batches:
+        raise UserError(f"ViP3D tracked no GT agent on split {split!r}: nothing to train the "
+                        "Table 2 (prediction inputs) predictor on")
+    return concat_batches(batches)

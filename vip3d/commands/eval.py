@@ -1,0 +1,51 @@
+"""`vip3d eval --results FILE --data DIR`: the paper's metrics of a results file, as JSON and Markdown."""
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+from vip3d.evaluate import EvalConfig, evaluate_files, format_markdown
+from vip3d.metrics.epa import EPAConfig
+from vip3d.metrics.results_file import write_json_atomic
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Flags of `vip3d eval`."""
+    p.add_argument("--results", required=True, type=Path, help="results JSON written by `vip3d predict`")
+    p.add_argument("--data", required=True, type=Path, help="dataset root (nuScenes v1.0 layout)")
+    p.add_argument("--split", default="val", help="split to evaluate (default: val)")
+    p.add_argument("--ambiguous-only", action="store_true",
+                   help="score prediction only on agents whose intent was ambiguous from motion (SimScenes cues)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="metrics JSON to write (a .md table is written beside it)")
+    p.add_argument("--future-steps", type=int, default=12, help="future keyframes scored (default 12 = 6 s)")
+    p.add_argument("--min-score", type=float, default=0.0,
+                   help="drop predictions below this detection score for EPA/minADE/minFDE/MR (default 0)")
+    p.add_argument("--fp-penalty", type=float, default=0.5, help="EPA's alpha (default 0.5)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _clean(obj):
+    """JSON-safe copy: NaN becomes null (strict JSON has no NaN)."""
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, float) and math.isnan(obj):
+        return None
+    return obj
+
+
+def run(args: argparse.Namespace) -> int:
+    """Evaluate, print the table, write JSON (+ Markdown) if asked."""
+    cfg = EvalConfig(future_steps=args.future_steps, min_pred_score=args.min_score,
+                     epa=EPAConfig(fp_penalty=args.fp_penalty), ambiguous_only=args.ambiguous_only)
+    metrics = evaluate_files(args.results, args.data, args.split, cfg, progress=not args.no_progress)
+    table = format_markdown(metrics)
+    print(table, end="")
+    if args.out is not None:
+        write_json_atomic(args.out, _clean(metrics))
+        args.out.with_suffix(".md").write_text(table)
+        print(f"wrote {args.out} and {args.out.with_suffix('.md')}")
+    return 0

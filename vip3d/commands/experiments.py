@@ -1,0 +1,38 @@
+"""`vip3d experiments --preset cpu-small --data DIR --out results/`: the paper's tables, resumable."""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from vip3d.experiments import PRESETS, GridOptions, run_experiments
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Flags of `vip3d experiments`."""
+    p.add_argument("--preset", default="cpu-small", choices=sorted(PRESETS), help="grid sizes (default cpu-small)")
+    p.add_argument("--data", required=True, type=Path, help="dataset root (cues shown)")
+    p.add_argument("--data-hidden", type=Path, default=None,
+                   help="the same scenes generated with `simscenes generate --hide-cues` (cue ablation)")
+    p.add_argument("--out", required=True, type=Path, help="results folder (tables.md, experiments.json, cells/)")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="training seeds (default 0 1 2)")
+    p.add_argument("--max-minutes", type=float, default=None, help="wall-clock limit of each ViP3D training [min]")
+    p.add_argument("--eval-future-steps", type=int, default=12, help="prediction horizon evaluated (default 12)")
+    p.add_argument("--only", nargs="*", default=None, help="run only cells whose name contains one of these")
+    p.add_argument("--predictors-only", action="store_true",
+                   help="only train the traditional pipeline's trajectory predictors (on GT trajectories of the "
+                        "train split); same as --only predictor/gt-")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run or resume the grid; print where the tables are."""
+    report = run_experiments(GridOptions(preset=args.preset, data=args.data, out=args.out,
+                                         data_hidden=args.data_hidden, seeds=tuple(args.seeds),
+                                         max_minutes=args.max_minutes, eval_future_steps=args.eval_future_steps,
+                                         only=("predictor/gt-",) if args.predictors_only
+                                         else None if args.only is None else tuple(args.only),
+                                         progress=not args.no_progress))
+    failed = sum(1 for c in report["cells"].values() if c.get("status") == "failed")
+    print(f"wrote {args.out / 'tables.md'} and {args.out / 'experiments.json'} "
+          f"({len(report['cells'])} cells, {failed} failed)")
+    return 0

@@ -1,0 +1,36 @@
+"""`vip3d predict --checkpoint RUN/checkpoint.pt --data DIR --out results.json`: online inference over a split."""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from vip3d.predict import METHODS, PredictRun, predict
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Flags of `vip3d predict`."""
+    p.add_argument("--checkpoint", required=True, type=Path, help="ViP3D checkpoint (RUN/checkpoint.pt)")
+    p.add_argument("--data", required=True, type=Path, help="dataset root (nuScenes v1.0 layout)")
+    p.add_argument("--split", default="val", help="split to run (default: val)")
+    p.add_argument("--out", required=True, type=Path, help="results JSON to write (atomically)")
+    p.add_argument("--method", default="vip3d", choices=METHODS, help="pipeline to run (default: vip3d)")
+    p.add_argument("--predictor", type=Path, default=None,
+                   help="trajectory-predictor checkpoint for the traditional / Table 3 pipelines")
+    p.add_argument("--device", default="cpu", help="torch device (default: cpu)")
+    p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
+    p.add_argument("--scenes", nargs="*", default=None, help="only these scene names")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the pipeline and write the results file."""
+    import torch
+
+    torch.set_num_threads(max(1, args.threads))
+    summary = predict(PredictRun(checkpoint=args.checkpoint, data_dir=args.data, out=args.out, split=args.split,
+                                 method=args.method, predictor=args.predictor, device=args.device,
+                                 scenes=None if args.scenes is None else tuple(args.scenes),
+                                 progress=not args.no_progress))
+    print(f"wrote {summary['out']}: {summary['samples']} samples of {summary['scenes']} scenes in "
+          f"{summary['seconds']:.1f} s ({summary['seconds_per_frame'] * 1000:.0f} ms per frame)")
+    return 0

@@ -1,0 +1,237 @@
+"""`vip3d eval`: EPA, minADE/minFDE/MR, AMOTA/AMOTP/IDS and mAP of a results file against a dataset.
+
+Everything is compared in the global frame. Per sample (keyframe), like nuScenes' loaders:
+  - GT: vehicles and pedestrians (``vip3d.data.GroundTruth``) within the class range of the ego
+    (vehicle 50 m, pedestrian 40 m, the devkit's detection/tracking ranges), without boxes that have
+    no lidar or radar point (when the records carry those counts);
+  - predictions: the results file's boxes of the sample, same range filter.
+Then per class (vehicle, pedestrian):
+  - detection: AP at 0.5/1/2/4 m (``vip3d.metrics.detection``), all samples of the split;
+  - tracking: AMOTA/AMOTP/IDS (``vip3d.metrics.tracking``), scene by scene, after averaging each
+    track's score and interpolating tracks over skipped keyframes, all samples;
+  - prediction: EPA and minADE/minFDE/MR on matched agents (``vip3d.metrics.epa``), only on samples
+    with a full horizon of future keyframes in their scene (the paper: "every step except for steps
+    that do not have enough future frames"); predictions with a score below ``min_pred_score`` are
+    dropped first (mAP and AMOTA sweep the score themselves and see every box).
+The "mean" column averages the classes that have GT (counts such as IDS are summed).
+
+``ambiguous_only`` scores prediction only on GT agents whose cue record says their intent was not yet
+readable from motion at that keyframe; matching still sees every agent (see ``vip3d.metrics.epa``).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from vip3d.errors import UserError
+from vip3d.metrics.detection import DetectionSample, mean_average_precision
+from vip3d.metrics.epa import EPAConfig, EPACounts, epa_frame, mean_over_types
+from vip3d.metrics.results_file import CLASS_NAMES, ResultsFile, load_results
+from vip3d.metrics.tracking import TrackingFrame, average_track_scores, interpolate_tracks, tracking_metrics
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """What is evaluated and how.
+
+    Attributes:
+        future_steps: T, future keyframes scored (12 = 6 s at 2 Hz); results need at least T steps.
+        class_range_m: (class, max distance from the ego [m]) pairs, for GT and predictions.
+        drop_gt_without_points: drop GT boxes with num_lidar_pts + num_radar_pts == 0 (devkit rule).
+        min_pred_score: predictions below this detection score are left out of EPA/minADE/..
+        epa: EPA thresholds and false-positive penalty.
+        ambiguous_only: score prediction only on agents whose intent was ambiguous from motion.
+    """
+
+    future_steps: int = 12
+    class_range_m: tuple[tuple[str, float], ...] = (("vehicle", 50.0), ("pedestrian", 40.0))
+    drop_gt_without_points: bool = True
+    min_pred_score: float = 0.0
+    epa: EPAConfig = field(default_factory=EPAConfig)
+    ambiguous_only: bool = False
+
+    def __post_init__(self) -> None:
+        if self.future_steps < 1:
+            raise ValueError(f"EvalConfig.future_steps must be >= 1, got {self.future_steps}")
+        if tuple(c for c, _ in self.class_range_m) != CLASS_NAMES:
+            raise ValueError(f"EvalConfig.class_range_m must list {CLASS_NAMES} in order")
+
+
+@dataclass
+class _ClassData:
+    """What one class collects while walking the samples."""
+
+    detection: list = field(default_factory=list)  # DetectionSample per sample
+    tracking: list = field(default_factory=list)  # per scene: list of TrackingFrame
+    epa: EPACounts = field(default_factory=EPACounts)
+
+
+def _gt_arrays(gt, token: str, label: int, ego_xy: np.ndarray, max_range_m: float, cfg: EvalConfig):
+    """(agents, xy (G, 2)) of one class at one sample after the range and point filters."""
+    agents = []
+    for a in gt.agents(token):
+        if a.label != label or np.linalg.norm(a.translation[:2] - ego_xy) >= max_range_m:
+            continue
+        if cfg.drop_gt_without_points:
+            rec = gt.reader.annotations_by_token.get(a.annotation_token, "evaluation")
+            if "num_lidar_pts" in rec and rec.get("num_lidar_pts", 0) + rec.get("num_radar_pts", 0) == 0:
+                continue
+        agents.append(a)
+    xy = np.array([a.translation[:2] for a in agents], dtype=np.float64).reshape(-1, 2)
+    return agents, xy
+
+
+def evaluate(results: ResultsFile, gt, split: str = "val", config: EvalConfig = EvalConfig(),
+             progress: bool = False) -> dict:
+    """All metrics of ``results`` on ``split`` of the dataset behind ``gt`` (a vip3d.data.GroundTruth)."""
+    cfg, t_total = config, time.perf_counter()
+    if cfg.ambiguous_only and not gt.has_cues:
+        raise UserError(f"{gt.reader.meta_dir}: --ambiguous-only needs simscenes_cues.json (a SimScenes dataset)")
+    scenes = [gt.reader.scene(n) for n in _split_scenes(gt, split)]
+    tokens = [t for sc in scenes for t in sc.sample_tokens]
+    missing = [t for t in tokens if t not in results.samples]
+    if missing:
+        raise UserError(f"results lack {len(missing)} of the {len(tokens)} samples of split {split!r} "
+                        f"(first: {missing[0]}); run `vip3d predict` on the same --data and --split")
+    known = set(tokens)
+    extra = [t for t in results.samples if t not in known]
+    if extra:
+        raise UserError(f"results have sample {extra[0]!r}, which is not in split {split!r} of {gt.reader.root}")
+    ranges = dict(cfg.class_range_m)
+    data = {c: _ClassData() for c in CLASS_NAMES}
+    timing = {"ground_truth_s": 0.0, "prediction_metrics_s": 0.0}
+    num_pred_samples = 0
+    iterator = scenes
+    if progress:
+        from tqdm import tqdm
+        iterator = tqdm(scenes, desc="eval", unit="scene")
+    for sc in iterator:
+        frames = {c: [] for c in CLASS_NAMES}
+        times = []
+        n = len(sc.sample_tokens)
+        for k, token in enumerate(sc.sample_tokens):
+            t0 = time.perf_counter()
+            info = gt.reader.sample(token)
+            ego_xy = info.T_global_ego[:2, 3]
+            times.append(info.timestamp_us)
+            pred = results.samples[token]
+            has_horizon = k + cfg.future_steps <= n - 1
+            num_pred_samples += int(has_horizon)
+            for label, name in enumerate(CLASS_NAMES):
+                agents, gt_xy = _gt_arrays(gt, token, label, ego_xy, ranges[name], cfg)
+                keep = (pred.labels == label) & (np.linalg.norm(pred.translation[:, :2] - ego_xy, axis=1)
+                                                 < ranges[name])
+                p = pred.select(keep)
+                timing["ground_truth_s"] += time.perf_counter() - t0
+                t0 = time.perf_counter()
+                data[name].detection.append(DetectionSample(p.translation[:, :2], p.scores, gt_xy))
+                frames[name].append(TrackingFrame.build([a.instance_token for a in agents], gt_xy,
+                                                        p.tracking_ids, p.translation[:, :2], p.tracking_scores))
+                if has_horizon:
+                    data[name].epa += _epa_sample(p, agents, gt_xy, cfg, token)
+                timing["prediction_metrics_s"] += time.perf_counter() - t0
+                t0 = time.perf_counter()
+        for name in CLASS_NAMES:
+            data[name].tracking.append(interpolate_tracks(average_track_scores(frames[name]), times))
+    t0 = time.perf_counter()
+    det = mean_average_precision({c: data[c].detection for c in CLASS_NAMES})
+    timing["detection_s"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    track = {c: tracking_metrics(data[c].tracking) for c in CLASS_NAMES}
+    timing["tracking_s"] = time.perf_counter() - t0
+    per_class = {}
+    for c in CLASS_NAMES:
+        e, tr = data[c].epa, track[c]
+        per_class[c] = {
+            "EPA": e.epa(cfg.epa.fp_penalty), "minADE": e.min_ade, "minFDE": e.min_fde, "MR": e.miss_rate,
+            "AMOTA": tr.amota, "AMOTP": tr.amotp, "IDS": tr.ids, "MOTA": tr.mota, "MOTP": tr.motp,
+            "recall": tr.recall, "mAP": det["AP"][c], "AP_by_threshold": det["AP_by_threshold"][c],
+            "counts": asdict(e),
+        }
+    has_gt = [c for c in CLASS_NAMES if sum(len(s.gt_xy) for s in data[c].detection) > 0]
+    mean = {m: mean_over_types({c: per_class[c][m] for c in CLASS_NAMES})
+            for m in ("EPA", "minADE", "minFDE", "MR", "AMOTA", "AMOTP", "MOTA", "MOTP", "recall")}
+    mean["IDS"] = float(np.nansum([per_class[c]["IDS"] for c in CLASS_NAMES]))
+    mean["mAP"] = float(np.mean([per_class[c]["mAP"] for c in has_gt])) if has_gt else float("nan")
+    timing["total_s"] = time.perf_counter() - t_total
+    return {
+        "meta": {"results_meta": results.meta, "split": split, "num_scenes": len(scenes),
+                 "num_samples": len(tokens), "num_samples_prediction": num_pred_samples,
+                 "subset": "ambiguous" if cfg.ambiguous_only else "all",
+                 "config": {"future_steps": cfg.future_steps, "class_range_m": dict(cfg.class_range_m),
+                            "drop_gt_without_points": cfg.drop_gt_without_points,
+                            "min_pred_score": cfg.min_pred_score, "epa": asdict(cfg.epa)}},
+        "per_class": per_class, "mean": mean, "time_s": timing,
+    }
+
+
+def _split_scenes(gt, split: str) -> list[str]:
+    from vip3d.data.splits import split_scene_names
+    return split_scene_names(gt.reader, split)
+
+
+def _epa_sample(p, agents, gt_xy, cfg: EvalConfig, token: str) -> EPACounts:
+    """EPA counts of one class at one sample with a full horizon."""
+    t = cfg.future_steps
+    keep = p.scores >= cfg.min_pred_score
+    p = p.select(keep)
+    if len(p) and p.trajectories.shape[2] < t:
+        raise UserError(f"results, sample {token}: trajectories have {p.trajectories.shape[2]} steps, "
+                        f"evaluation needs {t} (--future-steps)")
+    trajs = p.trajectories[:, :, :t] if len(p) else np.zeros((0, 1, t, 2))
+    fut = np.array([a.future_xy[:t] for a in agents], dtype=np.float64).reshape(-1, t, 2)
+    valid = np.array([a.future_valid[:t] for a in agents], dtype=bool).reshape(-1, t)
+    selected = None
+    if cfg.ambiguous_only:
+        selected = np.array([bool(a.ambiguous) for a in agents], dtype=bool)
+    return epa_frame(p.translation[:, :2], trajs, gt_xy, fut, valid, cfg.epa, selected)
+
+
+def evaluate_files(results_path: Path | str, data_dir: Path | str, split: str = "val",
+                   config: EvalConfig = EvalConfig(), progress: bool = False) -> dict:
+    """Load a results file and a dataset and evaluate (timings include loading)."""
+    from vip3d.data.ground_truth import GroundTruth
+
+    t0 = time.perf_counter()
+    results = load_results(results_path)
+    t_results = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    gt = GroundTruth(data_dir, future_steps=config.future_steps)
+    t_reader = time.perf_counter() - t0
+    out = evaluate(results, gt, split, config, progress)
+    out["time_s"] = {"load_results_s": t_results, "load_dataset_s": t_reader, **out["time_s"]}
+    out["time_s"]["total_s"] += t_results + t_reader
+    out["meta"]["results_file"] = str(results_path)
+    out["meta"]["data"] = str(data_dir)
+    return out
+
+
+_ROWS = (("EPA", "EPA ↑", "{:.3f}"), ("minADE", "minADE [m] ↓", "{:.2f}"), ("minFDE", "minFDE [m] ↓", "{:.2f}"),
+         ("MR", "MR ↓", "{:.3f}"), ("AMOTA", "AMOTA ↑", "{:.3f}"), ("AMOTP", "AMOTP [m] ↓", "{:.3f}"),
+         ("IDS", "IDS ↓", "{:.0f}"), ("mAP", "mAP ↑", "{:.3f}"))
+
+
+def _fmt(v, pattern: str) -> str:
+    return "–" if v is None or (isinstance(v, float) and np.isnan(v)) else pattern.format(v)
+
+
+def format_markdown(metrics: dict) -> str:
+    """A readable Markdown table of ``evaluate``'s output (metrics as rows, classes as columns)."""
+    m = metrics["meta"]
+    lines = [f"Split `{m['split']}`: {m['num_scenes']} scenes, {m['num_samples']} samples "
+             f"({m['num_samples_prediction']} with a full {m['config']['future_steps']}-step horizon); "
+             f"prediction agents: {m['subset']}.", "",
+             "| metric | " + " | ".join(CLASS_NAMES) + " | mean |", "|---|" + "---:|" * (len(CLASS_NAMES) + 1)]
+    for key, title, pattern in _ROWS:
+        cells = [_fmt(metrics["per_class"][c][key], pattern) for c in CLASS_NAMES]
+        lines.append(f"| {title} | " + " | ".join(cells) + f" | {_fmt(metrics['mean'][key], pattern)} |")
+    counts = {c: metrics["per_class"][c]["counts"] for c in CLASS_NAMES}
+    lines += ["", "EPA counts: " + "; ".join(
+        f"{c}: N_GT {counts[c]['num_gt']}, hits {counts[c]['num_hit']}, FP {counts[c]['num_fp']}, "
+        f"predicted {counts[c]['num_pred']}" for c in CLASS_NAMES)]
+    t = metrics["time_s"]
+    lines.append("Evaluation time: " + ", ".join(f"{k[:-2].replace('_', ' ')} {v:.2f} s" for k, v in t.items()))
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,394 @@
+"""`vip3d experiments`: train and evaluate the paper's tables and the cue ablation, resumably.
+
+The grid, per seed (a "cell" is one artifact or one evaluation; its directory name ends in the hash
+of everything that defines it, so a finished cell is found again and never recomputed):
+
+  models      ViP3D trained end to end (`vip3d.train`): allocentric regression (the default), egocentric
+              regression, allocentric goal-based and heatmap decoders (when vip3d.config.DecoderKind has
+              them), and the default on the cues-hidden dataset (--data-hidden)
+  predictors  trajectory-only predictors (vip3d.baselines.predictor): on GT trajectories of the train
+              split (traditional pipeline; regression / goal / heatmap decoders, allocentric / egocentric)
+              and on ViP3D's own tracks of the train split (Table 2: trajectories, trajectories + queries)
+  evals       `vip3d predict` + `vip3d eval` of each pipeline on val: all agents and, when the dataset
+              has cue records, agents whose intent was ambiguous from motion
+
+Tables (numbered in the order of the seed's source, vip3d.tex), each metric averaged over vehicle and
+pedestrian, "mean ± std over seeds (n)":
+  Table 1  traditional (Kalman filter / CenterPoint trackers) vs ViP3D
+  Table 2  prediction inputs: agent trajectories / trajectories + agent queries / ViP3D (queries)
+  Table 3  decoders: goal-based and heatmap, traditional (CenterPoint) vs ViP3D
+  Table 4  egocentric vs allocentric, traditional (CenterPoint) vs ViP3D
+  Cues     cues shown vs hidden, all vs ambiguous agents, traditional (CenterPoint) vs ViP3D
+Outputs: <out>/tables.md and <out>/experiments.json (every cell's metrics behind the tables), and one
+directory per cell under <out>/cells/.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+import traceback
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from vip3d.baselines.predictor import PredictorConfig, PredictorTrainConfig
+from vip3d.errors import UserError
+from vip3d.metrics.results_file import write_json_atomic
+
+METRICS = ("minADE", "minFDE", "MR", "EPA")
+
+
+@dataclass(frozen=True)
+class ExperimentPreset:
+    """Sizes of a grid.
+
+    Attributes:
+        name: preset name.
+        model_preset: vip3d.config preset of the ViP3D models.
+        max_steps: ViP3D training steps (None: the preset's).
+        predictor: trajectory-predictor sizes (decoder / frame / query_dim are set per cell).
+        predictor_train: its training.
+        track_match_threshold_m: matching of ViP3D tracks to GT for the Table 2 predictors [m].
+    """
+
+    name: str
+    model_preset: str
+    max_steps: int | None
+    predictor: PredictorConfig
+    predictor_train: PredictorTrainConfig
+    track_match_threshold_m: float = 2.0
+
+
+PRESETS = {
+    # for tests: a few steps of everything; the generous track matching lets an untrained model feed
+    # the Table 2 predictors
+    "cpu-tiny": ExperimentPreset("cpu-tiny", "cpu-tiny", 2, PredictorConfig(hidden_dim=16, num_modes=3),
+                                 PredictorTrainConfig(steps=3, batch_size=16), track_match_threshold_m=60.0),
+    "cpu-small": ExperimentPreset("cpu-small", "cpu-small", None, PredictorConfig(hidden_dim=64, num_modes=6),
+                                  PredictorTrainConfig(steps=3000, batch_size=128, max_minutes=10.0)),
+}
+
+
+@dataclass(frozen=True)
+class GridOptions:
+    """One `vip3d experiments` invocation.
+
+    Attributes:
+        preset: an ExperimentPreset name. data: dataset root. data_hidden: the same scenes rendered
+        with cues hidden (None: no cue ablation). out: results folder. seeds: training seeds.
+        max_minutes: wall-clock limit of each ViP3D training [min] (None: train max_steps).
+        eval_future_steps: prediction horizon evaluated (12 = 6 s). only: run only cells whose name
+        contains one of these strings (None: all). progress: progress bars.
+    """
+
+    preset: str
+    data: Path
+    out: Path
+    data_hidden: Path | None = None
+    seeds: tuple[int, ...] = (0, 1, 2)
+    max_minutes: float | None = None
+    eval_future_steps: int = 12
+    only: tuple[str, ...] | None = None
+    progress: bool = True
+
+
+def _hash(obj) -> str:
+    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:10]
+
+
+def dataset_fingerprint(root: Path) -> dict:
+    """What identifies a dataset for the cell hashes: its version folder and generator record."""
+    from vip3d.data.tables import find_version_dir
+    meta = find_version_dir(Path(root), None)
+    gen = meta / "simscenes_generator.json"
+    sample = meta / "sample.json"
+    return {"root": str(Path(root).resolve()), "version": meta.name,
+            "generator": json.loads(gen.read_text()) if gen.is_file() else None,
+            "sample_bytes": sample.stat().st_size if sample.is_file() else None}
+
+
+class Grid:
+    """Runs cells in dependency order; a cell with a done.json is loaded, not rerun."""
+
+    def __init__(self, opts: GridOptions):
+        if opts.preset not in PRESETS:
+            raise UserError(f"unknown experiments preset {opts.preset!r}; choose one of {', '.join(PRESETS)}")
+        self.opts, self.preset = opts, PRESETS[opts.preset]
+        self.datasets = {"cues": Path(opts.data)}
+        if opts.data_hidden is not None:
+            self.datasets["hidden"] = Path(opts.data_hidden)
+        for tag, root in self.datasets.items():
+            if not root.is_dir():
+                flag = "--data" if tag == "cues" else "--data-hidden"
+                raise UserError(f"{root}: dataset directory not found ({flag})")
+        self.fingerprints = {t: dataset_fingerprint(r) for t, r in self.datasets.items()}
+        self.cells: dict[str, dict] = {}
+        self.log_lines: list[str] = []
+
+    def log(self, msg: str) -> None:
+        """Print and remember a line."""
+        print(msg, flush=True)
+        self.log_lines.append(msg)
+
+    # --------------------------------------------------------------------------------- caching
+    def cell(self, kind: str, name: str, spec: dict, fn) -> dict:
+        """Run ``fn(cell_dir) -> dict`` once per spec; returns {"status", "dir", ...outputs}."""
+        h = _hash(spec)
+        cell_dir = self.opts.out / "cells" / f"{kind}-{name}-{h}"
+        done = cell_dir / "done.json"
+        key = f"{kind}/{name}"
+        if done.is_file():
+            result = json.loads(done.read_text())
+            self.cells[key] = result
+            return result
+        if self.opts.only is not None and not any(s in key for s in self.opts.only):
+            result = {"status": "not-run", "dir": str(cell_dir), "reason": "filtered out by --only"}
+            self.cells[key] = result
+            return result
+        cell_dir.mkdir(parents=True, exist_ok=True)
+        write_json_atomic(cell_dir / "cell.json", {"kind": kind, "name": name, "spec": spec})
+        self.log(f"[experiments] {key} ...")
+        t0 = time.perf_counter()
+        try:
+            out = fn(cell_dir)
+            result = {"status": "done", "dir": str(cell_dir), "seconds": time.perf_counter() - t0, **out}
+            write_json_atomic(done, result)
+        except UserError as err:  # a cell that cannot run is recorded, the grid goes on
+            result = {"status": "failed", "dir": str(cell_dir), "reason": str(err)}
+            self.log(f"[experiments] {key} failed: {err}")
+        except Exception as err:  # noqa: BLE001 - keep the grid going; the trace goes to the cell
+            (cell_dir / "error.txt").write_text(traceback.format_exc())
+            result = {"status": "failed", "dir": str(cell_dir), "reason": f"{type(err).__name__}: {err}"}
+            self.log(f"[experiments] {key} failed: {type(err).__name__}: {err} (see {cell_dir / 'error.txt'})")
+        self.cells[key] = result
+        return result
+
+    # --------------------------------------------------------------------------------- cells
+    def model_cfg(self, variant: str):
+        """ViP3DConfig of a model variant: "<allocentric|egocentric>-<regression|goal|heatmap>"."""
+        from vip3d.config import DecoderKind, PredictionFrame, get_preset
+        frame, decoder = variant.split("-")
+        cfg = get_preset(self.preset.model_preset)
+        if decoder not in DecoderKind._value2member_map_:
+            raise UserError(f"vip3d.config.DecoderKind has no {decoder!r} member: the {decoder} decoder "
+                            "(vip3d/model/decoders/) is not wired into build_decoder yet")
+        pred = replace(cfg.model.prediction, frame=PredictionFrame(frame), decoder=DecoderKind(decoder))
+        return replace(cfg, model=replace(cfg.model, prediction=pred))
+
+    def train_model(self, variant: str, data: str, seed: int) -> dict:
+        """A trained ViP3D checkpoint (cell "model")."""
+        from vip3d.config import to_dict
+        opts = self.opts
+        try:
+            cfg = self.model_cfg(variant)
+        except UserError as err:
+            result = {"status": "failed", "reason": str(err)}
+            self.cells[f"model/{variant}-{data}-s{seed}"] = result
+            return result
+        spec = {"config": to_dict(cfg), "max_steps": self.preset.max_steps, "max_minutes": opts.max_minutes,
+                "data": self.fingerprints[data], "seed": seed}
+
+        def run(cell_dir: Path) -> dict:
+            from vip3d.train import CHECKPOINT, TrainRun, train
+            resume = (cell_dir / CHECKPOINT).is_file()
+            summary = train(TrainRun(self.datasets[data], cfg, cell_dir, seed=seed, resume=resume,
+                                     max_steps=self.preset.max_steps, max_minutes=opts.max_minutes))
+            return {"checkpoint": str(cell_dir / CHECKPOINT), "steps": summary["step"],
+                    "last_loss": summary["last"].get("loss")}
+
+        return self.cell("model", f"{variant}-{data}-s{seed}", spec, run)
+
+    def train_predictor(self, kind: str, data: str, seed: int, model: dict | None = None) -> dict:
+        """A trajectory-predictor checkpoint. kind: "gt-<frame>-<decoder>" or "tracks" / "tracks+queries"."""
+        from vip3d.baselines.predictor import save_predictor, train_predictor
+        pcfg = self.preset.predictor
+        if kind.startswith("gt-"):
+            _, frame, decoder = kind.split("-")
+            pcfg = replace(pcfg, frame=frame, decoder=decoder)
+        elif model is None or model.get("status") == "not-run":
+            return {"status": "not-run", "reason": "needs the ViP3D model, which was not run"}
+        elif model.get("status") != "done":
+            return {"status": "failed", "reason": "needs the ViP3D model, which did not train"}
+        spec = {"kind": kind, "predictor": asdict(pcfg), "train": asdict(self.preset.predictor_train),
+                "data": self.fingerprints[data], "seed": seed, "match_m": self.preset.track_match_threshold_m,
+                "model": None if model is None else model["dir"]}
+
+        def run(cell_dir: Path) -> dict:
+            from vip3d.data.ground_truth import GroundTruth
+            gt = GroundTruth(self.datasets[data], future_steps=pcfg.future_steps)
+            cfg_used = pcfg
+            if kind.startswith("gt-"):
+                from vip3d.baselines.inputs import gt_training_batch
+                batch = gt_training_batch(gt, "train", pcfg)
+            else:
+                from vip3d.baselines.pipelines import tracked_training_batch
+                from vip3d.train import load_checkpoint
+                vip, vcfg = load_checkpoint(model["checkpoint"])
+                use_q = kind == "tracks+queries"
+                cfg_used = replace(pcfg, query_dim=vcfg.model.head.hidden_dim if use_q else 0)
+                batch = tracked_training_batch(vip, vcfg, gt.reader, gt, "train", cfg_used, use_q,
+                                               self.preset.track_match_threshold_m, progress=self.opts.progress)
+            net, info = train_predictor(batch, cfg_used, self.preset.predictor_train, seed=seed)
+            save_predictor(cell_dir / "predictor.pt", net, info)
+            return {"predictor": str(cell_dir / "predictor.pt"), **info}
+
+        return self.cell("predictor", f"{kind}-{data}-s{seed}", spec, run)
+
+    def evaluate(self, method: str, model: dict, predictor: dict | None, data: str, seed: int, label: str) -> dict:
+        """Predict + eval (all agents, and ambiguous-only when the dataset has cues)."""
+        for dep in (model, predictor):
+            if dep is not None and dep.get("status") == "not-run":
+                return {"status": "not-run", "reason": dep.get("reason")}
+            if dep is not None and dep.get("status") != "done":
+                return {"status": "failed", "reason": f"a dependency did not finish: {dep.get('reason')}"}
+        spec = {"method": method, "model": model["dir"], "predictor": None if predictor is None else predictor["dir"],
+                "data": self.fingerprints[data], "future_steps": self.opts.eval_future_steps}
+
+        def run(cell_dir: Path) -> dict:
+            from vip3d.data.ground_truth import GroundTruth
+            from vip3d.evaluate import EvalConfig, evaluate
+            from vip3d.metrics.results_file import load_results
+            from vip3d.predict import PredictRun, predict
+            results = cell_dir / "results.json"
+            summary = predict(PredictRun(Path(model["checkpoint"]), self.datasets[data], results, "val", method,
+                                         None if predictor is None else Path(predictor["predictor"]),
+                                         progress=self.opts.progress))
+            gt = GroundTruth(self.datasets[data], future_steps=self.opts.eval_future_steps)
+            res = load_results(results)
+            out = {"predict": summary,
+                   "all": evaluate(res, gt, "val", EvalConfig(future_steps=self.opts.eval_future_steps))}
+            if gt.has_cues:
+                out["ambiguous"] = evaluate(res, gt, "val", EvalConfig(future_steps=self.opts.eval_future_steps,
+                                                                     ambiguous_only=True))
+            write_json_atomic(cell_dir / "metrics.json", _json_safe(out))
+            return _json_safe(out)
+
+        return self.cell("eval", f"{label}-{data}-s{seed}", spec, run)
+
+    # --------------------------------------------------------------------------------- the grid
+    def run(self) -> dict:
+        """Every cell of every seed, then the tables."""
+        rows: dict[str, list[dict]] = {}
+
+        def add(row: str, result: dict) -> None:
+            rows.setdefault(row, []).append(result)
+
+        for seed in self.opts.seeds:
+            for data in self.datasets:
+                base = self.train_model("allocentric-regression", data, seed)
+                gt_alloc = self.train_predictor("gt-allocentric-regression", data, seed)
+                suffix = "" if data == "cues" else "@hidden"
+                add("vip3d" + suffix, self.evaluate("vip3d", base, None, data, seed, "vip3d"))
+                add("traditional-kf" + suffix, self.evaluate("traditional-kf", base, gt_alloc, data, seed,
+                                                            "traditional-kf"))
+                add("traditional-centerpoint" + suffix, self.evaluate("traditional-centerpoint", base, gt_alloc,
+                                                                     data, seed, "traditional-centerpoint"))
+                if data != "cues":
+                    continue
+                for kind, method in (("tracks", "trajectories"), ("tracks+queries", "trajectories+queries")):
+                    pred = self.train_predictor(kind, data, seed, model=base)
+                    add(method, self.evaluate(method, base, pred, data, seed, method))
+                for decoder in ("goal", "heatmap"):
+                    model = self.train_model(f"allocentric-{decoder}", data, seed)
+                    pred = self.train_predictor(f"gt-allocentric-{decoder}", data, seed)
+                    add(f"vip3d-{decoder}", self.evaluate("vip3d", model, None, data, seed, f"vip3d-{decoder}"))
+                    add(f"traditional-{decoder}", self.evaluate("traditional-centerpoint", base, pred, data, seed,
+                                                                f"traditional-centerpoint-{decoder}"))
+                ego = self.train_model("egocentric-regression", data, seed)
+                pred = self.train_predictor("gt-egocentric-regression", data, seed)
+                add("vip3d-egocentric", self.evaluate("vip3d", ego, None, data, seed, "vip3d-egocentric"))
+                add("traditional-egocentric", self.evaluate("traditional-centerpoint", base, pred, data, seed,
+                                                            "traditional-centerpoint-egocentric"))
+        summary = {name: summarise(results) for name, results in rows.items()}
+        report = {"preset": self.opts.preset, "seeds": list(self.opts.seeds),
+                  "datasets": {t: str(r) for t, r in self.datasets.items()},
+                  "max_minutes": self.opts.max_minutes, "eval_future_steps": self.opts.eval_future_steps,
+                  "rows": summary, "cells": self.cells}
+        self.opts.out.mkdir(parents=True, exist_ok=True)
+        write_json_atomic(self.opts.out / "experiments.json", _json_safe(report))
+        tables = format_tables(summary, report)
+        (self.opts.out / "tables.md").write_text(tables)
+        return report
+
+
+def _json_safe(obj):
+    """NaN -> None, numpy scalars -> Python, recursively."""
+    if isinstance(obj, dict):
+        return {k: _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_json_safe(v) for v in obj]
+    if isinstance(obj, (np.floating, float)):
+        return None if np.isnan(obj) else float(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    return obj
+
+
+def summarise(results: list[dict]) -> dict:
+    """Mean and std over seeds of each metric (class-averaged), for all and ambiguous agents."""
+    out = {"n": 0, "failed": [r.get("reason") for r in results if r.get("status") == "failed"]}
+    done = [r for r in results if r.get("status") == "done"]
+    out["n"] = len(done)
+    for subset in ("all", "ambiguous"):
+        vals = {m: [r[subset]["mean"][m] for r in done if subset in r and r[subset]["mean"].get(m) is not None]
+                for m in (*METRICS, "AMOTA", "mAP")}
+        out[subset] = {m: {"mean": float(np.mean(v)) if v else None,
+                           "std": float(np.std(v, ddof=1)) if len(v) > 1 else (0.0 if v else None), "n": len(v)}
+                       for m, v in vals.items()}
+    return out
+
+
+def _cell(summary: dict | None, metric: str, subset: str = "all") -> str:
+    if summary is None or summary["n"] == 0:
+        return "failed" if summary and summary["failed"] else "–"
+    s = summary[subset][metric]
+    if s["mean"] is None:
+        return "–"
+    digits = 3 if metric in ("MR", "EPA", "AMOTA", "mAP") else 2
+    return f"{s['mean']:.{digits}f} ± {s['std']:.{digits}f} ({s['n']})"
+
+
+def _table(title: str, rows: list[tuple[str, str]], summary: dict, metrics=METRICS, subset: str = "all") -> str:
+    lines = [f"### {title}", "", "| pipeline | " + " | ".join(metrics) + " |", "|---|" + "---:|" * len(metrics)]
+    for label, key in rows:
+        lines.append(f"| {label} | " + " | ".join(_cell(summary.get(key), m, subset) for m in metrics) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def format_tables(summary: dict, report: dict) -> str:
+    """The Markdown of Tables 1-4 and the cue ablation."""
+    head = (f"# ViP3D on SimScenes: preset {report['preset']}, seeds {report['seeds']}\n\n"
+            "Each cell: mean ± std over seeds (number of seeds that finished); metrics averaged over vehicle "
+            f"and pedestrian; horizon {report['eval_future_steps']} keyframes; EPA with alpha 0.5 and 2 m "
+            "thresholds; MR: minFDE > 2 m on matched agents.\n\n")
+    t1 = _table("Table 1: traditional pipeline vs ViP3D",
+                [("Traditional (detector -> Kalman filter -> predictor)", "traditional-kf"),
+                 ("Traditional (detector -> CenterPoint tracker -> predictor)", "traditional-centerpoint"),
+                 ("ViP3D (queries)", "vip3d")], summary, (*METRICS, "AMOTA", "mAP"))
+    t2 = _table("Table 2: prediction inputs",
+                [("Agent trajectories (not differentiable)", "trajectories"),
+                 ("Agent trajectories + agent queries (not differentiable)", "trajectories+queries"),
+                 ("ViP3D: agent queries (differentiable)", "vip3d")], summary)
+    t3 = _table("Table 3: trajectory decoders",
+                [("Goal (TNT): traditional", "traditional-goal"), ("Goal (TNT): ViP3D", "vip3d-goal"),
+                 ("Heatmap (HOME): traditional", "traditional-heatmap"), ("Heatmap (HOME): ViP3D", "vip3d-heatmap")],
+                summary)
+    t4 = _table("Table 4: view of trajectory prediction",
+                [("Egocentric: traditional", "traditional-egocentric"), ("Egocentric: ViP3D", "vip3d-egocentric"),
+                 ("Allocentric: traditional", "traditional-centerpoint"), ("Allocentric: ViP3D", "vip3d")], summary)
+    cue_rows = [("cues shown: traditional", "traditional-centerpoint"), ("cues shown: ViP3D", "vip3d"),
+                ("cues hidden: traditional", "traditional-centerpoint@hidden"), ("cues hidden: ViP3D", "vip3d@hidden")]
+    cues = _table("Cue ablation: all agents", cue_rows, summary)
+    amb = _table("Cue ablation: agents whose intent is ambiguous from motion", cue_rows, summary, subset="ambiguous")
+    failed = sorted({f"- {k}: {v.get('reason')}" for k, v in report["cells"].items() if v.get("status") == "failed"})
+    tail = ("\n### Cells that did not finish\n\n" + "\n".join(failed) + "\n") if failed else ""
+    return head + "\n".join([t1, t2, t3, t4, cues, amb]) + tail
+
+
+def run_experiments(opts: GridOptions) -> dict:
+    """Run (or resume) the grid of ``opts`` and write its tables."""
+    import torch
+    torch.set_num_threads(1)  # the testbed's cores are shared
+    return Grid(opts).run()

@@ -1,0 +1,122 @@
+"""nuScenes-style detection mAP on centre distance (nuscenes.eval.detection.algo, re-written in numpy).
+
+For one class and one distance threshold d (0.5, 1, 2, 4 m):
+  1. all predictions of the class, over all samples, sorted by score, highest first; equal scores
+     keep the devkit's order (``sorted((score, index))[::-1]``: the later prediction first);
+  2. greedily, each prediction takes the nearest GT box of its sample not yet taken (ties: the
+     first GT box); it is a true positive when that distance is < d (strictly), else a false positive;
+  3. precision = cumTP / (cumTP + cumFP), recall = cumTP / N_GT, linearly interpolated at 101 recall
+     points 0, 0.01, .., 1 (0 beyond the highest recall reached; no monotone envelope, like the devkit);
+  4. AP = mean over recall points > min_recall (0.1) of max(precision - min_precision, 0),
+     divided by (1 - min_precision) (``calc_ap`` with min_recall = min_precision = 0.1).
+
+mAP is the mean of AP over thresholds and classes. A class with no GT box, or no true positive at a
+threshold, has AP 0 there (the devkit's ``DetectionMetricData.no_predictions``).
+
+Centre distance is in the ground plane (x, y), like the devkit's ``center_distance``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+DIST_THRESHOLDS_M: tuple[float, ...] = (0.5, 1.0, 2.0, 4.0)
+NUM_RECALL_POINTS = 101
+
+
+@dataclass(frozen=True)
+class DetectionSample:
+    """Boxes of one class in one sample (x, y in a common frame, metres).
+
+    Attributes:
+        pred_xy: (P, 2) predicted centres.
+        pred_scores: (P,) detection scores.
+        gt_xy: (G, 2) ground-truth centres.
+    """
+
+    pred_xy: np.ndarray
+    pred_scores: np.ndarray
+    gt_xy: np.ndarray
+
+
+def match_greedy(samples: Sequence[DetectionSample], dist_th_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Greedy score-ordered matching over all samples.
+
+    Returns:
+        (is_tp, scores): (N,) bool and (N,) float for every prediction, in processing order.
+    """
+    scores_all, sample_of, local = [], [], []
+    for s_idx, s in enumerate(samples):
+        n = len(np.asarray(s.pred_scores).reshape(-1))
+        scores_all.append(np.asarray(s.pred_scores, dtype=np.float64).reshape(-1))
+        sample_of.append(np.full(n, s_idx))
+        local.append(np.arange(n))
+    if not scores_all or sum(len(x) for x in scores_all) == 0:
+        return np.zeros(0, bool), np.zeros(0)
+    scores = np.concatenate(scores_all)
+    sample_of_pred = np.concatenate(sample_of)
+    local_idx = np.concatenate(local)
+    # Descending by (score, global index): the devkit's sorted((v, i))[::-1].
+    order = np.lexsort((np.arange(len(scores)), scores))[::-1]
+    taken = [np.zeros(len(np.asarray(s.gt_xy).reshape(-1, 2)), bool) for s in samples]
+    gts = [np.asarray(s.gt_xy, dtype=np.float64).reshape(-1, 2) for s in samples]
+    preds = [np.asarray(s.pred_xy, dtype=np.float64).reshape(-1, 2) for s in samples]
+    is_tp = np.zeros(len(order), bool)
+    for rank, p in enumerate(order):
+        s_idx = sample_of_pred[p]
+        free = ~taken[s_idx]
+        if not free.any():
+            continue
+        d = np.linalg.norm(gts[s_idx] - preds[s_idx][local_idx[p]], axis=1)
+        d[~free] = np.inf
+        g = int(np.argmin(d))  # first minimum, like the devkit's strict `<` scan
+        if d[g] < dist_th_m:
+            taken[s_idx][g] = True
+            is_tp[rank] = True
+    return is_tp, scores[order]
+
+
+def interpolated_precision(is_tp: np.ndarray, num_gt: int) -> np.ndarray:
+    """(101,) precision at recall 0, 0.01, .., 1 from score-ordered TP flags (zeros if no TP)."""
+    if num_gt == 0 or not np.any(is_tp):
+        return np.zeros(NUM_RECALL_POINTS)
+    tp = np.cumsum(is_tp).astype(np.float64)
+    fp = np.cumsum(~is_tp).astype(np.float64)
+    prec = tp / (tp + fp)
+    rec = tp / float(num_gt)
+    return np.interp(np.linspace(0, 1, NUM_RECALL_POINTS), rec, prec, right=0)
+
+
+def calc_ap(precision: np.ndarray, min_recall: float = 0.1, min_precision: float = 0.1) -> float:
+    """AP from the (101,) interpolated precision, as nuScenes' ``calc_ap``."""
+    prec = np.copy(np.asarray(precision, dtype=np.float64))
+    prec = prec[round(100 * min_recall) + 1:]  # +1 excludes the min-recall bin itself
+    prec -= min_precision
+    prec[prec < 0] = 0
+    return float(np.mean(prec)) / (1.0 - min_precision)
+
+
+def average_precision(samples: Sequence[DetectionSample], dist_th_m: float,
+                      min_recall: float = 0.1, min_precision: float = 0.1) -> float:
+    """AP of one class at one centre-distance threshold [m]."""
+    num_gt = int(sum(len(np.asarray(s.gt_xy).reshape(-1, 2)) for s in samples))
+    is_tp, _ = match_greedy(samples, dist_th_m)
+    return calc_ap(interpolated_precision(is_tp, num_gt), min_recall, min_precision)
+
+
+def mean_average_precision(samples_by_class: dict[str, Sequence[DetectionSample]],
+                           dist_thresholds_m: Sequence[float] = DIST_THRESHOLDS_M) -> dict[str, object]:
+    """mAP over classes and thresholds.
+
+    Returns:
+        {"mAP": float, "AP": {class: float (mean over thresholds)},
+         "AP_by_threshold": {class: {"0.5": ap, ...}}}
+    """
+    ap, by_th = {}, {}
+    for name, samples in samples_by_class.items():
+        by_th[name] = {f"{d:g}": average_precision(samples, d) for d in dist_thresholds_m}
+        ap[name] = float(np.mean(list(by_th[name].values())))
+    return {"mAP": float(np.mean(list(ap.values()))) if ap else float("nan"), "AP": ap,
+            "AP_by_threshold": by_th}

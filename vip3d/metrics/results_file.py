@@ -1,0 +1,191 @@
+"""The results JSON of `vip3d predict` (docs/CONTRACTS.md): typed arrays in, validated, written atomically.
+
+Format: the nuScenes detection/tracking submission plus trajectories, all in the global frame:
+
+    {"meta": {"checkpoint": ..., "split": "val", "method": "vip3d", "version": ...},
+     "results": {"<sample_token>": [{"sample_token", "translation": [x, y, z], "size": [w, l, h],
+        "rotation": [w, x, y, z], "velocity": [vx, vy], "detection_name": "vehicle|pedestrian",
+        "detection_score", "tracking_id": "7", "tracking_name", "tracking_score",
+        "trajectories": [[[x, y] x T] x K] (absolute positions), "trajectory_scores": [K]}, ...]}}
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from vip3d.errors import UserError
+
+CLASS_NAMES: tuple[str, ...] = ("vehicle", "pedestrian")
+
+
+@dataclass(frozen=True)
+class SamplePredictions:
+    """Predicted agents of one sample, global frame; every array is over the N agents.
+
+    Attributes:
+        translation: (N, 3) box centres [m]. size_wlh: (N, 3) [m]. rotation: (N, 4) (w, x, y, z).
+        velocity: (N, 2) [m/s]. labels: (N,) int (0 vehicle, 1 pedestrian). scores: (N,) detection.
+        tracking_ids: (N,) str. tracking_scores: (N,).
+        trajectories: (N, K, T, 2) absolute future positions [m]. trajectory_scores: (N, K).
+    """
+
+    translation: np.ndarray
+    size_wlh: np.ndarray
+    rotation: np.ndarray
+    velocity: np.ndarray
+    labels: np.ndarray
+    scores: np.ndarray
+    tracking_ids: np.ndarray
+    tracking_scores: np.ndarray
+    trajectories: np.ndarray
+    trajectory_scores: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.labels)
+
+    @staticmethod
+    def empty() -> "SamplePredictions":
+        """No agent."""
+        z = np.zeros
+        return SamplePredictions(z((0, 3)), z((0, 3)), z((0, 4)), z((0, 2)), z(0, np.int64), z(0),
+                                 np.zeros(0, dtype=object), z(0), z((0, 0, 0, 2)), z((0, 0)))
+
+    def select(self, mask: np.ndarray) -> "SamplePredictions":
+        """The agents where ``mask`` (N,) is True."""
+        return SamplePredictions(*(getattr(self, f)[mask] for f in self.__dataclass_fields__))
+
+
+@dataclass(frozen=True)
+class ResultsFile:
+    """A whole results file: ``meta`` and the predictions of every sample token."""
+
+    meta: dict
+    samples: dict[str, SamplePredictions]
+
+
+def _vector(rec: dict, key: str, n: int, where: str) -> list[float]:
+    v = rec.get(key)
+    if not isinstance(v, (list, tuple)) or len(v) != n:
+        raise UserError(f"{where}: field '{key}' must be a list of {n} numbers, got {v!r:.60}")
+    try:
+        out = [float(x) for x in v]
+    except (TypeError, ValueError):
+        raise UserError(f"{where}: field '{key}' must hold numbers, got {v!r:.60}") from None
+    if not all(math.isfinite(x) for x in out):
+        raise UserError(f"{where}: field '{key}' has a non-finite value")
+    return out
+
+
+def _number(rec: dict, key: str, where: str) -> float:
+    v = rec.get(key)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise UserError(f"{where}: field '{key}' must be a finite number, got {v!r:.60}")
+    return float(v)
+
+
+def _parse_sample(token: str, records: list, path: Path) -> SamplePredictions:
+    if not isinstance(records, list):
+        raise UserError(f"{path}: results[{token!r}] must be a list of boxes")
+    if not records:
+        return SamplePredictions.empty()
+    cols: dict[str, list] = {k: [] for k in SamplePredictions.__dataclass_fields__}
+    shape = None
+    for i, rec in enumerate(records):
+        where = f"{path}: sample {token}, box {i}"
+        if not isinstance(rec, dict):
+            raise UserError(f"{where}: must be an object")
+        if rec.get("sample_token", token) != token:
+            raise UserError(f"{where}: field 'sample_token' is {rec.get('sample_token')!r}, listed under {token!r}")
+        name = rec.get("detection_name")
+        if name not in CLASS_NAMES:
+            raise UserError(f"{where}: field 'detection_name' must be one of {CLASS_NAMES}, got {name!r}")
+        if "tracking_id" not in rec:
+            raise UserError(f"{where}: field 'tracking_id' is missing")
+        try:
+            trajs = np.asarray(rec.get("trajectories"), dtype=np.float64)
+        except (TypeError, ValueError):
+            raise UserError(f"{where}: field 'trajectories' must be a K x T x 2 list of numbers") from None
+        if trajs.ndim != 3 or trajs.shape[2] != 2 or not np.isfinite(trajs).all():
+            raise UserError(f"{where}: field 'trajectories' must be K x T x 2 finite numbers, got shape {trajs.shape}")
+        if shape is not None and trajs.shape != shape:
+            raise UserError(f"{where}: field 'trajectories' has shape {trajs.shape}, box 0 has {shape}")
+        shape = trajs.shape
+        cols["translation"].append(_vector(rec, "translation", 3, where))
+        cols["size_wlh"].append(_vector(rec, "size", 3, where))
+        cols["rotation"].append(_vector(rec, "rotation", 4, where))
+        cols["velocity"].append(_vector(rec, "velocity", 2, where))
+        cols["labels"].append(CLASS_NAMES.index(name))
+        cols["scores"].append(_number(rec, "detection_score", where))
+        cols["tracking_ids"].append(str(rec["tracking_id"]))
+        cols["tracking_scores"].append(_number(rec, "tracking_score", where) if "tracking_score" in rec
+                                       else cols["scores"][-1])
+        cols["trajectories"].append(trajs)
+        cols["trajectory_scores"].append(_vector(rec, "trajectory_scores", shape[0], where))
+    ids = np.empty(len(records), dtype=object)
+    ids[:] = cols["tracking_ids"]
+    return SamplePredictions(
+        np.array(cols["translation"]), np.array(cols["size_wlh"]), np.array(cols["rotation"]),
+        np.array(cols["velocity"]), np.array(cols["labels"], dtype=np.int64), np.array(cols["scores"]),
+        ids, np.array(cols["tracking_scores"]), np.stack(cols["trajectories"]),
+        np.array(cols["trajectory_scores"]))
+
+
+def load_results(path: Path | str) -> ResultsFile:
+    """Read and validate a results file; a malformed one raises UserError naming sample and field."""
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"results file {path} does not exist (write one with `vip3d predict`)")
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise UserError(f"{path}: not valid JSON ({err.msg} at line {err.lineno})") from None
+    if not isinstance(data, dict) or not isinstance(data.get("results"), dict):
+        raise UserError(f"{path}: expected an object with a 'results' object of sample_token -> boxes")
+    meta = data.get("meta", {})
+    if not isinstance(meta, dict):
+        raise UserError(f"{path}: 'meta' must be an object")
+    return ResultsFile(meta, {tok: _parse_sample(tok, recs, path) for tok, recs in data["results"].items()})
+
+
+def sample_records(token: str, p: SamplePredictions) -> list[dict]:
+    """The JSON records of one sample's predictions."""
+    out = []
+    for i in range(len(p)):
+        name = CLASS_NAMES[int(p.labels[i])]
+        out.append({
+            "sample_token": token, "translation": [float(x) for x in p.translation[i]],
+            "size": [float(x) for x in p.size_wlh[i]], "rotation": [float(x) for x in p.rotation[i]],
+            "velocity": [float(x) for x in p.velocity[i]], "detection_name": name,
+            "detection_score": float(p.scores[i]), "tracking_id": str(p.tracking_ids[i]),
+            "tracking_name": name, "tracking_score": float(p.tracking_scores[i]),
+            "trajectories": np.round(p.trajectories[i].astype(np.float64), 4).tolist(),
+            "trajectory_scores": [float(x) for x in p.trajectory_scores[i]],
+        })
+    return out
+
+
+def write_json_atomic(path: Path | str, obj) -> None:
+    """Write JSON through a temporary file in the same folder, so a crash leaves no half file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump(obj, fh)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def save_results(path: Path | str, results: ResultsFile) -> None:
+    """Write a results file atomically."""
+    write_json_atomic(path, {"meta": results.meta,
+                             "results": {tok: sample_records(tok, p) for tok, p in results.samples.items()}})

@@ -1,0 +1,188 @@
+"""`vip3d predict`: run a method online over every scene of a split and write the results JSON.
+
+Online and streaming, as the paper evaluates: the frames of each scene are fed one at a time in time
+order, and whatever a method remembers lives in its own state (ViP3D: the track queries only),
+reset at every scene start. Each frame's ego-frame output is converted to the global frame with the
+sample's float64 ego pose (``ego_to_global``) and the file is written atomically
+(``vip3d/metrics/results_file.py`` documents the format).
+
+Methods (``METHODS``):
+    vip3d                    ViP3D end to end (StreamingInference)
+    traditional-kf           the same checkpoint's detector -> Kalman-filter tracker -> trajectory-only
+                             predictor (vip3d/baselines/)
+    traditional-centerpoint  ... -> CenterPoint-style greedy velocity tracker -> trajectory-only predictor
+    trajectories             ViP3D's tracks -> predictor on the tracked past trajectories (Table 2)
+    trajectories+queries     ViP3D's tracks -> predictor on trajectories + the (detached) agent queries
+The last four need ``predictor``: a checkpoint of ``vip3d.baselines.predictor`` trained by
+``vip3d experiments`` (or ``train_predictor``).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+
+from vip3d.data.geometry import matrix_to_quat
+from vip3d.errors import UserError
+from vip3d.metrics.results_file import ResultsFile, SamplePredictions, save_results
+
+METHODS = ("vip3d", "traditional-kf", "traditional-centerpoint", "trajectories", "trajectories+queries")
+
+
+@dataclass(frozen=True)
+class PredictRun:
+    """One `vip3d predict` invocation.
+
+    Attributes:
+        checkpoint: ViP3D checkpoint (run_dir/checkpoint.pt).
+        data_dir: dataset root.
+        out: results JSON to write.
+        split: split whose scenes are run.
+        method: one of METHODS.
+        predictor: trajectory-predictor checkpoint (methods other than vip3d).
+        device: torch device.
+        scenes: run only these scene names (None: the whole split).
+        progress: show a progress bar.
+    """
+
+    checkpoint: Path
+    data_dir: Path
+    out: Path
+    split: str = "val"
+    method: str = "vip3d"
+    predictor: Path | None = None
+    device: str = "cpu"
+    scenes: tuple[str, ...] | None = None
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise UserError(f"unknown method {self.method!r}; choose one of {', '.join(METHODS)}")
+        if self.method != "vip3d" and self.predictor is None:
+            raise UserError(f"method {self.method!r} needs --predictor (a trajectory-predictor checkpoint)")
+
+
+class Pipeline(Protocol):
+    """What predict runs: ``reset`` at each scene start, ``step`` on each frame (B = 1)."""
+
+    def reset(self) -> None: ...
+
+    def step(self, frame, T_global_ego: np.ndarray) -> SamplePredictions: ...
+
+
+def yaw_matrix(yaw: float) -> np.ndarray:
+    """(3, 3) rotation about +z by ``yaw`` [rad]."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def ego_to_global(boxes: np.ndarray, trajectories: np.ndarray, T_global_ego: np.ndarray):
+    """Boxes (N, 9) [x, y, z, w, l, h, yaw, vx, vy] and trajectories (N, K, T, 2) of the ego frame, in global.
+
+    Returns translation (N, 3), size_wlh (N, 3), rotation (N, 4) (w, x, y, z), velocity (N, 2),
+    trajectories (N, K, T, 2). Trajectory points are taken at the box centre's height.
+    """
+    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 9)
+    trajectories = np.asarray(trajectories, dtype=np.float64)
+    r, t = T_global_ego[:3, :3], T_global_ego[:3, 3]
+    translation = boxes[:, :3] @ r.T + t
+    rotation = np.array([matrix_to_quat(r @ yaw_matrix(y)) for y in boxes[:, 6]]).reshape(-1, 4)
+    velocity = boxes[:, 7:9] @ r[:2, :2].T
+    if len(boxes):
+        pts = np.concatenate([trajectories, np.broadcast_to(boxes[:, None, None, 2:3], trajectories.shape[:-1] + (1,))],
+                             axis=-1)
+        trajs = (pts @ r.T + t)[..., :2]
+    else:
+        trajs = trajectories.reshape(0, *trajectories.shape[1:]) if trajectories.ndim == 4 else np.zeros((0, 0, 0, 2))
+    return translation, boxes[:, 3:6].copy(), rotation, velocity, trajs
+
+
+def frame_prediction_to_global(pred, T_global_ego: np.ndarray) -> SamplePredictions:
+    """A ``vip3d.inference.FramePrediction`` (ego frame, torch) as global-frame SamplePredictions."""
+    boxes = pred.boxes.detach().cpu().double().numpy()
+    trajs = pred.trajectories.detach().cpu().double().numpy()
+    translation, size, rotation, velocity, trajs = ego_to_global(boxes, trajs, T_global_ego)
+    scores = pred.scores.detach().cpu().double().numpy()
+    ids = np.empty(len(scores), dtype=object)
+    ids[:] = [str(int(i)) for i in pred.track_ids.detach().cpu().numpy()]
+    return SamplePredictions(translation, size, rotation, velocity,
+                             pred.labels.detach().cpu().numpy().astype(np.int64), scores, ids, scores.copy(),
+                             trajs, pred.traj_scores.detach().cpu().double().numpy())
+
+
+class ViP3DPipeline:
+    """ViP3D end to end: state only in the track queries (vip3d.inference.StreamingInference)."""
+
+    def __init__(self, model, cfg):
+        from vip3d.inference import StreamingInference
+        self.stream = StreamingInference(model, cfg)
+
+    def reset(self) -> None:
+        """New scene: forget the tracks."""
+        self.stream.reset()
+
+    def step(self, frame, T_global_ego: np.ndarray) -> SamplePredictions:
+        """Detect, track and predict one frame."""
+        return frame_prediction_to_global(self.stream.step(frame), T_global_ego)
+
+
+def build_pipeline(run: PredictRun, model, cfg, reader) -> Pipeline:
+    """The pipeline ``run.method`` names, around the loaded ViP3D checkpoint."""
+    if run.method == "vip3d":
+        return ViP3DPipeline(model, cfg)
+    from vip3d.baselines.pipelines import build_baseline_pipeline
+    return build_baseline_pipeline(run.method, model, cfg, run.predictor, run.device, reader)
+
+
+def predict(run: PredictRun) -> dict:
+    """Run ``run.method`` over the split and write ``run.out``; returns a small summary."""
+    import torch
+
+    from vip3d.data.dataset import scene_frames
+    from vip3d.data.nuscenes_reader import NuScenesReader
+    from vip3d.data.splits import split_scene_names
+    from vip3d.train import load_checkpoint
+
+    t_start = time.perf_counter()
+    model, cfg = load_checkpoint(run.checkpoint, run.device)
+    reader = NuScenesReader(run.data_dir)
+    scenes = list(run.scenes) if run.scenes is not None else split_scene_names(reader, run.split)
+    pipeline = build_pipeline(run, model, cfg, reader)
+    total = sum(len(reader.scene(n).sample_tokens) for n in scenes)
+    samples: dict[str, SamplePredictions] = {}
+    bar = None
+    if run.progress:
+        from tqdm import tqdm
+        bar = tqdm(total=total, desc=f"predict {run.method}", unit="frame")
+    current = None
+    t_model = 0.0
+    with torch.no_grad():
+        for frame in scene_frames(reader, run.split, cfg.data, scenes=scenes):
+            if frame.scene_name[0] != current:
+                pipeline.reset()
+                current = frame.scene_name[0]
+            token = frame.sample_token[0]
+            t0 = time.perf_counter()
+            samples[token] = pipeline.step(frame, reader.sample(token).T_global_ego)
+            t_model += time.perf_counter() - t0
+            if bar is not None:
+                bar.update(1)
+    if bar is not None:
+        bar.close()
+    meta = {"checkpoint": str(run.checkpoint), "split": run.split, "method": run.method,
+            "version": _version(), "predictor": None if run.predictor is None else str(run.predictor)}
+    save_results(run.out, ResultsFile(meta, samples))
+    elapsed = time.perf_counter() - t_start
+    return {"samples": len(samples), "scenes": len(scenes), "seconds": elapsed,
+            "seconds_per_frame": t_model / max(len(samples), 1), "out": str(run.out)}
+
+
+def _version() -> str:
+    try:
+        from importlib.metadata import version
+        return version("simscenes-vip3d")
+    except Exception:  # noqa: BLE001 - not installed as a distribution
+        return "unknown"
