@@ -1,0 +1,55 @@
+"""Tracker: velocity + ego-motion propagation, birth / miss / kill rules, carrying queries."""
+import torch
+
+from vip3d.config import TrackerConfig
+from vip3d.model.tracker import QueryTracker
+
+
+def _tracker():
+    return QueryTracker(TrackerConfig(birth_score=0.4, miss_score=0.35, max_misses=5, max_tracks=8), 8, 2)
+
+
+def test_propagation_by_velocity_and_ego_motion():
+    tr = _tracker()
+    s = tr.initial_state(1, torch.device("cpu"))
+    s.ref_ego = torch.tensor([[[10.0, 0.0, 0.8]]])
+    s.velocity = torch.tensor([[[2.0, 0.0]]])
+    s.valid = torch.ones(1, 1, dtype=torch.bool)
+    s.started[:] = True
+    s.timestamp_s[:] = 100.0
+    s.T_global_ego = torch.eye(4, dtype=torch.float64)[None].clone()
+    s.T_global_ego[0, :2, 3] = torch.tensor([5000.0, 3000.0])
+    # new ego: 1 m further along global x and turned 90 deg left; half a second later
+    T_new = torch.eye(4, dtype=torch.float64)[None].clone()
+    T_new[0, :2, 3] = torch.tensor([5001.0, 3000.0])
+    T_new[0, :2, :2] = torch.tensor([[0.0, -1.0], [1.0, 0.0]])
+    out = tr.propagate(s, T_new, torch.tensor([100.5], dtype=torch.float64))
+    # the agent moved to global x offset 11 m (old ego) -> 10 m ahead of the new ego position along
+    # global +x, which is the new ego's -y: (0, -10)
+    assert torch.allclose(out[0, 0], torch.tensor([0.0, -10.0, 0.8]), atol=1e-4)
+
+
+def test_birth_miss_kill():
+    tr = _tracker()
+    s = tr.initial_state(1, torch.device("cpu"))
+    q = 3  # newborn detection queries, no tracks yet
+    scores = torch.tensor([[0.5, 0.39, 0.9]])
+    keep, ids, misses, reported, next_id = tr.inference_keep(s, scores, torch.ones(1, q, dtype=torch.bool))
+    assert keep.tolist() == [[True, False, True]] and ids[0, [0, 2]].tolist() == [0, 1] and next_id.item() == 2
+    s = tr.carry(s, torch.randn(1, q, 8), torch.zeros(1, q, 3), torch.zeros(1, q, 2), keep, ids, misses,
+                 torch.zeros_like(ids), torch.zeros_like(keep), torch.eye(4)[None], torch.zeros(1), next_id)
+    assert s.valid.tolist() == [[True, True]] and s.track_id.tolist() == [[0, 1]]
+    assert s.memory_valid[0, :, -1].all() and not s.memory_valid[0, :, :-1].any()
+    # next frames: track 0 scores 0.3 (missed), track 1 scores 0.36 (hit), one newborn at 0.1
+    score_of = {0: 0.3, 1: 0.36}
+    for frame in range(5):
+        qt = s.num_slots
+        scores = torch.tensor([[score_of[int(i)] for i in s.track_id[0]] + [0.1]])
+        keep, ids, misses, reported, next_id = tr.inference_keep(s, scores, torch.ones(1, qt + 1, dtype=torch.bool))
+        assert ids[0, reported[0]].tolist() == [1]  # a missed track is not reported
+        s = tr.carry(s, torch.randn(1, qt + 1, 8), torch.zeros(1, qt + 1, 3), torch.zeros(1, qt + 1, 2), keep, ids,
+                     misses, torch.zeros_like(ids), torch.zeros_like(keep), torch.eye(4)[None], torch.zeros(1), next_id)
+        alive = s.track_id[0, s.valid[0]].tolist()
+        assert alive == ([0, 1] if frame < 4 else [1])  # killed at its 5th consecutive miss
+        if frame < 4:
+            assert s.misses[0, 0].item() == frame + 1 and s.misses[0, 1].item() == 0

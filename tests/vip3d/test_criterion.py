@@ -1,0 +1,100 @@
+"""Criterion: tracklet-aware assignment (keep / free / newborn), focal and box terms by hand."""
+import math
+import sys
+from pathlib import Path
+
+import torch
+
+torch.set_num_threads(1)  # shared 2-core machine: one thread is faster than two spinning
+
+sys.path.insert(0, str(Path(__file__).resolve().parent / "model"))
+
+from vip3d_synthetic import make_clip, make_frame  # noqa: E402
+
+from vip3d.config import CPU_TINY, LossConfig  # noqa: E402
+from vip3d.criterion import build_criterion  # noqa: E402
+from vip3d.model import FrameOutput, build_model  # noqa: E402
+from vip3d.model.boxes import encode_boxes  # noqa: E402
+from vip3d.model.decoders import TrajectoryOutput  # noqa: E402
+
+
+def _output(xs, num_tracks, k=2, t=12):
+    """A FrameOutput whose queries sit at x = xs (logits 0, one layer)."""
+    q = len(xs)
+    codes = torch.zeros(1, 1, q, 10)
+    codes[..., 0] = torch.tensor(xs)
+    codes[..., 3:6] = math.log(1.0)
+    codes[..., 7] = 1.0
+    traj = TrajectoryOutput(torch.zeros(1, q, k, t, 2), torch.zeros(1, q, k), torch.zeros(1, q, k, t, 2))
+    return FrameOutput(torch.zeros(1, 1, q, 2), codes, torch.zeros(1, q, 8), torch.ones(1, q, dtype=torch.bool),
+                       num_tracks, traj, torch.zeros(1, q, 2), torch.zeros(1, q))
+
+
+def _criterion():
+    model = build_model(CPU_TINY.model)
+    return build_criterion(LossConfig(aux_layers=False), model), model
+
+
+def test_keep_free_and_newborn_assignment_with_hand_losses():
+    crit, model = _criterion()
+    agents = {7: (0, 19.0, 0.0, 0.0, 0.0, 0.0, None), 3: (0, 5.0, 0.0, 0.0, 0.0, 0.0, None)}
+    frame = make_frame(0, agents=agents, ego_speed_mps=0.0)  # gt rows: 0 -> instance 7, 1 -> instance 3
+    state = model.tracker.initial_state(1, torch.device("cpu"))
+    state.valid = torch.ones(1, 2, dtype=torch.bool)
+    state.assigned = torch.ones(1, 2, dtype=torch.bool)
+    state.instance = torch.tensor([[3, 9]])  # slot 0 holds 3 (present), slot 1 holds 9 (gone)
+    # slot 0 sits far from its agent, slot 1 exactly on the new agent 7: neither changes the assignment
+    out = _output([100.0, 19.0, 0.0, 20.0, 40.0], num_tracks=2)
+    a = crit.assign(out, frame, state)
+    assert a.matched.tolist() == [[True, False, False, True, False]]
+    assert a.target_index[0, 0].item() == 1 and a.target_index[0, 3].item() == 0
+    assert a.instance[0, 0].item() == 3 and a.instance[0, 3].item() == 7
+    assert a.freed.tolist() == [[False, True, False, False, False]]
+    assert a.newborn.tolist() == [[False, False, False, True, False]]
+    # focal loss, all logits 0 (p = 1/2): positives 0.25 * 0.25 ln 2, negatives 0.75 * 0.25 ln 2,
+    # 2 positive + 8 negative entries over 5 queries x 2 classes, normalised by 2 matched queries
+    expected_cls = (2 * 0.0625 + 8 * 0.1875) * math.log(2) / 2
+    assert abs(crit.loss_cls(out.logits[-1], out, frame, a).item() - expected_cls) < 1e-5
+    # box L1 (weights 1 ... 1, 0.2, 0.2): slot 0 vs agent 3: |100 - 5| + |0 - 0.8| + log-size and
+    # velocity terms; newborn vs agent 7: |20 - 19| + ...; computed from the codes directly
+    gt = encode_boxes(frame.gt_boxes[0, [1, 0]])
+    pred = out.codes[0, 0, [0, 3]]
+    w = torch.tensor(LossConfig().box_component_weights)
+    assert abs(crit.loss_box(out.codes[-1], frame, a).item() - float(((pred - gt).abs() * w).sum() / 2)) < 1e-4
+
+
+def test_empty_frame_supervises_everything_as_background():
+    crit, model = _criterion()
+    frame = make_frame(0, agents={})
+    out = _output([0.0, 1.0, 2.0], num_tracks=0)
+    a = crit.assign(out, frame, model.tracker.initial_state(1, torch.device("cpu")))
+    assert not a.matched.any()
+    # no positives: 6 negative entries, normaliser clamped to 1
+    assert abs(crit.loss_cls(out.logits[-1], out, frame, a).item() - 6 * 0.1875 * math.log(2)) < 1e-5
+    assert crit.loss_box(out.codes[-1], frame, a).item() == 0.0
+
+
+def test_tracks_keep_their_agent_across_frames_and_disappeared_are_freed():
+    torch.manual_seed(0)
+    crit, model = _criterion()
+    clip = make_clip(0, 3)  # instances 3 and 7 in all frames, 9 in frames 0 and 1 only
+    log = []
+
+    def recording_assigner(out, frame, state):
+        a = crit.assign(out, frame, state)
+        log.append((out.num_track_slots, state.instance[state.valid].tolist(), a))
+        return a
+
+    model.forward_clip(clip, recording_assigner)
+    (qt0, held0, a0), (qt1, held1, a1), (qt2, held2, a2) = log
+    assert qt0 == 0 and a0.newborn.sum() == 3  # everything is new in the first frame
+    assert sorted(held1) == sorted(a0.instance[a0.matched].tolist()) == [3, 7, 9]
+    # frame 1: the three track queries keep their agents; no newborn, no detection query matched
+    assert a1.matched[0, :qt1].all() and a1.newborn.sum() == 0 and not a1.matched[0, qt1:].any()
+    assert a1.instance[0, :qt1].tolist() == held1
+    # frame 2: the query of instance 9 is freed (supervised as empty), the others keep theirs
+    slot9 = held2.index(9)
+    assert a2.freed[0, slot9] and not a2.matched[0, slot9]
+    kept = [i for i in range(qt2) if i != slot9]
+    assert a2.matched[0, kept].all() and a2.instance[0, kept].tolist() == [h for h in held2 if h != 9]
+    assert a2.newborn.sum() == 0

@@ -1,0 +1,69 @@
+"""StreamingInference: B = 1 frame by frame, stable ids, birth / miss / kill applied, reset per scene."""
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+torch.set_num_threads(1)  # shared 2-core machine: one thread is faster than two spinning
+
+sys.path.insert(0, str(Path(__file__).resolve().parent / "model"))
+
+from vip3d_synthetic import make_frame  # noqa: E402
+
+from vip3d.config import CPU_TINY  # noqa: E402
+from vip3d.inference import StreamingInference  # noqa: E402
+from vip3d.model import build_model  # noqa: E402
+
+
+def _stream(bias: float):
+    torch.manual_seed(0)
+    model = build_model(CPU_TINY.model)
+    for branch in model.head.cls_branches:
+        torch.nn.init.zeros_(branch[-1].weight)  # scores = sigmoid(bias) for every query
+        torch.nn.init.constant_(branch[-1].bias, bias)
+    return model, StreamingInference(model, CPU_TINY)
+
+
+def _set_bias(model, bias):
+    for branch in model.head.cls_branches:
+        torch.nn.init.constant_(branch[-1].bias, bias)
+
+
+def test_ids_are_stable_and_misses_kill_after_five():
+    model, stream = _stream(5.0)  # every query scores 0.993 >= birth
+    qd = CPU_TINY.model.head.num_queries
+    p0 = stream.step(make_frame(0))
+    assert p0.track_ids.tolist() == list(range(qd))  # all newborn, ids 0 .. 15
+    assert p0.trajectories.shape == (qd, 3, 12, 2) and p0.boxes.shape == (qd, 9)
+    assert torch.allclose(p0.traj_scores.sum(-1), torch.ones(qd))
+    _set_bias(model, -5.0)  # from now on nothing scores above miss_score: tracks are missed
+    for k in range(1, 6):
+        p = stream.step(make_frame(k))
+        assert len(p) == 0  # missed tracks are not reported
+        alive = stream.state.track_id[stream.state.valid].tolist()
+        assert alive == (list(range(qd)) if k < 5 else [])  # killed at the 5th consecutive miss
+    _set_bias(model, 5.0)
+    p = stream.step(make_frame(6))
+    assert p.track_ids.tolist() == list(range(qd, 2 * qd))  # new ids, never reused
+
+
+def test_tracks_are_reported_with_their_ids_next_frame():
+    _, stream = _stream(5.0)
+    qd = CPU_TINY.model.head.num_queries
+    stream.step(make_frame(0))
+    p1 = stream.step(make_frame(1))
+    # 16 tracks (ids 0..15, first) plus 16 newborns (16..31), every one reported
+    assert p1.track_ids.tolist() == list(range(2 * qd))
+
+
+def test_new_scene_resets_and_batch_must_be_one():
+    _, stream = _stream(5.0)
+    stream.step(make_frame(0))
+    other = make_frame(1)
+    other.scene_name = ["another"]
+    p = stream.step(other)
+    assert p.track_ids.tolist() == list(range(CPU_TINY.model.head.num_queries))
+    from vip3d.data.batch import FrameBatch
+    with pytest.raises(ValueError, match="B = 1"):
+        stream.step(FrameBatch.cat([make_frame(0), make_frame(0)]))

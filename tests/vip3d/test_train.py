@@ -1,0 +1,111 @@
+"""`vip3d train` on the fake dataset: metrics and checkpoints, exact resume after a kill, NaN stop."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+torch.set_num_threads(1)  # shared 2-core machine: one thread is faster than two spinning
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # fake_nuscenes
+
+from fake_nuscenes import make_fake_nuscenes  # noqa: E402
+
+from vip3d.cli import main  # noqa: E402
+from vip3d.config import CPU_TINY, load_config  # noqa: E402
+from vip3d.train import TrainRun, load_checkpoint, train  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[2]
+FAST = {"data": {"image_hw": [56, 100], "max_agents": 8, "max_polylines": 8},
+        "train": {"checkpoint_every": 2, "warmup_steps": 2, "val_every": 3, "val_clips": 1}}
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    """Fake dataset (train: 1 scene -> 4 clips of 3; val: 1 scene) and the fast config file."""
+    root = tmp_path_factory.mktemp("train")
+    make_fake_nuscenes(root / "ds")
+    (root / "fast.json").write_text(json.dumps(FAST))
+    return root / "ds", root / "fast.json"
+
+
+def _rows(run: Path) -> list[dict]:
+    return [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+
+
+def test_train_writes_metrics_and_a_loadable_checkpoint(data, tmp_path, capsys):
+    ds, cfg_file = data
+    assert main(["train", "--data", str(ds), "--preset", "cpu-tiny", "--config", str(cfg_file),
+                 "--out", str(tmp_path / "run"), "--max-steps", "4"]) == 0
+    assert "vip3d train: 4 steps, loss" in capsys.readouterr().out
+    rows = _rows(tmp_path / "run")
+    assert [r["step"] for r in rows] == [1, 2, 3, 4]
+    # linear warm-up over 2 steps, then cosine from 4e-4 towards 5% of it, half-way at the 4th step
+    assert [r["lr"] for r in rows] == pytest.approx([2e-4, 4e-4, 4e-4, (0.05 + 0.95 * 0.5) * 4e-4])
+    assert "val_loss" in rows[2] and all(r["loss"] > 0 for r in rows)
+    model, cfg = load_checkpoint(tmp_path / "run" / "checkpoint.pt")
+    expected = load_config(cfg_file, CPU_TINY)
+    assert (cfg.model, cfg.data, cfg.train.max_steps) == (expected.model, expected.data, 4)
+    payload = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=False)
+    assert payload["step"] == 4 and (payload["epoch"], payload["batch"]) == (0, 4)
+    assert torch.equal(model.backbone.first_conv.weight, payload["model"]["backbone.stem.0.weight"])
+    # a second run into the same directory must not overwrite it
+    assert main(["train", "--data", str(ds), "--preset", "cpu-tiny", "--out", str(tmp_path / "run")]) == 2
+    assert "already holds a checkpoint" in capsys.readouterr().err
+
+
+def test_resume_after_kill_gives_the_uninterrupted_losses(data, tmp_path):
+    ds, cfg_file = data
+    cfg = load_config(cfg_file, CPU_TINY)
+    train(TrainRun(ds, cfg, tmp_path / "straight", seed=3, max_steps=6))
+    straight = _rows(tmp_path / "straight")
+    killed = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-m", "vip3d.cli", "train", "--data", str(ds), "--preset", "cpu-tiny",
+                             "--config", str(cfg_file), "--out", str(killed), "--seed", "3", "--max-steps", "6",
+                             "--threads", "1"],
+                            cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        metrics = killed / "metrics.jsonl"
+        if metrics.exists() and len(metrics.read_text().splitlines()) >= 3:
+            break
+        time.sleep(0.02)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    partial = _rows(killed)
+    assert 3 <= len(partial) < 6  # killed mid-run, past the step-2 checkpoint
+    train(TrainRun(ds, cfg, killed, resume=True, max_steps=6))
+    resumed = _rows(killed)
+    assert [r["step"] for r in resumed] == [1, 2, 3, 4, 5, 6]
+    for a, b in zip(straight, resumed):
+        for key in ("loss", "cls", "box", "traj_reg", "traj_mode", "lr", "val_loss"):
+            if key in a:
+                assert b[key] == pytest.approx(a[key], rel=1e-4, abs=1e-6), (a["step"], key)
+    assert resumed[4]["epoch"] == 1  # 4 clips per epoch: step 5 is the first of epoch 1
+
+
+def test_non_finite_input_stops_and_keeps_the_last_good_checkpoint(data, tmp_path, capsys):
+    ds, cfg_file = data
+    broken = tmp_path / "ds"
+    import shutil
+    shutil.copytree(ds, broken)
+    run = tmp_path / "run"
+    args = ["train", "--data", str(broken), "--preset", "cpu-tiny", "--config", str(cfg_file), "--out", str(run)]
+    assert main(args + ["--max-steps", "2"]) == 0
+    table = broken / "v1.0-fake" / "calibrated_sensor.json"
+    records = json.loads(table.read_text())
+    for r in records:
+        if r.get("camera_intrinsic"):
+            r["camera_intrinsic"][0][0] = float("nan")
+    table.write_text(json.dumps(records))
+    capsys.readouterr()
+    assert main(args + ["--resume", "--max-steps", "4"]) == 2
+    [err] = [line for line in capsys.readouterr().err.splitlines() if line.startswith("vip3d train: error:")]
+    assert "non-finite input 'ego_to_image' in frame 0 of sample" in err
+    assert torch.load(run / "checkpoint.pt", weights_only=False)["step"] == 2
+    assert [r["step"] for r in _rows(run)] == [1, 2]

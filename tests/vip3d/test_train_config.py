@@ -1,0 +1,47 @@
+"""Config: presets, overriding from JSON / TOML, unknown keys named by path, cross-field checks."""
+import pytest
+
+from vip3d.config import CPU_SMALL, CPU_TINY, PAPER, BlockType, PredictionFrame, from_dict, load_config, to_dict
+from vip3d.errors import UserError
+
+
+def test_presets_have_the_documented_sizes():
+    assert PAPER.model.backbone.block is BlockType.BOTTLENECK and PAPER.model.backbone.layers == (3, 4, 6, 3)
+    assert (PAPER.model.head.num_layers, PAPER.model.head.num_queries, PAPER.model.head.hidden_dim) == (6, 300, 256)
+    assert PAPER.model.prediction.hidden_dim == 128 and PAPER.data.image_hw == (900, 1600)
+    assert CPU_SMALL.data.image_hw == (112, 200) and CPU_SMALL.model.head.num_layers == 3
+    assert CPU_SMALL.model.head.num_queries == 100 and CPU_SMALL.model.head.grid_init
+    assert PAPER.model.tracker.birth_score == 0.4 and PAPER.model.tracker.miss_score == 0.35
+    assert PAPER.model.tracker.max_misses == 5 and PAPER.model.tracker.memory_bank_size == 4
+
+
+def test_toml_and_json_override(tmp_path):
+    toml = tmp_path / "c.toml"
+    toml.write_text('[model.head]\nnum_layers = 2\n[model.prediction]\nframe = "egocentric"\n[train]\nlr = 1\n')
+    cfg = load_config(toml, CPU_TINY)
+    assert cfg.model.head.num_layers == 2 and cfg.model.prediction.frame is PredictionFrame.EGOCENTRIC
+    assert cfg.train.lr == 1.0 and isinstance(cfg.train.lr, float)
+    js = tmp_path / "c.json"
+    js.write_text('{"data": {"image_hw": [56, 100]}}')
+    assert load_config(js, CPU_TINY).data.image_hw == (56, 100)
+
+
+@pytest.mark.parametrize("text, message", [
+    ('{"model": {"head": {"num_layer": 2}}}', "unknown config key 'model.head.num_layer'"),
+    ('{"trian": {}}', "unknown config key 'trian'"),
+    ('{"model": {"prediction": {"frame": "sideways"}}}', "'sideways' is not one of"),
+    ('{"model": {"head": {"num_layers": "two"}}}', "'model.head.num_layers' must be int"),
+    ('{"model": {"tracker": {"miss_score": 0.5}}}', "miss_score <= birth_score"),
+    ('{"model": {"map": {"hidden_dim": 48}}}', "map.hidden_dim 48 != prediction.hidden_dim 32"),
+])
+def test_bad_config_files_name_the_problem(tmp_path, text, message):
+    path = tmp_path / "bad.json"
+    path.write_text(text)
+    with pytest.raises(UserError, match=message.replace("(", r"\(")) as err:
+        load_config(path, CPU_TINY)
+    assert str(err.value).startswith(str(path)) and "\n" not in str(err.value)
+
+
+def test_round_trip_through_dict():
+    for preset in (CPU_TINY, CPU_SMALL, PAPER):
+        assert from_dict(to_dict(preset)) == preset

@@ -1,0 +1,49 @@
+"""`vip3d train`: train ViP3D on a nuScenes-format dataset (progress bar, checkpoints, --resume)."""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from vip3d.config import PRESETS, get_preset, load_config
+from vip3d.errors import UserError
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Flags of `vip3d train`."""
+    parser.add_argument("--data", required=True, type=Path, help="dataset root (nuScenes layout)")
+    parser.add_argument("--preset", default="cpu-small", choices=sorted(PRESETS), help="model/data/train preset")
+    parser.add_argument("--config", type=Path, help="JSON or TOML file overriding preset fields")
+    parser.add_argument("--out", required=True, type=Path, help="run directory (checkpoint.pt, metrics.jsonl)")
+    parser.add_argument("--resume", action="store_true", help="continue the run in --out exactly")
+    parser.add_argument("--seed", type=int, default=0, help="seed of weights, data order and flips")
+    parser.add_argument("--max-steps", type=int, help="total optimiser steps (also the schedule length)")
+    parser.add_argument("--max-minutes", type=float, help="stop with a checkpoint after this many minutes")
+    parser.add_argument("--device", default="cpu", choices=("cpu", "cuda"), help="where to train")
+    parser.add_argument("--threads", type=int, default=1,
+                        help="CPU threads of torch; 2 only on an otherwise idle 2-core machine (shared: 7x slower)")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Train; prints a one-line summary. Exit 0 on success."""
+    import torch
+
+    from vip3d.train import TrainRun, train
+
+    if not args.data.is_dir():
+        raise UserError(f"{args.data}: dataset directory not found")
+    if args.device == "cuda" and not torch.cuda.is_available():
+        raise UserError("--device cuda: no CUDA device is available here; use --device cpu")
+    if args.max_steps is not None and args.max_steps < 1:
+        raise UserError(f"--max-steps must be >= 1, got {args.max_steps}")
+    cfg = get_preset(args.preset)
+    if args.config is not None:
+        cfg = load_config(args.config, cfg)
+    if args.threads < 1:
+        raise UserError(f"--threads must be >= 1, got {args.threads}")
+    torch.set_num_threads(args.threads)
+    summary = train(TrainRun(data_dir=args.data, cfg=cfg, out_dir=args.out, seed=args.seed, resume=args.resume,
+                             max_steps=args.max_steps, max_minutes=args.max_minutes, device=args.device))
+    print(f"vip3d train: {summary['step']} steps, loss {summary['last'].get('loss', float('nan')):.4f}, "
+          f"{summary['mean_step_s']:.3f} s/step ({100 * summary['data_share']:.1f}% data), "
+          f"checkpoint {summary['checkpoint']}")
+    return 0

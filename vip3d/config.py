@@ -1,0 +1,428 @@
+"""ViP3D configuration: frozen dataclasses, named presets, and loading a JSON/TOML override file.
+
+A run is described by one ``ViP3DConfig`` (model + data + train). Presets are module constants:
+``CPU_TINY`` (tests), ``CPU_SMALL`` (the testbed model that learns in under an hour on 2 cores),
+``PAPER`` (the paper's sizes, for a GPU). A config file overrides a preset field by field:
+
+    {"model": {"head": {"num_layers": 2}}, "train": {"lr": 2e-4}}
+
+Unknown keys are an error naming the key path (``model.head.num_layer``).
+"""
+from __future__ import annotations
+
+import enum
+import json
+import tomllib
+import typing
+from dataclasses import dataclass, field, fields, is_dataclass, replace
+from pathlib import Path
+
+from vip3d.data.config import CPU_SMALL_DATA, CPU_TINY_DATA, PAPER_DATA, DataConfig
+from vip3d.errors import UserError
+
+
+class BlockType(enum.Enum):
+    """Residual block of the backbone."""
+
+    BASIC = "basic"  # two 3x3 convs (ResNet-18/34)
+    BOTTLENECK = "bottleneck"  # 1x1-3x3-1x1, 4x expansion (ResNet-50)
+
+
+class NormType(enum.Enum):
+    """Normalisation in the backbone."""
+
+    BATCH = "batch"
+    GROUP = "group"  # batch-size independent: same in training and streaming inference
+
+
+class DecoderKind(enum.Enum):
+    """Trajectory decoder (vip3d/model/decoders/); goal-based and heatmap decoders add members."""
+
+    REGRESSION = "regression"  # min-of-K regression (decoders/regression.py)
+    GOAL = "goal"  # goal-based, TNT-style (decoders/goal.py, added with the evaluation issue)
+    HEATMAP = "heatmap"  # heatmap, HOME-style (decoders/heatmap.py, added with the evaluation issue)
+
+
+class PredictionFrame(enum.Enum):
+    """Coordinates the decoder predicts in (the paper's Table: allocentric is better)."""
+
+    ALLOCENTRIC = "allocentric"  # agent's own frame (origin at its centre, x along its yaw)
+    EGOCENTRIC = "egocentric"  # ego frame, offsets from the agent's centre
+
+
+@dataclass(frozen=True)
+class BackboneConfig:
+    """ResNet image backbone.
+
+    Attributes:
+        block: residual block type.
+        layers: blocks per stage (4 stages); (3, 4, 6, 3) with BOTTLENECK is ResNet-50.
+        widths: base channels per stage (a Bottleneck stage outputs 4x this).
+        stem_channels: channels of the 7x7 stride-2 stem.
+        norm: normalisation layer.
+        out_stages: stages (0-based) fed to the FPN; stage i has stride 4 * 2**i.
+    """
+
+    block: BlockType = BlockType.BASIC
+    layers: tuple[int, ...] = (1, 1, 1, 1)
+    widths: tuple[int, ...] = (32, 64, 128, 256)
+    stem_channels: int = 32
+    norm: NormType = NormType.GROUP
+    out_stages: tuple[int, ...] = (1, 2, 3)
+
+    def __post_init__(self):
+        if len(self.layers) != 4 or len(self.widths) != 4 or min(self.layers) < 1:
+            raise ValueError("BackboneConfig: layers and widths need 4 stages, each with >= 1 block")
+        if not self.out_stages or sorted(set(self.out_stages)) != list(self.out_stages) or self.out_stages[-1] > 3:
+            raise ValueError(f"BackboneConfig.out_stages must be increasing stage indices in 0..3, got {self.out_stages}")
+
+
+@dataclass(frozen=True)
+class HeadConfig:
+    """DETR3D detection head.
+
+    Attributes:
+        hidden_dim: query / feature width (the paper's 256).
+        num_layers: decoder layers, each refining the reference points.
+        num_heads: attention heads of the query self-attention.
+        ffn_dim: hidden width of each layer's feed-forward net.
+        num_queries: newborn detection queries per frame (the paper's up to 300).
+        grid_init: start reference points on a regular xy grid instead of at random.
+        pc_range: (x_min, y_min, z_min, x_max, y_max, z_max) of reference points, ego frame [m].
+        num_classes: object classes (vehicle, pedestrian).
+        dropout: dropout in attention / FFN (0 keeps training bit-reproducible and resumable).
+    """
+
+    hidden_dim: int = 256
+    num_layers: int = 6
+    num_heads: int = 8
+    ffn_dim: int = 512
+    num_queries: int = 300
+    grid_init: bool = True
+    pc_range: tuple[float, float, float, float, float, float] = (-51.2, -51.2, -5.0, 51.2, 51.2, 3.0)
+    num_classes: int = 2
+    dropout: float = 0.0
+
+    def __post_init__(self):
+        if self.hidden_dim % self.num_heads:
+            raise ValueError(f"HeadConfig: hidden_dim {self.hidden_dim} not divisible by num_heads {self.num_heads}")
+        lo, hi = self.pc_range[:3], self.pc_range[3:]
+        if len(self.pc_range) != 6 or any(a >= b for a, b in zip(lo, hi)):
+            raise ValueError(f"HeadConfig.pc_range must be (x0, y0, z0, x1, y1, z1) with x0 < x1 etc, got {self.pc_range}")
+        if self.num_layers < 1 or self.num_queries < 1:
+            raise ValueError("HeadConfig: num_layers and num_queries must be >= 1")
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Query tracker (MOTR-style) and its inference thresholds.
+
+    Attributes:
+        memory_bank_size: past states kept per track query for temporal attention.
+        birth_score: a detection query becomes a track at score >= this (inference).
+        miss_score: a track scoring below this is missed this frame (inference).
+        max_misses: a track missed this many consecutive frames is killed (inference).
+        max_tracks: at most this many track queries are carried (oldest tracks first).
+    """
+
+    memory_bank_size: int = 4
+    birth_score: float = 0.4
+    miss_score: float = 0.35
+    max_misses: int = 5
+    max_tracks: int = 300
+
+    def __post_init__(self):
+        if not 0.0 <= self.miss_score <= self.birth_score <= 1.0:
+            raise ValueError(f"TrackerConfig: need 0 <= miss_score <= birth_score <= 1, got {self.miss_score}, {self.birth_score}")
+        if self.memory_bank_size < 1 or self.max_misses < 1 or self.max_tracks < 1:
+            raise ValueError("TrackerConfig: memory_bank_size, max_misses, max_tracks must be >= 1")
+
+
+@dataclass(frozen=True)
+class MapConfig:
+    """VectorNet map encoder and agent-map cross attention.
+
+    Attributes:
+        enabled: encode the HD map (off: agents attend to nothing, the "no map" ablation).
+        vector_features: F, features per map vector as vip3d/data/maps.py writes them.
+        hidden_dim: width of vector / polyline features (the prediction width).
+        subgraph_layers: per-polyline MLP + max-pool layers.
+        global_layers: self-attention layers among polylines.
+        num_heads: attention heads (global graph and agent-map attention).
+    """
+
+    enabled: bool = True
+    vector_features: int = 8  # len(vip3d.data.maps.MAP_FEATURES)
+    hidden_dim: int = 128
+    subgraph_layers: int = 3
+    global_layers: int = 1
+    num_heads: int = 4
+
+    def __post_init__(self):
+        if self.hidden_dim % self.num_heads or self.subgraph_layers < 1:
+            raise ValueError("MapConfig: hidden_dim must divide by num_heads, subgraph_layers >= 1")
+
+
+@dataclass(frozen=True)
+class PredictionConfig:
+    """Trajectory prediction from the tracked agent queries.
+
+    Attributes:
+        decoder: which TrajectoryDecoder build_model wires in.
+        frame: allocentric (default) or egocentric prediction coordinates.
+        hidden_dim: prediction width (the paper's 128).
+        num_modes: K trajectories per agent.
+        future_steps: T, future positions (12 at 2 Hz = 6 s).
+        detach_pose: use the detected centre / yaw as the allocentric frame without gradient, so
+            the trajectory loss trains the queries' features, not the box regression.
+    """
+
+    decoder: DecoderKind = DecoderKind.REGRESSION
+    frame: PredictionFrame = PredictionFrame.ALLOCENTRIC
+    hidden_dim: int = 128
+    num_modes: int = 6
+    future_steps: int = 12
+    detach_pose: bool = True
+
+    def __post_init__(self):
+        if self.num_modes < 1 or self.future_steps < 1:
+            raise ValueError("PredictionConfig: num_modes and future_steps must be >= 1")
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """The whole ViP3D model, one nested config per part."""
+
+    backbone: BackboneConfig = field(default_factory=BackboneConfig)
+    head: HeadConfig = field(default_factory=HeadConfig)
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    map: MapConfig = field(default_factory=MapConfig)
+    prediction: PredictionConfig = field(default_factory=PredictionConfig)
+
+    def __post_init__(self):
+        if self.map.hidden_dim != self.prediction.hidden_dim:
+            raise ValueError(f"ModelConfig: map.hidden_dim {self.map.hidden_dim} != prediction.hidden_dim {self.prediction.hidden_dim}")
+
+
+@dataclass(frozen=True)
+class LossConfig:
+    """Loss weights (the criterion's weight table) and loss shapes.
+
+    Attributes:
+        cls: weight of the focal classification loss.
+        box: weight of the L1 box loss.
+        traj: weight of the trajectory regression (min-of-K) loss.
+        traj_mode: weight of the mode classification loss.
+        box_component_weights: per box-code entry (x, y, z, log w, log l, log h, sin, cos, vx, vy).
+        focal_alpha / focal_gamma: sigmoid focal loss parameters.
+        aux_layers: also supervise every intermediate decoder layer (DETR's auxiliary losses).
+        match_cls / match_box: weights of the matching cost terms.
+    """
+
+    cls: float = 2.0
+    box: float = 0.25
+    traj: float = 0.5
+    traj_mode: float = 0.5
+    box_component_weights: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.2, 0.2)
+    focal_alpha: float = 0.25
+    focal_gamma: float = 2.0
+    aux_layers: bool = True
+    match_cls: float = 2.0
+    match_box: float = 0.25
+
+    def __post_init__(self):
+        if len(self.box_component_weights) != 10:
+            raise ValueError("LossConfig.box_component_weights needs 10 entries (x y z logw logl logh sin cos vx vy)")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Optimisation and bookkeeping of `vip3d train`.
+
+    Attributes:
+        batch_size: clips per step.
+        lr: peak AdamW learning rate (4e-4 beat 1e-4 in the CPU probe).
+        weight_decay: AdamW decoupled weight decay.
+        warmup_steps: linear warm-up from 0 to lr.
+        max_steps: total steps; the cosine decays to min_lr_ratio * lr at this step.
+        min_lr_ratio: final learning rate as a fraction of lr.
+        grad_clip_norm: global gradient-norm clip.
+        checkpoint_every: steps between checkpoints (plus one at the end).
+        val_every: steps between validation losses (0: never).
+        val_clips: clips of the val split used for the validation loss (the first ones, fixed).
+        num_workers: DataLoader worker processes (0 loads in the training process).
+        loss: loss weights.
+    """
+
+    batch_size: int = 1
+    lr: float = 4e-4
+    weight_decay: float = 1e-2
+    warmup_steps: int = 200
+    max_steps: int = 20000
+    min_lr_ratio: float = 0.05
+    grad_clip_norm: float = 10.0
+    checkpoint_every: int = 200
+    val_every: int = 500
+    val_clips: int = 8
+    num_workers: int = 0
+    loss: LossConfig = field(default_factory=LossConfig)
+
+    def __post_init__(self):
+        if self.batch_size < 1 or self.max_steps < 1 or self.checkpoint_every < 1:
+            raise ValueError("TrainConfig: batch_size, max_steps and checkpoint_every must be >= 1")
+        if self.lr <= 0 or self.warmup_steps < 0 or not 0 <= self.min_lr_ratio <= 1:
+            raise ValueError("TrainConfig: lr > 0, warmup_steps >= 0, 0 <= min_lr_ratio <= 1")
+
+
+@dataclass(frozen=True)
+class ViP3DConfig:
+    """A complete run: model, data and training."""
+
+    name: str
+    model: ModelConfig
+    data: DataConfig
+    train: TrainConfig
+
+    def __post_init__(self):
+        if self.model.prediction.future_steps != self.data.future_steps:
+            raise ValueError(f"prediction.future_steps {self.model.prediction.future_steps} != data.future_steps {self.data.future_steps}")
+        if self.model.head.num_classes != len(self.data.classes):
+            raise ValueError(f"head.num_classes {self.model.head.num_classes} != len(data.classes) {len(self.data.classes)}")
+        h, w = self.data.image_hw
+        stride = 4 * 2 ** self.model.backbone.out_stages[-1]
+        if h < stride or w < stride:
+            raise ValueError(f"data.image_hw {self.data.image_hw} is smaller than the coarsest backbone stride {stride}")
+
+
+CPU_TINY = ViP3DConfig(
+    name="cpu-tiny",
+    model=ModelConfig(
+        backbone=BackboneConfig(layers=(1, 1, 1, 1), widths=(8, 16, 32, 32), stem_channels=8, out_stages=(1, 2)),
+        head=HeadConfig(hidden_dim=32, num_layers=2, num_heads=4, ffn_dim=64, num_queries=16),
+        tracker=TrackerConfig(max_tracks=32),
+        map=MapConfig(hidden_dim=32, subgraph_layers=2, num_heads=4),
+        prediction=PredictionConfig(hidden_dim=32, num_modes=3),
+    ),
+    data=CPU_TINY_DATA,
+    train=TrainConfig(warmup_steps=10, max_steps=200, checkpoint_every=50, val_every=0, val_clips=2),
+)
+
+CPU_SMALL = ViP3DConfig(
+    name="cpu-small",
+    model=ModelConfig(
+        backbone=BackboneConfig(layers=(1, 1, 1, 1), widths=(32, 64, 128, 256), stem_channels=32, out_stages=(1, 2, 3)),
+        head=HeadConfig(hidden_dim=128, num_layers=3, num_heads=8, ffn_dim=256, num_queries=100),
+        tracker=TrackerConfig(max_tracks=100),
+        map=MapConfig(hidden_dim=64, subgraph_layers=3, num_heads=4),
+        prediction=PredictionConfig(hidden_dim=64, num_modes=6),
+    ),
+    data=replace(CPU_SMALL_DATA, augment=True),  # flips with left/right cameras swapped (DESIGN lessons)
+    # ~0.46 s per step here (1 thread): 7500 steps is about an hour, so the cosine ends with the hour
+    train=TrainConfig(warmup_steps=200, max_steps=7500, checkpoint_every=200, val_every=500, val_clips=8),
+)
+
+PAPER = ViP3DConfig(
+    name="paper",
+    model=ModelConfig(
+        backbone=BackboneConfig(block=BlockType.BOTTLENECK, layers=(3, 4, 6, 3), widths=(64, 128, 256, 512),
+                                stem_channels=64, norm=NormType.BATCH, out_stages=(1, 2, 3)),
+        head=HeadConfig(hidden_dim=256, num_layers=6, num_heads=8, ffn_dim=512, num_queries=300),
+        tracker=TrackerConfig(max_tracks=300),
+        map=MapConfig(hidden_dim=128, subgraph_layers=3, num_heads=8),
+        prediction=PredictionConfig(hidden_dim=128, num_modes=6),
+    ),
+    data=PAPER_DATA,
+    train=TrainConfig(batch_size=8, lr=2e-4, warmup_steps=500, max_steps=80000, checkpoint_every=1000, val_every=2000),
+)
+
+PRESETS: dict[str, ViP3DConfig] = {c.name: c for c in (CPU_TINY, CPU_SMALL, PAPER)}
+
+
+def get_preset(name: str) -> ViP3DConfig:
+    """The preset called ``name`` (cpu-tiny, cpu-small, paper)."""
+    if name not in PRESETS:
+        raise UserError(f"unknown preset '{name}'; choose one of {', '.join(PRESETS)}")
+    return PRESETS[name]
+
+
+def load_config(path: str | Path, base: ViP3DConfig) -> ViP3DConfig:
+    """``base`` overridden by the JSON (.json) or TOML (.toml) file at ``path``."""
+    path = Path(path)
+    try:
+        text = path.read_bytes()
+        overrides = tomllib.loads(text.decode()) if path.suffix == ".toml" else json.loads(text)
+    except FileNotFoundError:
+        raise UserError(f"{path}: config file not found") from None
+    except (json.JSONDecodeError, tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
+        raise UserError(f"{path}: not valid {'TOML' if path.suffix == '.toml' else 'JSON'}: {err}") from None
+    if not isinstance(overrides, dict):
+        raise UserError(f"{path}: the top level must be a table/object")
+    try:
+        return override(base, overrides)
+    except (KeyError, TypeError, ValueError) as err:
+        raise UserError(f"{path}: {err.args[0] if err.args else err}") from None
+
+
+def override(cfg, values: dict, prefix: str = ""):
+    """A copy of dataclass ``cfg`` with ``values`` (nested dicts) applied; unknown keys raise KeyError."""
+    hints = typing.get_type_hints(type(cfg))
+    names = {f.name for f in fields(cfg)}
+    changes = {}
+    for key, value in values.items():
+        path = f"{prefix}{key}"
+        if key not in names:
+            raise KeyError(f"unknown config key '{path}'")
+        current = getattr(cfg, key)
+        if is_dataclass(current):
+            if not isinstance(value, dict):
+                raise TypeError(f"config key '{path}' must be a table/object")
+            changes[key] = override(current, value, prefix=f"{path}.")
+        else:
+            changes[key] = _coerce(value, hints[key], path)
+    try:
+        return replace(cfg, **changes)
+    except ValueError as err:
+        raise ValueError(f"{prefix or 'config'}: {err}") from None
+
+
+def _coerce(value, hint, path: str):
+    """``value`` (from JSON/TOML) converted to the field type ``hint`` (enums, tuples, numbers)."""
+    origin = typing.get_origin(hint)
+    if isinstance(hint, type) and issubclass(hint, enum.Enum):
+        try:
+            return hint(value)
+        except ValueError:
+            raise ValueError(f"config key '{path}': '{value}' is not one of {[m.value for m in hint]}") from None
+    if origin is tuple:
+        if not isinstance(value, list | tuple):
+            raise TypeError(f"config key '{path}' must be a list")
+        args = typing.get_args(hint)
+        item = args[0] if args else object
+        return tuple(_coerce(v, item, path) for v in value)
+    if hint is float and isinstance(value, int | float) and not isinstance(value, bool):
+        return float(value)
+    if hint in (int, bool, str) and type(value) is not hint:
+        raise TypeError(f"config key '{path}' must be {hint.__name__}, got {value!r}")
+    return value
+
+
+def to_dict(cfg) -> dict:
+    """A JSON-ready nested dict of a config dataclass (enums by value, tuples as lists)."""
+    out = {}
+    for f in fields(cfg):
+        v = getattr(cfg, f.name)
+        if is_dataclass(v):
+            out[f.name] = to_dict(v)
+        elif isinstance(v, enum.Enum):
+            out[f.name] = v.value
+        elif isinstance(v, tuple):
+            out[f.name] = list(v)
+        else:
+            out[f.name] = v
+    return out
+
+
+def from_dict(values: dict) -> ViP3DConfig:
+    """The ViP3DConfig ``to_dict`` wrote (a full dict, applied on the preset it names)."""
+    base = PRESETS.get(values.get("name", ""), CPU_SMALL)
+    return override(base, values)

@@ -1,0 +1,147 @@
+"""The ViP3D loss: tracklet-aware label assignment, then classification + box + trajectory terms.
+
+Assignment at frame t (paper Sec. 3.1.2, MOTR):
+  * a track query that held agent a at t-1 keeps a while a is annotated at t;
+  * a track query whose agent disappeared is supervised as empty (background) and freed;
+  * agents that appear at t (held by no track query) are Hungarian-matched to the newborn
+    detection queries only.
+
+Loss of a clip = sum over frames of the weighted terms (``weights``):
+    cls       sigmoid focal loss over all real queries, normalised by the matched count
+    box       weighted L1 on box codes of matched queries, normalised by the matched count
+              (cls and box are averaged over the decoder layers when ``aux_layers``)
+    traj_*    the trajectory decoder's own terms on the matched queries with a future
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+
+from vip3d.config import LossConfig
+from vip3d.data.batch import ClipBatch, FrameBatch
+from vip3d.matcher import HungarianMatcher, build_matcher
+from vip3d.model.boxes import encode_boxes
+from vip3d.model.decoders import TrajectoryDecoder, TrajectoryTarget
+from vip3d.model.tracker import TrackAssignment, TrackState
+from vip3d.model.vip3d import FrameOutput, ViP3D
+
+
+@dataclass
+class ClipLoss:
+    """Total loss of a clip and its weighted terms (summed over frames).
+
+    Attributes:
+        total: 0-d tensor with gradient.
+        terms: name -> weighted value (floats, detached), e.g. {"cls": .., "box": .., "traj_reg": ..}.
+        num_matched: matched queries summed over frames (how much supervision the clip gave).
+    """
+
+    total: torch.Tensor
+    terms: dict[str, float]
+    num_matched: int
+
+
+class ViP3DCriterion:
+    """Assignment + one method per loss term + an explicit weight table."""
+
+    def __init__(self, cfg: LossConfig, matcher: HungarianMatcher, decoder: TrajectoryDecoder, num_classes: int):
+        self.cfg = cfg
+        self.matcher = matcher
+        self.decoder = decoder
+        self.num_classes = num_classes
+        self.box_weights = torch.tensor(cfg.box_component_weights)
+
+    def weight(self, term: str) -> float:
+        """The weight table: cls, box, traj_mode, and every other decoder term under traj."""
+        table = {"cls": self.cfg.cls, "box": self.cfg.box, "traj_mode": self.cfg.traj_mode}
+        return table.get(term, self.cfg.traj if term.startswith("traj_") else 0.0)
+
+    @torch.no_grad()
+    def assign(self, out: FrameOutput, frame: FrameBatch, state: TrackState) -> TrackAssignment:
+        """Tracklet-aware assignment of this frame's queries (track slots first, then newborns)."""
+        b, q = out.valid.shape
+        qt, m = out.num_track_slots, frame.gt_valid.shape[1]
+        dev = out.valid.device
+        # (B, Qt, M): track query holds the instance of agent m, which is annotated now
+        holds = (state.assigned & state.valid).unsqueeze(2) & frame.gt_valid.unsqueeze(1) \
+            & (state.instance.unsqueeze(2) == frame.gt_instance.unsqueeze(1))
+        kept = holds.any(dim=2)  # (B, Qt)
+        matched = torch.zeros(b, q, dtype=torch.bool, device=dev)
+        target = torch.zeros(b, q, dtype=torch.long, device=dev)
+        matched[:, :qt] = kept
+        if m:
+            target[:, :qt] = holds.to(torch.int8).argmax(dim=2)
+        freed = torch.zeros_like(matched)
+        freed[:, :qt] = state.assigned & state.valid & ~kept
+        newborn_gt = frame.gt_valid & ~holds.any(dim=1)  # (B, M)
+        detection = torch.zeros_like(matched)
+        detection[:, qt:] = out.valid[:, qt:]
+        pairs = self.matcher(out.logits[-1], out.codes[-1], frame.gt_labels, encode_boxes(frame.gt_boxes),
+                             newborn_gt, detection)
+        newborn = torch.zeros_like(matched)
+        for i, (qi, mi) in enumerate(pairs):
+            matched[i, qi.to(dev)] = True
+            newborn[i, qi.to(dev)] = True
+            target[i, qi.to(dev)] = mi.to(dev)
+        instance = torch.gather(frame.gt_instance, 1, target.clamp_max(max(m - 1, 0))) if m else target
+        return TrackAssignment(matched=matched, target_index=target, instance=instance, freed=freed, newborn=newborn)
+
+    def loss_cls(self, logits: torch.Tensor, out: FrameOutput, frame: FrameBatch, a: TrackAssignment) -> torch.Tensor:
+        """Sigmoid focal loss of (B, Q, C) logits; matched queries target their agent's class."""
+        labels = torch.gather(frame.gt_labels, 1, a.target_index) if frame.gt_labels.shape[1] else a.target_index
+        target = F.one_hot(labels, self.num_classes).to(logits.dtype) * a.matched.unsqueeze(-1)
+        p = logits.sigmoid()
+        ce = F.binary_cross_entropy_with_logits(logits, target, reduction="none")
+        p_t = p * target + (1 - p) * (1 - target)
+        alpha_t = self.cfg.focal_alpha * target + (1 - self.cfg.focal_alpha) * (1 - target)
+        focal = alpha_t * (1 - p_t).pow(self.cfg.focal_gamma) * ce
+        return (focal * out.valid.unsqueeze(-1)).sum() / a.matched.sum().clamp_min(1)
+
+    def loss_box(self, codes: torch.Tensor, frame: FrameBatch, a: TrackAssignment) -> torch.Tensor:
+        """Weighted L1 between (B, Q, 10) codes of matched queries and their agents' codes."""
+        bi, qi = torch.nonzero(a.matched, as_tuple=True)
+        if bi.numel() == 0:
+            return codes.new_zeros(())
+        gt = encode_boxes(frame.gt_boxes[bi, a.target_index[bi, qi]])
+        l1 = (codes[bi, qi] - gt).abs() * self.box_weights.to(codes)
+        return l1.sum() / bi.numel()
+
+    def loss_traj(self, out: FrameOutput, frame: FrameBatch, a: TrackAssignment) -> dict[str, torch.Tensor]:
+        """The decoder's terms on matched queries whose agent has at least one future step."""
+        bi, qi = torch.nonzero(a.matched, as_tuple=True)
+        mi = a.target_index[bi, qi]
+        has_future = frame.gt_future_valid[bi, mi].any(dim=1)
+        bi, qi, mi = bi[has_future], qi[has_future], mi[has_future]
+        target = TrajectoryTarget(bi, qi, frame.gt_future[bi, mi], frame.gt_future_valid[bi, mi],
+                                  out.agent_centre[bi, qi], out.agent_yaw[bi, qi])
+        return {f"traj_{k}": v for k, v in self.decoder.loss(out.trajectory, target).items()}
+
+    def frame_terms(self, out: FrameOutput, frame: FrameBatch, a: TrackAssignment) -> dict[str, torch.Tensor]:
+        """Unweighted loss terms of one frame."""
+        layers = range(out.logits.shape[0]) if self.cfg.aux_layers else [out.logits.shape[0] - 1]
+        cls = torch.stack([self.loss_cls(out.logits[l], out, frame, a) for l in layers]).mean()
+        box = torch.stack([self.loss_box(out.codes[l], frame, a) for l in layers]).mean()
+        return {"cls": cls, "box": box, **self.loss_traj(out, frame, a)}
+
+    def clip_loss(self, results: list[tuple[FrameOutput, TrackAssignment]], clip: ClipBatch) -> ClipLoss:
+        """Weighted terms summed over the frames of a clip."""
+        total, terms, matched = 0.0, {}, 0
+        for (out, a), frame in zip(results, clip.frames):
+            for name, value in self.frame_terms(out, frame, a).items():
+                weighted = self.weight(name) * value
+                total = total + weighted
+                terms[name] = terms.get(name, 0.0) + float(weighted.detach())
+            matched += int(a.matched.sum())
+        return ClipLoss(total=total, terms=terms, num_matched=matched)
+
+    def __call__(self, model: ViP3D, clip: ClipBatch) -> ClipLoss:
+        """Run ``model`` over ``clip`` with this criterion's assignment and return the loss."""
+        return self.clip_loss(model.forward_clip(clip, self.assign), clip)
+
+
+def build_criterion(cfg: LossConfig, model: ViP3D) -> ViP3DCriterion:
+    """The criterion for ``model`` (its decoder supplies the trajectory terms)."""
+    matcher = build_matcher(cfg.match_cls, cfg.match_box, cfg.box_component_weights, cfg.focal_alpha, cfg.focal_gamma)
+    return ViP3DCriterion(cfg, matcher, model.decoder, model.cfg.head.num_classes)

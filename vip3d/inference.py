@@ -1,0 +1,90 @@
+"""Online, streaming ViP3D: one frame at a time, state carried only in the track queries.
+
+    model, cfg = load_checkpoint(path)
+    stream = StreamingInference(model, cfg)
+    stream.reset()                      # at the start of every scene
+    pred = stream.step(frame)           # FrameBatch with B = 1 -> FramePrediction
+
+Tracks follow the TrackerConfig rules: a newborn query scoring >= birth_score starts a track with a
+new id, a track scoring < miss_score is missed (not reported) and killed after max_misses
+consecutive misses. A frame whose scene name differs from the previous frame's starts a new scene
+(the state is reset), so forgetting ``reset`` cannot leak tracks across scenes.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from vip3d.config import ViP3DConfig
+from vip3d.data.batch import FrameBatch
+from vip3d.model import ViP3D
+from vip3d.model.boxes import decode_boxes
+from vip3d.model.tracker import TrackState
+from vip3d.train import load_checkpoint
+
+__all__ = ["FramePrediction", "StreamingInference", "load_checkpoint"]
+
+
+@dataclass
+class FramePrediction:
+    """The N agents reported for one frame (ego frame of that frame).
+
+    Attributes:
+        boxes: (N, 9) [x, y, z, w, l, h, yaw, vx, vy] [m, rad, m/s].
+        scores: (N,) detection score in [0, 1].
+        labels: (N,) int64 class (0 vehicle, 1 pedestrian).
+        track_ids: (N,) int64, stable across the frames of a scene.
+        trajectories: (N, K, T, 2) future centres [m, ego frame].
+        traj_scores: (N, K) mode probabilities (softmax, sum to 1).
+    """
+
+    boxes: torch.Tensor
+    scores: torch.Tensor
+    labels: torch.Tensor
+    track_ids: torch.Tensor
+    trajectories: torch.Tensor
+    traj_scores: torch.Tensor
+
+    def __len__(self) -> int:
+        return int(self.scores.shape[0])
+
+
+class StreamingInference:
+    """Runs a trained model frame by frame over a scene (B = 1)."""
+
+    def __init__(self, model: ViP3D, cfg: ViP3DConfig):
+        self.model = model.eval()
+        self.cfg = cfg
+        self.device = next(model.parameters()).device
+        self.state: TrackState | None = None
+        self.scene: str | None = None
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget all tracks (call at the start of each scene)."""
+        self.state = self.model.tracker.initial_state(1, self.device)
+        self.scene = None
+
+    @torch.no_grad()
+    def step(self, frame: FrameBatch) -> FramePrediction:
+        """Detect, track and predict on the next frame of the current scene."""
+        if frame.batch_size != 1:
+            raise ValueError(f"StreamingInference.step takes one frame (B = 1), got B = {frame.batch_size}")
+        if self.scene is not None and frame.scene_name[0] != self.scene:
+            self.reset()
+        self.scene = frame.scene_name[0]
+        frame = frame.to(self.device)
+        state, tracker = self.state, self.model.tracker
+        out = self.model.forward_frame(frame, state)
+        scores = out.scores
+        keep, track_id, misses, reported, next_id = tracker.inference_keep(state, scores, out.valid)
+        codes = out.codes[-1]
+        no_gt = torch.zeros_like(track_id)
+        self.state = tracker.carry(state, out.query, codes[..., :3], codes[..., 8:10], keep, track_id, misses,
+                                   no_gt, torch.zeros_like(keep), frame.T_global_ego, frame.timestamp_s, next_id)
+        sel = reported[0]
+        return FramePrediction(
+            boxes=decode_boxes(codes[0, sel]), scores=scores[0, sel], labels=out.logits[-1][0, sel].argmax(-1),
+            track_ids=track_id[0, sel], trajectories=out.trajectory.trajectories[0, sel],
+            traj_scores=out.trajectory.mode_logits[0, sel].softmax(-1))

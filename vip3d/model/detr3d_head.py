@@ -1,0 +1,196 @@
+"""DETR3D head (Wang et al., 2021): 3D reference points -> multi-camera feature sampling -> boxes.
+
+Per decoder layer l, for each query with reference point r (ego frame [m]):
+
+    q   = LN(q + SelfAttn(q + pos, q + pos, q))                 query interaction (tracks + newborns)
+    p_n = ego_to_image[n] @ [r, 1];  (u, v) = p_n[:2] / p_n[2]    project into every camera n
+    valid_n = p_n[2] > eps  and  (u, v) inside the image
+    f_n = sum_levels w_level(q) * grid_sample(F_level[n], (u, v))   bilinear, per FPN level
+    q   = LN(q + W_o (sum_n valid_n f_n / max(1, sum_n valid_n)) + PosEnc(r))
+    q   = LN(q + FFN(q))
+    code_l = RegBranch_l(q);  centre_l = sigmoid(logit(r_norm) + code_l[:3])  (refinement)
+    r  <- centre_l, detached (DETR3D refines iteratively but stops the gradient between layers)
+
+``pos`` is an MLP of the normalised reference point, so a track query's position embedding moves
+with its propagated reference point.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from vip3d.config import HeadConfig
+from vip3d.model.boxes import CODE_DIM
+
+#: points closer than this to the camera plane are "behind" it [m].
+MIN_DEPTH_M = 0.1
+
+
+def inverse_sigmoid(x: torch.Tensor, eps: float = 1e-5) -> torch.Tensor:
+    """logit(x), clamped away from 0 and 1."""
+    x = x.clamp(eps, 1 - eps)
+    return torch.log(x / (1 - x))
+
+
+def project_points(points_ego: torch.Tensor, ego_to_image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Project ego points into every camera.
+
+    Args:
+        points_ego: (B, Q, 3) [m].
+        ego_to_image: (B, N, 3, 4) K @ inv(T_ego_cam)[:3].
+    Returns:
+        uv: (B, N, Q, 2) pixels of the (resized) image; meaningless where depth <= 0.
+        depth: (B, N, Q) z along each optical axis [m].
+    """
+    homo = torch.cat([points_ego, torch.ones_like(points_ego[..., :1])], dim=-1)  # (B, Q, 4)
+    cam = torch.einsum("bnij,bqj->bnqi", ego_to_image, homo)  # (B, N, Q, 3)
+    depth = cam[..., 2]
+    uv = cam[..., :2] / depth.clamp_min(MIN_DEPTH_M).unsqueeze(-1)
+    return uv, depth
+
+
+def sample_multiview(
+    features: list[torch.Tensor], points_ego: torch.Tensor, ego_to_image: torch.Tensor,
+    image_hw: tuple[int, int], level_weights: torch.Tensor,
+) -> torch.Tensor:
+    """Bilinear features at the projections of ``points_ego``, averaged over the views that see them.
+
+    Args:
+        features: per FPN level (B, N, C, h, w).
+        points_ego: (B, Q, 3) [m].
+        ego_to_image: (B, N, 3, 4).
+        image_hw: (H, W) of the images ``ego_to_image`` maps into [px].
+        level_weights: (B, Q, L) non-negative weight of each level per query.
+    Returns:
+        (B, Q, C) sampled features (zeros for a point no camera sees).
+    """
+    b, n = ego_to_image.shape[:2]
+    h_img, w_img = image_hw
+    uv, depth = project_points(points_ego, ego_to_image)
+    # grid_sample with align_corners=False maps -1 / +1 to the outer pixel edges, i.e. u = 0 / u = W.
+    grid = torch.stack([uv[..., 0] / w_img * 2 - 1, uv[..., 1] / h_img * 2 - 1], dim=-1)  # (B, N, Q, 2)
+    valid = (depth > MIN_DEPTH_M) & (grid.abs() <= 1).all(dim=-1)  # (B, N, Q)
+    sampled = 0
+    for level, feat in enumerate(features):
+        c, h, w = feat.shape[2:]
+        out = F.grid_sample(feat.reshape(b * n, c, h, w), grid.reshape(b * n, -1, 1, 2),
+                            mode="bilinear", padding_mode="zeros", align_corners=False)  # (B*N, C, Q, 1)
+        out = out.reshape(b, n, c, -1).permute(0, 1, 3, 2)  # (B, N, Q, C)
+        sampled = sampled + out * level_weights[:, None, :, level, None]
+    mask = valid.unsqueeze(-1).to(sampled.dtype)  # (B, N, Q, 1)
+    return (sampled * mask).sum(dim=1) / mask.sum(dim=1).clamp_min(1.0)
+
+
+class DecoderLayer(nn.Module):
+    """Self-attention among queries, multi-view feature sampling, FFN (post-norm, as in DETR3D)."""
+
+    def __init__(self, cfg: HeadConfig, num_levels: int):
+        super().__init__()
+        c = cfg.hidden_dim
+        self.self_attn = nn.MultiheadAttention(c, cfg.num_heads, dropout=cfg.dropout, batch_first=True)
+        self.norm1 = nn.LayerNorm(c)
+        self.level_weights = nn.Linear(c, num_levels)
+        self.out_proj = nn.Linear(c, c)
+        self.pos_enc = nn.Sequential(nn.Linear(3, c), nn.LayerNorm(c), nn.ReLU(), nn.Linear(c, c))
+        self.norm2 = nn.LayerNorm(c)
+        self.ffn = nn.Sequential(nn.Linear(c, cfg.ffn_dim), nn.ReLU(), nn.Linear(cfg.ffn_dim, c))
+        self.norm3 = nn.LayerNorm(c)
+
+    def forward(self, query, query_pos, ref_norm, ref_ego, features, ego_to_image, image_hw, pad_mask):
+        """(B, Q, C) queries -> (B, Q, C); ``pad_mask`` (B, Q) True marks padded (ignored) slots."""
+        qk = query + query_pos
+        attn, _ = self.self_attn(qk, qk, query, key_padding_mask=pad_mask, need_weights=False)
+        query = self.norm1(query + attn)
+        weights = self.level_weights(query).sigmoid()  # (B, Q, L)
+        sampled = sample_multiview(features, ref_ego, ego_to_image, image_hw, weights)
+        query = self.norm2(query + self.out_proj(sampled) + self.pos_enc(ref_norm))
+        return self.norm3(query + self.ffn(query))
+
+
+@dataclass
+class HeadOutput:
+    """What the head predicts for Q queries of B frames.
+
+    Attributes:
+        logits: (L, B, Q, num_classes) class logits per decoder layer (sigmoid / focal).
+        codes: (L, B, Q, 10) box codes per layer (x, y, z [m], log w, log l, log h, sin, cos, vx, vy).
+        query: (B, Q, C) last layer's query features (the agent queries).
+        ref_ego: (B, Q, 3) last layer's refined centre [m], detached (the next frame's reference).
+    """
+
+    logits: torch.Tensor
+    codes: torch.Tensor
+    query: torch.Tensor
+    ref_ego: torch.Tensor
+
+
+class DETR3DHead(nn.Module):
+    """Decoder layers with iterative reference-point refinement, class and box branches per layer."""
+
+    def __init__(self, cfg: HeadConfig, num_levels: int):
+        super().__init__()
+        self.cfg = cfg
+        c = cfg.hidden_dim
+        self.register_buffer("pc_min", torch.tensor(cfg.pc_range[:3]), persistent=False)
+        self.register_buffer("pc_size", torch.tensor(cfg.pc_range[3:]) - torch.tensor(cfg.pc_range[:3]), persistent=False)
+        self.layers = nn.ModuleList(DecoderLayer(cfg, num_levels) for _ in range(cfg.num_layers))
+        self.query_pos = nn.Sequential(nn.Linear(3, c), nn.ReLU(), nn.Linear(c, c))
+        self.cls_branches = nn.ModuleList(
+            nn.Sequential(nn.Linear(c, c), nn.LayerNorm(c), nn.ReLU(), nn.Linear(c, cfg.num_classes))
+            for _ in range(cfg.num_layers))
+        self.reg_branches = nn.ModuleList(
+            nn.Sequential(nn.Linear(c, c), nn.ReLU(), nn.Linear(c, CODE_DIM)) for _ in range(cfg.num_layers))
+        prior = 0.01  # focal-loss prior: start every query as "probably background"
+        for branch in self.cls_branches:
+            nn.init.constant_(branch[-1].bias, -torch.log(torch.tensor((1 - prior) / prior)).item())
+        for branch in self.reg_branches:
+            nn.init.zeros_(branch[-1].weight)
+            nn.init.zeros_(branch[-1].bias)
+
+    def normalise(self, points_ego: torch.Tensor) -> torch.Tensor:
+        """(..., 3) ego [m] -> (..., 3) in [0, 1] over pc_range."""
+        return ((points_ego - self.pc_min) / self.pc_size).clamp(0, 1)
+
+    def denormalise(self, points_norm: torch.Tensor) -> torch.Tensor:
+        """(..., 3) in [0, 1] -> ego [m]."""
+        return points_norm * self.pc_size + self.pc_min
+
+    def forward(self, query, ref_ego, features, ego_to_image, image_hw, pad_mask) -> HeadOutput:
+        """Decode B frames' queries.
+
+        Args:
+            query: (B, Q, C) query content (track queries first, then newborn detection queries).
+            ref_ego: (B, Q, 3) reference points [m, ego frame].
+            features: FPN levels, each (B, N, C, h, w).
+            ego_to_image: (B, N, 3, 4).
+            image_hw: (H, W) [px].
+            pad_mask: (B, Q) True for padded slots.
+        """
+        logits, codes = [], []
+        ref_norm = self.normalise(ref_ego).detach()
+        for layer, cls_branch, reg_branch in zip(self.layers, self.cls_branches, self.reg_branches):
+            ref_ego_l = self.denormalise(ref_norm)
+            query = layer(query, self.query_pos(ref_norm), ref_norm, ref_ego_l, features, ego_to_image, image_hw, pad_mask)
+            delta = reg_branch(query)
+            centre_norm = torch.sigmoid(inverse_sigmoid(ref_norm) + delta[..., :3])
+            codes.append(torch.cat([self.denormalise(centre_norm), delta[..., 3:]], dim=-1))
+            logits.append(cls_branch(query))
+            ref_norm = centre_norm.detach()
+        return HeadOutput(torch.stack(logits), torch.stack(codes), query, self.denormalise(ref_norm))
+
+
+def grid_reference_points(num_queries: int, cfg: HeadConfig) -> torch.Tensor:
+    """(num_queries, 3) normalised reference points on a regular xy grid at mid height (DESIGN: beat random)."""
+    side = int(torch.ceil(torch.tensor(num_queries) ** 0.5).item())
+    ticks = (torch.arange(side, dtype=torch.float32) + 0.5) / side
+    gx, gy = torch.meshgrid(ticks, ticks, indexing="ij")
+    pts = torch.stack([gx.flatten(), gy.flatten(), torch.full((side * side,), 0.5)], dim=-1)
+    return pts[:num_queries]
+
+
+def build_head(cfg: HeadConfig, num_levels: int) -> DETR3DHead:
+    """The DETR3D head over ``num_levels`` FPN levels."""
+    return DETR3DHead(cfg, num_levels)

@@ -1,0 +1,207 @@
+"""The query tracker: track queries carried from frame to frame (MOTR / MUTR3D style).
+
+Between frame t-1 and t a kept query's reference point r (centre [m], ego frame of t-1) moves with
+its predicted velocity v and is carried into the new ego frame:
+
+    r_t = T_{t <- t-1} [r + (v dt, 0), 1],      T_{t <- t-1} = inv(T_global_ego_t) @ T_global_ego_{t-1}
+    v_t = R_{t <- t-1} v
+
+Its content is updated by temporal attention over its own memory bank (the last S states,
+first in first out) and an FFN (the paper's "query memory bank"):
+
+    q'  = LN(q + Attn(q, [bank, q], [bank, q]));   q'' = LN(q' + FFN(q'));   bank <- bank[1:] + q''
+
+Which queries are kept is decided outside (training: those holding a ground-truth agent, from the
+criterion's tracklet-aware assignment; inference: ``inference_keep``, the birth / miss / kill rules).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from vip3d.config import TrackerConfig
+
+
+@dataclass
+class TrackState:
+    """Track queries of B streams, padded to Qt slots (``valid`` marks the real ones).
+
+    Attributes:
+        query: (B, Qt, C) query content after the temporal update (next frame's input).
+        ref_ego: (B, Qt, 3) reference point [m] in the ego frame of ``T_global_ego``.
+        velocity: (B, Qt, 2) predicted velocity [m/s] in that ego frame.
+        memory: (B, Qt, S, C) memory bank, oldest first; memory_valid (B, Qt, S).
+        valid: (B, Qt) bool.
+        track_id: (B, Qt) int64, stable id of each track (inference).
+        misses: (B, Qt) int64, consecutive frames scored below miss_score (inference).
+        instance: (B, Qt) int64, ground-truth instance the query holds (training; see ``assigned``).
+        assigned: (B, Qt) bool, whether ``instance`` is meaningful.
+        T_global_ego: (B, 4, 4) ego -> global of the frame the state was made in (float64).
+        timestamp_s: (B,) float64 time of that frame [s].
+        started: (B,) bool, False before the first frame (nothing to propagate).
+        next_id: (B,) int64, the id the next newborn track receives.
+    """
+
+    query: torch.Tensor
+    ref_ego: torch.Tensor
+    velocity: torch.Tensor
+    memory: torch.Tensor
+    memory_valid: torch.Tensor
+    valid: torch.Tensor
+    track_id: torch.Tensor
+    misses: torch.Tensor
+    instance: torch.Tensor
+    assigned: torch.Tensor
+    T_global_ego: torch.Tensor
+    timestamp_s: torch.Tensor
+    started: torch.Tensor
+    next_id: torch.Tensor
+
+    @property
+    def num_slots(self) -> int:
+        """Qt."""
+        return int(self.query.shape[1])
+
+
+class QueryTracker(nn.Module):
+    """Memory-bank temporal attention, propagation and the bookkeeping of track queries."""
+
+    def __init__(self, cfg: TrackerConfig, hidden_dim: int, num_heads: int):
+        super().__init__()
+        self.cfg = cfg
+        self.hidden_dim = hidden_dim
+        self.temporal_attn = nn.MultiheadAttention(hidden_dim, num_heads, batch_first=True)
+        self.norm1 = nn.LayerNorm(hidden_dim)
+        self.ffn = nn.Sequential(nn.Linear(hidden_dim, 2 * hidden_dim), nn.ReLU(), nn.Linear(2 * hidden_dim, hidden_dim))
+        self.norm2 = nn.LayerNorm(hidden_dim)
+
+    def initial_state(self, batch_size: int, device: torch.device) -> TrackState:
+        """No tracks yet (Qt = 0)."""
+        b, c, s = batch_size, self.hidden_dim, self.cfg.memory_bank_size
+        long = dict(dtype=torch.long, device=device)
+        return TrackState(
+            query=torch.zeros(b, 0, c, device=device), ref_ego=torch.zeros(b, 0, 3, device=device),
+            velocity=torch.zeros(b, 0, 2, device=device), memory=torch.zeros(b, 0, s, c, device=device),
+            memory_valid=torch.zeros(b, 0, s, dtype=torch.bool, device=device),
+            valid=torch.zeros(b, 0, dtype=torch.bool, device=device), track_id=torch.zeros(b, 0, **long),
+            misses=torch.zeros(b, 0, **long), instance=torch.zeros(b, 0, **long),
+            assigned=torch.zeros(b, 0, dtype=torch.bool, device=device),
+            T_global_ego=torch.eye(4, dtype=torch.float64, device=device).expand(b, 4, 4).clone(),
+            timestamp_s=torch.zeros(b, dtype=torch.float64, device=device),
+            started=torch.zeros(b, dtype=torch.bool, device=device), next_id=torch.zeros(b, **long),
+        )
+
+    @staticmethod
+    def propagate(state: TrackState, T_global_ego: torch.Tensor, timestamp_s: torch.Tensor) -> torch.Tensor:
+        """(B, Qt, 3) reference points moved by velocity * dt and expressed in the new ego frame [m]."""
+        dt = torch.where(state.started, timestamp_s.double() - state.timestamp_s, torch.zeros_like(state.timestamp_s))
+        ref = state.ref_ego.double()
+        moved = torch.cat([ref[..., :2] + state.velocity.double() * dt[:, None, None], ref[..., 2:]], dim=-1)
+        # float64: T_global_ego holds km-scale translations, whose float32 product loses centimetres.
+        T_new_old = torch.linalg.solve(T_global_ego.double(), state.T_global_ego)  # (B, 4, 4)
+        out = torch.einsum("bij,bqj->bqi", T_new_old[:, :3, :3], moved) + T_new_old[:, None, :3, 3]
+        return out.to(state.ref_ego.dtype)
+
+    def temporal_update(self, query: torch.Tensor, memory: torch.Tensor, memory_valid: torch.Tensor) -> torch.Tensor:
+        """(B, Q, C) queries attended over their own memory bank (B, Q, S, C) -> (B, Q, C)."""
+        b, q, s, c = memory.shape
+        if q == 0:
+            return query
+        flat_q = query.reshape(b * q, 1, c)
+        keys = torch.cat([memory.reshape(b * q, s, c), flat_q], dim=1)  # the query itself keeps every row attendable
+        pad = torch.cat([~memory_valid.reshape(b * q, s), torch.zeros(b * q, 1, dtype=torch.bool, device=query.device)], 1)
+        attn, _ = self.temporal_attn(flat_q, keys, keys, key_padding_mask=pad, need_weights=False)
+        out = self.norm1(flat_q + attn)
+        out = self.norm2(out + self.ffn(out))
+        return out.reshape(b, q, c)
+
+    def carry(self, state: TrackState, query: torch.Tensor, centre_ego: torch.Tensor, velocity: torch.Tensor,
+              keep: torch.Tensor, track_id: torch.Tensor, misses: torch.Tensor, instance: torch.Tensor,
+              assigned: torch.Tensor, T_global_ego: torch.Tensor, timestamp_s: torch.Tensor,
+              next_id: torch.Tensor) -> TrackState:
+        """The next frame's state from this frame's Q queries, keeping those where ``keep`` (B, Q).
+
+        ``query`` (B, Q, C), ``centre_ego`` (B, Q, 3) and ``velocity`` (B, Q, 2) are this frame's
+        outputs, track slots first; the other (B, Q) tensors give each query's bookkeeping. Kept
+        queries are packed to the front, the slot count is the largest kept count in the batch
+        (capped at max_tracks, oldest tracks first).
+        """
+        b, q, c = query.shape
+        s = self.cfg.memory_bank_size
+        qt = state.num_slots
+        # memory of this frame's queries: track slots bring theirs, newborns start empty
+        memory = torch.cat([state.memory, query.new_zeros(b, q - qt, s, c)], dim=1)
+        memory_valid = torch.cat([state.memory_valid, keep.new_zeros(b, q - qt, s)], dim=1)
+        counts = keep.sum(dim=1)
+        slots = int(min(int(counts.max()) if b else 0, self.cfg.max_tracks))
+        # stable sort puts kept queries first in their original order (tracks before newborns)
+        order = torch.sort((~keep).to(torch.int8), dim=1, stable=True).indices[:, :slots]  # (B, slots)
+        kept = torch.gather(keep, 1, order)
+
+        def pick(x: torch.Tensor) -> torch.Tensor:
+            idx = order.reshape(b, slots, *([1] * (x.dim() - 2))).expand(b, slots, *x.shape[2:])
+            return torch.gather(x, 1, idx)
+
+        new_query = self.temporal_update(pick(query), pick(memory), pick(memory_valid))
+        new_memory = torch.cat([pick(memory)[:, :, 1:], new_query.unsqueeze(2)], dim=2)
+        new_memory_valid = torch.cat([pick(memory_valid)[:, :, 1:], kept.unsqueeze(2)], dim=2)
+        return TrackState(
+            query=new_query, ref_ego=pick(centre_ego).detach(), velocity=pick(velocity).detach(),
+            memory=new_memory, memory_valid=new_memory_valid & kept.unsqueeze(2), valid=kept,
+            track_id=pick(track_id), misses=pick(misses), instance=pick(instance), assigned=pick(assigned) & kept,
+            T_global_ego=T_global_ego.double(), timestamp_s=timestamp_s.double(),
+            started=torch.ones(b, dtype=torch.bool, device=query.device), next_id=next_id,
+        )
+
+    def inference_keep(self, state: TrackState, scores: torch.Tensor, query_valid: torch.Tensor):
+        """Birth / miss / kill rules on this frame's scores (B, Q) (track slots first).
+
+        Returns keep (B, Q), track_id (B, Q), misses (B, Q), reported (B, Q) and next_id (B,):
+        a newborn query with score >= birth_score starts a track with a new id; a track scoring
+        below miss_score counts a miss and is killed after max_misses consecutive misses;
+        ``reported`` marks the tracks shown this frame (newborns and tracks not missed now).
+        """
+        b, q = scores.shape
+        qt = state.num_slots
+        is_track = torch.zeros(b, q, dtype=torch.bool, device=scores.device)
+        is_track[:, :qt] = state.valid
+        newborn = torch.zeros_like(is_track)
+        newborn[:, qt:] = scores[:, qt:] >= self.cfg.birth_score
+        newborn &= query_valid
+        hit = is_track & (scores >= self.cfg.miss_score)
+        misses = torch.zeros(b, q, dtype=torch.long, device=scores.device)
+        misses[:, :qt] = torch.where(hit[:, :qt], 0, state.misses + 1)
+        alive = is_track & (misses < self.cfg.max_misses)
+        # new ids in query order: next_id, next_id + 1, ...
+        rank = torch.cumsum(newborn.long(), dim=1) - 1
+        track_id = torch.zeros(b, q, dtype=torch.long, device=scores.device)
+        track_id[:, :qt] = state.track_id
+        track_id = torch.where(newborn, state.next_id[:, None] + rank, track_id)
+        next_id = state.next_id + newborn.sum(dim=1)
+        return alive | newborn, track_id, misses, hit | newborn, next_id
+
+
+def build_tracker(cfg: TrackerConfig, hidden_dim: int, num_heads: int) -> QueryTracker:
+    """The query tracker at the head's width."""
+    return QueryTracker(cfg, hidden_dim, num_heads)
+
+
+@dataclass
+class TrackAssignment:
+    """Ground-truth assignment of one frame's Q queries (made by the criterion, used for carrying).
+
+    Attributes:
+        matched: (B, Q) bool, the query is supervised as ground-truth agent ``target_index``.
+        target_index: (B, Q) int64 index into the frame's M agents (read only where matched).
+        instance: (B, Q) int64 instance id the query holds after this frame (where matched).
+        freed: (B, Q) bool, a track query whose agent disappeared: supervised as empty, dropped.
+        newborn: (B, Q) bool, a detection query Hungarian-matched to a newly appeared agent.
+    """
+
+    matched: torch.Tensor
+    target_index: torch.Tensor
+    instance: torch.Tensor
+    freed: torch.Tensor
+    newborn: torch.Tensor

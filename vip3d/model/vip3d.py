@@ -1,0 +1,147 @@
+"""ViP3D: the parts composed into one model that runs a clip frame by frame (paper Fig. 2).
+
+Per frame t:
+    image features  = FPN(ResNet(6 images))
+    queries         = [track queries carried from t-1 (propagated), newborn detection queries]
+    head            = DETR3D decoder over the queries -> class logits, boxes, agent queries
+    prediction      = decoder(AgentMapAttention(Linear(agent queries), VectorNet(map)))
+    carry           = the tracker keeps the queries that hold an agent (training: the criterion's
+                      assignment; inference: birth / miss / kill rules) with a memory-bank update
+
+The tracker state is the only thing carried between frames: there is no other memory.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from vip3d.config import ModelConfig
+from vip3d.data.batch import ClipBatch, FrameBatch
+from vip3d.model.backbone import ResNet, build_backbone
+from vip3d.model.boxes import code_yaw
+from vip3d.model.decoders import TrajectoryDecoder, TrajectoryOutput, build_decoder
+from vip3d.model.decoders.base import AgentContext
+from vip3d.model.detr3d_head import DETR3DHead, build_head, grid_reference_points
+from vip3d.model.fpn import FPN, build_fpn
+from vip3d.model.map_encoder import AgentMapAttention, VectorNetEncoder, build_map_encoder
+from vip3d.model.tracker import QueryTracker, TrackAssignment, TrackState, build_tracker
+
+
+@dataclass
+class FrameOutput:
+    """Everything the model predicts for one frame of B streams, Q = Qt track + Qd newborn queries.
+
+    Attributes:
+        logits: (L, B, Q, num_classes) per decoder layer.
+        codes: (L, B, Q, 10) box codes per decoder layer (see model/boxes.py).
+        query: (B, Q, C) agent queries (last decoder layer).
+        valid: (B, Q) bool, False for padded track slots.
+        num_track_slots: Qt; queries [:Qt] are track queries, [Qt:] newborn detection queries.
+        trajectory: the decoder's output, trajectories (B, Q, K, T, 2) [m, ego].
+        agent_centre: (B, Q, 2) and agent_yaw (B, Q): the pose the decoder predicted from.
+    """
+
+    logits: torch.Tensor
+    codes: torch.Tensor
+    query: torch.Tensor
+    valid: torch.Tensor
+    num_track_slots: int
+    trajectory: TrajectoryOutput
+    agent_centre: torch.Tensor
+    agent_yaw: torch.Tensor
+
+    @property
+    def scores(self) -> torch.Tensor:
+        """(B, Q) detection score: the highest class probability of the last layer."""
+        return self.logits[-1].sigmoid().amax(dim=-1)
+
+
+#: assigner(frame output, frame, state before the frame) -> assignment (the criterion provides it).
+Assigner = Callable[[FrameOutput, FrameBatch, TrackState], TrackAssignment]
+
+
+class ViP3D(nn.Module):
+    """Backbone + FPN + DETR3D head + query tracker + map encoder + trajectory decoder."""
+
+    def __init__(self, cfg: ModelConfig, backbone: ResNet, fpn: FPN, head: DETR3DHead, tracker: QueryTracker,
+                 map_encoder: VectorNetEncoder | None, agent_map: AgentMapAttention | None, decoder: TrajectoryDecoder):
+        super().__init__()
+        self.cfg = cfg
+        self.backbone, self.fpn, self.head, self.tracker = backbone, fpn, head, tracker
+        self.map_encoder, self.agent_map, self.decoder = map_encoder, agent_map, decoder
+        c, cp = cfg.head.hidden_dim, cfg.prediction.hidden_dim
+        self.det_query = nn.Parameter(torch.randn(cfg.head.num_queries, c) * 0.02)  # newborn query content
+        if cfg.head.grid_init:
+            det_ref = grid_reference_points(cfg.head.num_queries, cfg.head)
+        else:
+            det_ref = torch.rand(cfg.head.num_queries, 3, generator=torch.Generator().manual_seed(0))
+        self.register_buffer("det_ref_norm", det_ref)  # (Qd, 3) in [0, 1] over pc_range
+        self.agent_proj = nn.Sequential(nn.Linear(c, cp), nn.LayerNorm(cp), nn.ReLU())
+        # a frame without map input still needs a valid key for the agents (see map_encoder.py)
+        self.no_map = nn.Parameter(torch.zeros(1, 1, cp)) if map_encoder is None else None
+
+    def image_features(self, images: torch.Tensor) -> list[torch.Tensor]:
+        """(B, N, 3, H, W) -> FPN levels, each (B, N, C, h, w)."""
+        b, n = images.shape[:2]
+        levels = self.fpn(self.backbone(images.flatten(0, 1)))
+        return [f.reshape(b, n, *f.shape[1:]) for f in levels]
+
+    def forward_frame(self, frame: FrameBatch, state: TrackState) -> FrameOutput:
+        """Detect, track and predict on one frame given the tracks carried from the previous one."""
+        b = frame.batch_size
+        features = self.image_features(frame.images)
+        track_ref = self.tracker.propagate(state, frame.T_global_ego, frame.timestamp_s)  # (B, Qt, 3)
+        det_ref = self.head.denormalise(self.det_ref_norm).expand(b, -1, -1)
+        query = torch.cat([state.query, self.det_query.expand(b, -1, -1)], dim=1)
+        ref = torch.cat([track_ref, det_ref], dim=1)
+        valid = torch.cat([state.valid, state.valid.new_ones(b, self.cfg.head.num_queries)], dim=1)
+        head = self.head(query, ref, features, frame.ego_to_image, tuple(frame.images.shape[-2:]), ~valid)
+
+        last = head.codes[-1]
+        centre, yaw = last[..., :2], code_yaw(last)
+        if self.cfg.prediction.detach_pose:
+            centre, yaw = centre.detach(), yaw.detach()
+        agents = self.agent_proj(head.query)
+        if self.map_encoder is not None:
+            map_feat, map_valid = self.map_encoder(frame.map_polylines, frame.map_valid)
+        else:
+            map_feat, map_valid = self.no_map.expand(b, 1, -1), valid.new_ones(b, 1)
+        agents = self.agent_map(agents, centre, yaw, map_feat, map_valid)
+        ctx = AgentContext(agents, centre, yaw, map_feat, map_valid, frame.map_polylines, frame.map_valid)
+        return FrameOutput(head.logits, head.codes, head.query, valid, state.num_slots, self.decoder(ctx), centre, yaw)
+
+    def carry_training(self, state: TrackState, out: FrameOutput, frame: FrameBatch, assignment: TrackAssignment) -> TrackState:
+        """Next state in training: keep exactly the queries that hold a ground-truth agent."""
+        b, q = out.valid.shape
+        zeros = torch.zeros(b, q, dtype=torch.long, device=out.valid.device)
+        last = out.codes[-1]
+        return self.tracker.carry(
+            state, out.query, last[..., :3], last[..., 8:10], keep=assignment.matched & out.valid,
+            track_id=zeros, misses=zeros, instance=assignment.instance, assigned=assignment.matched,
+            T_global_ego=frame.T_global_ego, timestamp_s=frame.timestamp_s, next_id=state.next_id)
+
+    def forward_clip(self, clip: ClipBatch, assigner: Assigner) -> list[tuple[FrameOutput, TrackAssignment]]:
+        """Run a training clip frame by frame; the criterion's ``assigner`` decides what is carried."""
+        state = self.tracker.initial_state(clip.batch_size, clip.frames[0].images.device)
+        results = []
+        for frame in clip.frames:
+            out = self.forward_frame(frame, state)
+            assignment = assigner(out, frame, state)
+            state = self.carry_training(state, out, frame, assignment)
+            results.append((out, assignment))
+        return results
+
+
+def build_model(cfg: ModelConfig) -> ViP3D:
+    """Wire the parts ``cfg`` describes into one ViP3D model."""
+    backbone = build_backbone(cfg.backbone)
+    fpn = build_fpn(backbone.out_channels, cfg.head.hidden_dim)
+    head = build_head(cfg.head, num_levels=len(backbone.out_channels))
+    tracker = build_tracker(cfg.tracker, cfg.head.hidden_dim, cfg.head.num_heads)
+    map_encoder = build_map_encoder(cfg.map) if cfg.map.enabled else None
+    agent_map = AgentMapAttention(cfg.prediction.hidden_dim, cfg.map.num_heads)
+    decoder = build_decoder(cfg.prediction)
+    return ViP3D(cfg, backbone, fpn, head, tracker, map_encoder, agent_map, decoder)

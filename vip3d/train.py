@@ -1,0 +1,275 @@
+"""Training ViP3D end to end: a loop you can read top to bottom, checkpoints you can resume exactly.
+
+    summary = train(TrainRun(data_dir, cfg, out_dir, seed=0, resume=False))
+    model, cfg = load_checkpoint(out_dir / "checkpoint.pt")
+
+Determinism (what makes ``--resume`` give the losses of an uninterrupted run): the clip order of
+epoch e is ``permutation(default_rng([seed, e]))``, flips are drawn from (seed, epoch, index) by
+the dataset, the model has no dropout, and a checkpoint holds model, optimiser, scheduler, every RNG
+state and the position (epoch, batch) in the data order. Checkpoints are written to a temporary
+file and renamed over the old one, so a crash never leaves half a checkpoint.
+
+The run directory holds ``checkpoint.pt`` and ``metrics.jsonl`` (one JSON object per step, plus
+``{"step", "val_loss", ...}`` rows for the validation loss).
+"""
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import random
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader
+from tqdm import tqdm
+
+from vip3d.config import ViP3DConfig, from_dict, to_dict
+from vip3d.criterion import ViP3DCriterion, build_criterion
+from vip3d.data.batch import ClipBatch
+from vip3d.data.dataset import ClipDataset, collate_clips
+from vip3d.errors import UserError
+from vip3d.model import ViP3D, build_model
+
+CHECKPOINT = "checkpoint.pt"
+METRICS = "metrics.jsonl"
+
+
+class NonFiniteError(UserError):
+    """A loss, gradient or input became NaN / inf: training stops, the last good checkpoint stays."""
+
+
+@dataclass(frozen=True)
+class TrainRun:
+    """One invocation of training.
+
+    Attributes:
+        data_dir: nuScenes-layout dataset root.
+        cfg: the run's configuration (a preset, possibly overridden by a file).
+        out_dir: run directory (checkpoint.pt, metrics.jsonl).
+        seed: seeds the initial weights, the data order and the flips.
+        resume: continue from out_dir/checkpoint.pt (its config and seed win over ``cfg`` / ``seed``).
+        max_steps: overrides train.max_steps (the schedule's length) of the config in use.
+        max_minutes: stop (with a checkpoint) after this much wall-clock time [min]; None: no limit.
+        device: torch device name.
+    """
+
+    data_dir: Path
+    cfg: ViP3DConfig
+    out_dir: Path
+    seed: int = 0
+    resume: bool = False
+    max_steps: int | None = None
+    max_minutes: float | None = None
+    device: str = "cpu"
+
+
+def learning_rate_factor(step: int, warmup_steps: int, max_steps: int, min_ratio: float) -> float:
+    """Linear warm-up to 1 over ``warmup_steps``, then cosine decay to ``min_ratio`` at ``max_steps``."""
+    if step < warmup_steps:
+        return (step + 1) / warmup_steps
+    progress = min(1.0, (step - warmup_steps) / max(1, max_steps - warmup_steps))
+    return min_ratio + (1 - min_ratio) * 0.5 * (1 + math.cos(math.pi * progress))
+
+
+def epoch_batches(num_clips: int, batch_size: int, seed: int, epoch: int) -> list[list[int]]:
+    """The clip indices of every batch of epoch ``epoch``: a function of (seed, epoch) only."""
+    order = np.random.default_rng([seed, epoch]).permutation(num_clips).tolist()
+    full = len(order) // batch_size * batch_size or len(order)  # drop a ragged tail, unless it is all there is
+    return [order[i:i + batch_size] for i in range(0, full, batch_size)]
+
+
+def check_finite_inputs(clip: ClipBatch) -> None:
+    """Raise NonFiniteError naming the field and sample of the first non-finite input."""
+    for t, frame in enumerate(clip.frames):
+        for name in ("images", "ego_to_image", "T_global_ego", "gt_boxes", "gt_future", "map_polylines"):
+            value = getattr(frame, name)
+            if not torch.isfinite(value).all():
+                bad = torch.nonzero(~torch.isfinite(value.flatten(1)).all(dim=1))[0].item()
+                raise NonFiniteError(f"non-finite input '{name}' in frame {t} of sample {frame.sample_token[bad]} "
+                                     f"(scene {frame.scene_name[bad]})")
+
+
+def rng_state() -> dict:
+    """Every RNG state a step could touch."""
+    state = {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}
+    if torch.cuda.is_available():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def set_rng_state(state: dict) -> None:
+    """Restore what ``rng_state`` saved."""
+    torch.set_rng_state(state["torch"])
+    np.random.set_state(state["numpy"])
+    random.setstate(state["python"])
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+def save_checkpoint(path: Path, model, optimizer, scheduler, cfg: ViP3DConfig, step: int, epoch: int,
+                    batch: int, seed: int) -> None:
+    """Write the checkpoint atomically (temporary file + os.replace)."""
+    payload = {"format": 1, "model": model.state_dict(), "optimizer": optimizer.state_dict(),
+               "scheduler": scheduler.state_dict(), "rng": rng_state(), "step": step, "epoch": epoch,
+               "batch": batch, "seed": seed, "config": to_dict(cfg)}
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(payload, tmp)
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path: str | Path, device: str = "cpu") -> tuple[ViP3D, ViP3DConfig]:
+    """The trained model (eval mode, on ``device``) and its configuration."""
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"{path}: checkpoint not found")
+    try:
+        payload = torch.load(path, map_location=device, weights_only=False)
+        cfg = from_dict(payload["config"])
+    except (KeyError, ValueError, RuntimeError, EOFError) as err:
+        raise UserError(f"{path}: not a vip3d checkpoint ({err})") from None
+    model = build_model(cfg.model).to(device)
+    model.load_state_dict(payload["model"])
+    return model.eval(), cfg
+
+
+def truncate_metrics(path: Path, last_step: int) -> None:
+    """Drop metric rows after ``last_step`` (steps a killed run logged past its last checkpoint)."""
+    if not path.exists():
+        return
+    rows = [line for line in path.read_text().splitlines() if line.strip() and json.loads(line)["step"] <= last_step]
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text("".join(r + "\n" for r in rows))
+    os.replace(tmp, path)
+
+
+@torch.no_grad()
+def validation_loss(model: ViP3D, criterion: ViP3DCriterion, clips: list[ClipBatch], device: str) -> dict[str, float]:
+    """Mean loss terms over fixed validation clips (eval mode; no RNG is consumed)."""
+    model.eval()
+    sums: dict[str, float] = {}
+    for clip in clips:
+        loss = criterion(model, clip.to(device))
+        for k, v in {"val_loss": float(loss.total.detach()), **{f"val_{n}": v for n, v in loss.terms.items()}}.items():
+            sums[k] = sums.get(k, 0.0) + v
+    model.train()
+    return {k: v / len(clips) for k, v in sums.items()}
+
+
+@contextlib.contextmanager
+def _closing(bar: tqdm):
+    """Close the progress bar on any exit, so an error message starts on a line of its own."""
+    try:
+        yield bar
+    finally:
+        bar.close()
+
+
+def train(run: TrainRun) -> dict:
+    """Train until max_steps or max_minutes; returns a summary (steps, last loss, timings)."""
+    started = time.monotonic()
+    out = Path(run.out_dir)
+    ckpt_path, metrics_path = out / CHECKPOINT, out / METRICS
+    cfg, seed = run.cfg, run.seed
+    resume_payload = None
+    if run.resume:
+        if not ckpt_path.is_file():
+            raise UserError(f"{ckpt_path}: nothing to resume (no checkpoint); drop --resume to start a new run")
+        resume_payload = torch.load(ckpt_path, map_location="cpu", weights_only=False)
+        cfg, seed = from_dict(resume_payload["config"]), resume_payload["seed"]
+    elif ckpt_path.exists():
+        raise UserError(f"{out} already holds a checkpoint; pass --resume to continue it or choose another --out")
+    if run.max_steps is not None:
+        cfg = replace(cfg, train=replace(cfg.train, max_steps=run.max_steps))
+    out.mkdir(parents=True, exist_ok=True)
+    tc = cfg.train
+
+    # --- data: training clips in a (seed, epoch)-determined order, a few fixed validation clips
+    train_set = ClipDataset(run.data_dir, "train", cfg.data, seed=seed)
+    val_clips = []
+    if tc.val_every > 0:
+        try:
+            val_set = ClipDataset(train_set.reader, "val", replace(cfg.data, augment=False), seed=seed)
+            val_clips = [val_set[i] for i in range(min(tc.val_clips, len(val_set)))]
+        except UserError:
+            val_clips = []  # no val split with full clips: no validation loss
+
+    # --- model, loss, optimiser, schedule
+    torch.manual_seed(seed)
+    model = build_model(cfg.model).to(run.device).train()
+    criterion = build_criterion(tc.loss, model)
+    optimizer = torch.optim.AdamW(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
+    scheduler = torch.optim.lr_scheduler.LambdaLR(
+        optimizer, lambda s: learning_rate_factor(s, tc.warmup_steps, tc.max_steps, tc.min_lr_ratio))
+    step, epoch, batch_index = 0, 0, 0
+    if resume_payload is not None:
+        model.load_state_dict(resume_payload["model"])
+        optimizer.load_state_dict(resume_payload["optimizer"])
+        scheduler.load_state_dict(resume_payload["scheduler"])
+        set_rng_state(resume_payload["rng"])
+        step, epoch, batch_index = resume_payload["step"], resume_payload["epoch"], resume_payload["batch"]
+        truncate_metrics(metrics_path, step)
+    else:
+        metrics_path.write_text("")
+        save_checkpoint(ckpt_path, model, optimizer, scheduler, cfg, step, epoch, batch_index, seed)
+
+    bar = tqdm(total=tc.max_steps, initial=step, desc=f"train {cfg.name}", dynamic_ncols=True)
+    data_s_total = step_s_total = 0.0
+    last = {}
+    stopped_by_time = False
+    with metrics_path.open("a") as log, _closing(bar):
+        while step < tc.max_steps and not stopped_by_time:
+            # items are (clip index, epoch): the epoch picks the clip's flip (ClipDataset)
+            batches = [[(i, epoch) for i in b] for b in epoch_batches(len(train_set), tc.batch_size, seed, epoch)]
+            loader = DataLoader(train_set, batch_sampler=batches[batch_index:], collate_fn=collate_clips,
+                                num_workers=tc.num_workers)
+            t_data = time.perf_counter()
+            for clip in loader:
+                data_s = time.perf_counter() - t_data
+                check_finite_inputs(clip)
+                clip = clip.to(run.device)
+
+                loss = criterion(model, clip)
+                if not torch.isfinite(loss.total):
+                    bad = [k for k, v in loss.terms.items() if not math.isfinite(v)] or ["total"]
+                    raise NonFiniteError(f"non-finite loss term '{bad[0]}' at step {step + 1} "
+                                         f"(samples {clip.frames[0].sample_token}); last good checkpoint {ckpt_path} kept")
+                optimizer.zero_grad(set_to_none=True)
+                loss.total.backward()
+                grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), tc.grad_clip_norm)
+                if not torch.isfinite(grad_norm):
+                    raise NonFiniteError(f"non-finite gradient at step {step + 1}; last good checkpoint {ckpt_path} kept")
+                lr = optimizer.param_groups[0]["lr"]  # the rate this step used
+                optimizer.step()
+                scheduler.step()
+                step, batch_index = step + 1, batch_index + 1
+                step_s = time.perf_counter() - t_data
+
+                data_s_total, step_s_total = data_s_total + data_s, step_s_total + step_s
+                last = {"loss": float(loss.total.detach()), **loss.terms}
+                row = {"step": step, "epoch": epoch, "lr": lr, **last,
+                       "num_matched": loss.num_matched, "grad_norm": float(grad_norm), "data_s": data_s, "step_s": step_s}
+                if val_clips and step % tc.val_every == 0:
+                    row.update(validation_loss(model, criterion, val_clips, run.device))
+                log.write(json.dumps(row) + "\n")
+                log.flush()
+                bar.update(1)
+                bar.set_postfix({k: f"{v:.3f}" for k, v in last.items()}, refresh=False)
+
+                out_of_time = run.max_minutes is not None and time.monotonic() - started > 60 * run.max_minutes
+                if step % tc.checkpoint_every == 0 or step == tc.max_steps or out_of_time:
+                    save_checkpoint(ckpt_path, model, optimizer, scheduler, cfg, step, epoch, batch_index, seed)
+                    bar.write(f"step {step}: " + " ".join(f"{k} {v:.4f}" for k, v in last.items()))
+                if step >= tc.max_steps or out_of_time:
+                    stopped_by_time = out_of_time
+                    break
+                t_data = time.perf_counter()
+            else:
+                epoch, batch_index = epoch + 1, 0
+    steps_here = max(1, step - (resume_payload["step"] if resume_payload else 0))
+    return {"step": step, "last": last, "mean_step_s": step_s_total / steps_here,
+            "data_share": data_s_total / max(step_s_total, 1e-9), "checkpoint": str(ckpt_path)}
