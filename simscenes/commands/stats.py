@@ -1,0 +1,25 @@
+"""`simscenes stats DIR`: how readable ambiguous agents' intents are from past motion vs from cues."""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Command-line options."""
+    parser.add_argument("dataset", type=Path, help="dataset root written by `simscenes generate`")
+    parser.add_argument("--json", type=Path, default=None, help="also write the results to this JSON file")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Read the dataset, fit the classifiers on train scenes, print the table (and JSON) for val."""
+    from simscenes.stats import format_table, intent_readability, tracks_from_dataset
+
+    tracks, splits = tracks_from_dataset(args.dataset)
+    results = intent_readability(tracks, splits.get("train", []), splits.get("val", []))
+    print(format_table(results))
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({"dataset": str(args.dataset), "groups": results}, indent=2))
+    return 0
