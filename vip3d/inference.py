@@ -37,6 +37,8 @@ class FramePrediction:
         track_ids: (N,) int64, stable across the frames of a scene.
         trajectories: (N, K, T, 2) future centres [m, ego frame].
         traj_scores: (N, K) mode probabilities (softmax, sum to 1).
+        query_features: (N, C) the reported agents' query features (the "agent queries" that
+            the Table 2 ablation feeds to a separate predictor).
     """
 
     boxes: torch.Tensor
@@ -45,6 +47,7 @@ class FramePrediction:
     track_ids: torch.Tensor
     trajectories: torch.Tensor
     traj_scores: torch.Tensor
+    query_features: torch.Tensor
 
     def __len__(self) -> int:
         return int(self.scores.shape[0])
@@ -87,4 +90,4 @@ class StreamingInference:
         return FramePrediction(
             boxes=decode_boxes(codes[0, sel]), scores=scores[0, sel], labels=out.logits[-1][0, sel].argmax(-1),
             track_ids=track_id[0, sel], trajectories=out.trajectory.trajectories[0, sel],
-            traj_scores=out.trajectory.mode_logits[0, sel].softmax(-1))
+            traj_scores=out.trajectory.mode_logits[0, sel].softmax(-1), query_features=out.query[0, sel])

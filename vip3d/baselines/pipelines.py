@@ -109,15 +109,6 @@ class QueryTrackPipeline:
         self.stream = StreamingInference(model, cfg)
         self.model, self.cfg, self.predictor, self.reader, self.use_queries = model, cfg, predictor, reader, use_queries
         self.past_steps = past_steps if past_steps is not None else predictor.cfg.past_steps
-        self._last_out = None
-        inner = model.forward_frame
-
-        def capture(*args, **kwargs):  # keep the frame output to read the reported queries' features
-            out = inner(*args, **kwargs)
-            self._last_out = out
-            return out
-
-        model.forward_frame = capture
         self.reset()
 
     def reset(self) -> None:
@@ -127,17 +118,11 @@ class QueryTrackPipeline:
 
     def tracks(self, frame, T_global_ego: np.ndarray) -> list[Track]:
         """ViP3D's reported tracks of this frame with their past centres (and query features)."""
-        from vip3d.model.boxes import decode_boxes
         from vip3d.predict import frame_prediction_to_global
 
         pred = self.stream.step(frame)
         g = frame_prediction_to_global(pred, T_global_ego)
-        feats = None
-        if self.use_queries and len(pred):
-            # the reported queries are those whose decoded box equals a reported box
-            all_boxes = decode_boxes(self._last_out.codes[-1][0])
-            idx = [int(torch.nonzero((all_boxes == b).all(dim=1))[0, 0]) for b in pred.boxes]
-            feats = self._last_out.query[0, idx].detach().cpu().numpy()
+        feats = pred.query_features.detach().cpu().numpy() if self.use_queries and len(pred) else None
         yaw = np.arctan2(T_global_ego[1, 0], T_global_ego[0, 0]) + pred.boxes[:, 6].double().cpu().numpy()
         out = []
         for i, tid in enumerate(g.tracking_ids):
