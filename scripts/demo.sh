@@ -1,0 +1,88 @@
+#!/usr/bin/env bash
+# The main job (`make demo`): generate a small SimScenes dataset -> train ViP3D on it -> run it online
+# over the val scenes -> evaluate -> a rerun recording and pictures. Everything lands in runs/demo/.
+#
+# Resumable: each finished stage leaves runs/demo/.done-<stage> and is skipped on the next run;
+# an interrupted generation or training picks up where it stopped. `rm -r runs/demo` starts afresh.
+# Sizes (environment variables): DEMO_SCENES (16), DEMO_PRESET (cpu-small), DEMO_MINUTES (7, the
+# training time cap), DEMO_STEPS (600, the schedule length: warm-up is a tenth of it, so that a short
+# run still reaches the peak learning rate and decays), DEMO_WORKERS (2), DEMO_SEED (0), DEMO_OUT
+# (runs/demo).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+export PYOPENGL_PLATFORM=${PYOPENGL_PLATFORM:-osmesa}
+export PATH="$PWD/.venv/bin:$PATH"
+
+OUT=${DEMO_OUT:-runs/demo}
+SCENES=${DEMO_SCENES:-16}
+PRESET=${DEMO_PRESET:-cpu-small}
+MINUTES=${DEMO_MINUTES:-7}
+STEPS=${DEMO_STEPS:-600}
+WORKERS=${DEMO_WORKERS:-2}
+SEED=${DEMO_SEED:-0}
+DATA=$OUT/data
+RUN=$OUT/train
+RESULTS=$OUT/results.json
+METRICS=$OUT/metrics.json
+RECORDING=$OUT/demo.rrd
+PICTURES=$OUT/pictures
+mkdir -p "$OUT"
+START=$(date +%s)
+
+# Finished stages are only reused under the settings that made them.
+SETTINGS="scenes=$SCENES preset=$PRESET minutes=$MINUTES steps=$STEPS seed=$SEED"
+if [ -f "$OUT/.settings" ] && [ "$(cat "$OUT/.settings")" != "$SETTINGS" ]; then
+  echo "demo: error: $OUT was made with '$(cat "$OUT/.settings")', not '$SETTINGS'; rm -r $OUT or set DEMO_OUT" >&2
+  exit 2
+fi
+echo "$SETTINGS" > "$OUT/.settings"
+
+done_already() { [ -f "$OUT/.done-$1" ] && echo "[demo] $1: already done, skipped (rm $OUT/.done-$1 to redo)"; }
+finished() { touch "$OUT/.done-$1"; echo "[demo] $1: done ($(( $(date +%s) - START )) s since start)"; }
+
+echo "[demo] 1/5 generate $SCENES scenes (preset mini, seed $SEED) -> $DATA"
+if ! done_already generate; then
+  simscenes generate --out "$DATA" --scenes "$SCENES" --seed "$SEED" --preset mini --workers "$WORKERS"
+  simscenes validate "$DATA"
+  finished generate
+fi
+
+echo "[demo] 2/5 train $PRESET for at most $MINUTES min / $STEPS steps -> $RUN"
+if ! done_already train; then
+  resume=()
+  [ -f "$RUN/checkpoint.pt" ] && resume=(--resume)
+  # The presets' warm-up (200 steps for cpu-small) is sized for long runs; no validation passes.
+  echo "{\"train\": {\"warmup_steps\": $(( STEPS / 10 )), \"val_every\": 0}}" > "$OUT/train_overrides.json"
+  vip3d train --data "$DATA" --preset "$PRESET" --config "$OUT/train_overrides.json" --out "$RUN" \
+    --seed "$SEED" --max-steps "$STEPS" --max-minutes "$MINUTES" "${resume[@]}"
+  finished train
+fi
+
+echo "[demo] 3/5 predict online over the val scenes -> $RESULTS"
+if ! done_already predict; then
+  vip3d predict --data "$DATA" --checkpoint "$RUN/checkpoint.pt" --split val --out "$RESULTS" --threads 2
+  finished predict
+fi
+
+echo "[demo] 4/5 evaluate -> $METRICS"
+if ! done_already eval; then
+  vip3d eval --results "$RESULTS" --data "$DATA" --split val --out "$METRICS"
+  finished eval
+fi
+
+echo "[demo] 5/5 recording and pictures -> $RECORDING, $PICTURES/"
+if ! done_already look; then
+  vip3d visualize --data "$DATA" --results "$RESULTS" --metrics "$METRICS" -o "$RECORDING" \
+    --png-dir "$PICTURES" --keyframes mid
+  finished look
+fi
+
+echo
+echo "[demo] finished in $(( $(date +%s) - START )) s. Outputs under $OUT/:"
+echo "  dataset     $DATA  (nuScenes layout; look at a scene: simscenes view $DATA -o scene.rrd)"
+echo "  checkpoint  $RUN/checkpoint.pt  (training curve: $RUN/metrics.jsonl)"
+echo "  results     $RESULTS"
+echo "  metrics     $METRICS  and ${METRICS%.json}.md:"
+[ -f "${METRICS%.json}.md" ] && sed 's/^/    /' "${METRICS%.json}.md"
+echo "  recording   $RECORDING  (open it with: rerun $RECORDING)"
+echo "  pictures    $(ls "$PICTURES"/*.png 2>/dev/null | tr '\n' ' ')"

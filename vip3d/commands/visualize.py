@@ -1,0 +1,67 @@
+"""`vip3d visualize --data DIR [--results FILE] [-o pred.rrd] [--scene NAME] [--png-dir DIR]`."""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of `vip3d visualize`."""
+    parser.add_argument("--data", required=True, type=Path, help="dataset root (nuScenes layout)")
+    parser.add_argument("--version", default=None, help="table folder v1.0-NAME (default: the only one)")
+    parser.add_argument("--results", type=Path, default=None,
+                        help="results JSON of `vip3d predict` (default: ground truth only)")
+    parser.add_argument("-o", "--output", type=Path, default=None,
+                        help="recording to write (default: <results folder>/<scene>.rrd, or ./<scene>.rrd)")
+    parser.add_argument("--scene", default=None,
+                        help="scene name (default: the first scene the results cover)")
+    parser.add_argument("--metrics", type=Path, default=None,
+                        help="metrics JSON of `vip3d eval --out`: its Markdown table is shown in the recording")
+    parser.add_argument("--png-dir", type=Path, default=None,
+                        help="also write a six-camera mosaic and a bird's-eye PNG per picked keyframe")
+    parser.add_argument("--keyframes", default="mid",
+                        help="keyframes that get pictures: mid (default), all, or indices like 0,10,-1")
+    parser.add_argument("--score-threshold", type=float, default=0.3,
+                        help="predictions below this detection score are not drawn (default 0.3)")
+    parser.add_argument("--no-images", action="store_true",
+                        help="leave the camera images out of the recording (a much smaller file)")
+    parser.add_argument("--no-recording", action="store_true", help="pictures only")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Write the recording and pictures, then print where they are and how to open them."""
+    from vip3d.errors import UserError
+    from vip3d.viz.outputs import VisualizeRequest, pick_scene, visualize
+    from vip3d.viz.recording import RecordingOptions
+    from vip3d.viz.results import load_results
+    from vip3d.viz.scene import DatasetView
+
+    if not 0.0 <= args.score_threshold <= 1.0:
+        raise UserError(f"--score-threshold {args.score_threshold}: must be in [0, 1]")
+    if args.no_recording and args.png_dir is None:
+        raise UserError("--no-recording without --png-dir would write nothing")
+    data = DatasetView(args.data, args.version)
+    results = load_results(args.results) if args.results is not None else None
+    summary = None
+    if args.metrics is not None:
+        table = args.metrics.with_suffix(".md")
+        if not table.is_file():
+            raise UserError(f"{table}: no Markdown table beside {args.metrics} (write both with `vip3d eval --out`)")
+        summary = table.read_text()
+    scene = pick_scene(data, results, args.scene)
+    output = args.output
+    if output is None and not args.no_recording:
+        output = (args.results.parent if args.results is not None else Path(".")) / f"{scene}.rrd"
+    req = VisualizeRequest(scene=scene, recording=None if args.no_recording else output,
+                           png_dir=args.png_dir, keyframes=args.keyframes,
+                           options=RecordingOptions(args.score_threshold, images=not args.no_images),
+                           progress=not args.no_progress, summary_markdown=summary)
+    shown, written = visualize(data, results, req)
+    for path in written:
+        print(path)
+    if results is not None and not any(results.by_sample.get(f.sample_token) for f in shown.frames):
+        print(f"note: {args.results} has no predictions for scene {scene}: ground truth only")
+    if req.recording is not None:
+        print(f"open the recording with: rerun {req.recording}")
+    return 0
