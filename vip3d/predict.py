@@ -13,6 +13,9 @@ Methods (``METHODS``):
     traditional-centerpoint  ... -> CenterPoint-style greedy velocity tracker -> trajectory-only predictor
     trajectories             ViP3D's tracks -> predictor on the tracked past trajectories (Table 2)
     trajectories+queries     ViP3D's tracks -> predictor on trajectories + the (detached) agent queries
+    detections               the checkpoint's detector frame by frame with no track carried over: every
+                             query scoring >= DETECTION_MIN_SCORE with the model's own trajectories (what
+                             detection mAP is measured on: the tracks' birth threshold would cap recall)
 The last four need ``predictor``: a checkpoint of ``vip3d.baselines.predictor`` trained by
 ``vip3d experiments`` (or ``train_predictor``).
 """
@@ -29,7 +32,9 @@ from vip3d.data.geometry import matrix_to_quat
 from vip3d.errors import UserError
 from vip3d.metrics.results_file import ResultsFile, SamplePredictions, save_results
 
-METHODS = ("vip3d", "traditional-kf", "traditional-centerpoint", "trajectories", "trajectories+queries")
+METHODS = ("vip3d", "traditional-kf", "traditional-centerpoint", "trajectories", "trajectories+queries", "detections")
+NEEDS_PREDICTOR = ("traditional-kf", "traditional-centerpoint", "trajectories", "trajectories+queries")
+DETECTION_MIN_SCORE = 0.05  # like nuScenes detection submissions: low-score boxes only add to the PR curve
 
 
 @dataclass(frozen=True)
@@ -61,7 +66,7 @@ class PredictRun:
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise UserError(f"unknown method {self.method!r}; choose one of {', '.join(METHODS)}")
-        if self.method != "vip3d" and self.predictor is None:
+        if self.method in NEEDS_PREDICTOR and self.predictor is None:
             raise UserError(f"method {self.method!r} needs --predictor (a trajectory-predictor checkpoint)")
 
 
@@ -129,10 +134,39 @@ class ViP3DPipeline:
         return frame_prediction_to_global(self.stream.step(frame), T_global_ego)
 
 
+class DetectionPipeline:
+    """The detector alone: each frame from an empty track state, no ids carried between frames."""
+
+    def __init__(self, model, min_score: float = DETECTION_MIN_SCORE):
+        self.model, self.min_score = model.eval(), min_score
+
+    def reset(self) -> None:
+        """Nothing is remembered between frames."""
+
+    def step(self, frame, T_global_ego: np.ndarray) -> SamplePredictions:
+        """All queries of this frame scoring at least ``min_score``."""
+        import torch
+        from vip3d.inference import FramePrediction
+        from vip3d.model.boxes import decode_boxes
+
+        frame = frame.to(next(self.model.parameters()).device)
+        out = self.model.forward_frame(frame, self.model.tracker.initial_state(1, frame.images.device))
+        keep = (out.scores[0] >= self.min_score) & out.valid[0]
+        sel = torch.nonzero(keep).squeeze(1)
+        pred = FramePrediction(
+            boxes=decode_boxes(out.codes[-1][0, sel]), scores=out.scores[0, sel],
+            labels=out.logits[-1][0, sel].argmax(-1), track_ids=sel,
+            trajectories=out.trajectory.trajectories[0, sel],
+            traj_scores=out.trajectory.mode_logits[0, sel].softmax(-1), query_features=out.query[0, sel])
+        return frame_prediction_to_global(pred, T_global_ego)
+
+
 def build_pipeline(run: PredictRun, model, cfg, reader) -> Pipeline:
     """The pipeline ``run.method`` names, around the loaded ViP3D checkpoint."""
     if run.method == "vip3d":
         return ViP3DPipeline(model, cfg)
+    if run.method == "detections":
+        return DetectionPipeline(model)
     from vip3d.baselines.pipelines import build_baseline_pipeline
     return build_baseline_pipeline(run.method, model, cfg, run.predictor, run.device, reader)
 

@@ -105,3 +105,33 @@ def test_unknown_method_and_missing_predictor_are_user_errors(tiny_run):
         PredictRun(ckpt, root, tmp / "x.json", method="magic")
     with pytest.raises(UserError, match="needs --predictor"):
         PredictRun(ckpt, root, tmp / "x.json", method="traditional-kf")
+
+
+def test_detections_method_reports_every_query_above_the_floor_frame_by_frame(tiny_run):
+    """The detector alone: each frame from an empty track state, the queries scoring >= the floor."""
+    from vip3d.data.dataset import scene_frames
+    from vip3d.data.nuscenes_reader import NuScenesReader
+    from vip3d.metrics.results_file import load_results
+    from vip3d.predict import DETECTION_MIN_SCORE, DetectionPipeline, PredictRun, predict
+    from vip3d.train import load_checkpoint
+
+    root, ckpt, tmp = tiny_run
+    out = tmp / "detections.json"
+    predict(PredictRun(ckpt, root, out, split="val", method="detections", progress=False))
+    res = load_results(out)
+    model, cfg = load_checkpoint(ckpt)
+    reader = NuScenesReader(root)
+    everything = DetectionPipeline(model, min_score=0.0)
+    frames = list(scene_frames(reader, "val", cfg.data))
+    for frame in frames:
+        T = reader.sample(frame.sample_token[0]).T_global_ego
+        with torch.no_grad():
+            ref = model.forward_frame(frame, model.tracker.initial_state(1, "cpu"))
+        got = res.samples[frame.sample_token[0]]
+        assert len(got) == int((ref.scores[0] >= DETECTION_MIN_SCORE).sum())
+        assert (got.scores >= DETECTION_MIN_SCORE).all()
+        # with no floor every newborn query is reported, and the same frame twice gives the same
+        # boxes: nothing is carried from one frame to the next
+        a = everything.step(frame, T)
+        assert len(a) == cfg.model.head.num_queries
+        np.testing.assert_array_equal(a.translation, everything.step(frame, T).translation)
