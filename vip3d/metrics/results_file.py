@@ -178,6 +178,7 @@ def write_json_atomic(path: Path | str, obj) -> None:
     try:
         with os.fdopen(fd, "w") as fh:
             json.dump(obj, fh)
+        os.chmod(tmp, 0o644)  # mkstemp makes it private; a results file is an ordinary file
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
