@@ -6,20 +6,16 @@ Agents move at constant velocity in the global frame; the ego drives along globa
 from __future__ import annotations
 
 import math
+import sys
+from pathlib import Path
 
 import torch
 
 from vip3d.data.batch import ClipBatch, FrameBatch
 
-#: name -> (f, cx, cy, translation in ego [m], yaw [deg]) at 1600x900 (DESIGN.md calibration).
-RIG = {
-    "CAM_FRONT": (1266.42, 816.27, 491.51, (1.701, 0.016, 1.511), 0.0),
-    "CAM_FRONT_RIGHT": (1260.85, 807.97, 495.33, (1.551, -0.493, 1.496), -55.0),
-    "CAM_FRONT_LEFT": (1272.60, 826.62, 479.75, (1.524, 0.495, 1.509), 55.0),
-    "CAM_BACK": (809.22, 829.22, 481.78, (0.028, 0.003, 1.579), 180.0),
-    "CAM_BACK_LEFT": (1256.74, 792.11, 492.78, (1.036, 0.485, 1.591), 110.0),
-    "CAM_BACK_RIGHT": (1259.51, 807.25, 501.20, (1.015, -0.481, 1.562), -110.0),
-}
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/vip3d: fake_nuscenes
+from fake_nuscenes import RIG  # noqa: E402,F401  (the same DESIGN.md calibration as the fake dataset)
+
 
 #: default agents: instance -> (label, x0, y0 [m, global at t=0], yaw, vx, vy, frames present or None = all)
 AGENTS = {
