@@ -89,8 +89,17 @@ class HeadConfig:
         num_queries: newborn detection queries per frame (the paper's up to 300).
         grid_init: start reference points on a regular xy grid instead of at random.
         pc_range: (x_min, y_min, z_min, x_max, y_max, z_max) of reference points, ego frame [m].
+            The ego frame has the ground at z = 0 (nuScenes: origin on the ground under the rear
+            axle), so z spans -1..3 m and the grid's mid height is 1 m, about where box centres are.
+            (DETR3D's -5..3 is in the LiDAR frame, 1.8 m up: in the ego frame its mid height lies
+            1 m under the road, and near queries then sampled the image far below their objects.)
         num_classes: object classes (vehicle, pedestrian).
         dropout: dropout in attention / FFN (0 keeps training bit-reproducible and resumable).
+        image_aux: a dense auxiliary head on the finest FPN level (per-camera centre heatmaps and
+            depth, model/image_aux.py) that stands in for the paper's pretrained backbone.
+        num_proposals: extra newborn detection queries per frame whose reference points are the
+            image head's strongest heatmap peaks lifted to 3D with its depth (needs image_aux;
+            0: only the grid queries, as DETR3D).
     """
 
     hidden_dim: int = 256
@@ -99,9 +108,11 @@ class HeadConfig:
     ffn_dim: int = 512
     num_queries: int = 300
     grid_init: bool = True
-    pc_range: tuple[float, float, float, float, float, float] = (-51.2, -51.2, -5.0, 51.2, 51.2, 3.0)
+    pc_range: tuple[float, float, float, float, float, float] = (-51.2, -51.2, -1.0, 51.2, 51.2, 3.0)
     num_classes: int = 2
     dropout: float = 0.0
+    image_aux: bool = True
+    num_proposals: int = 0
 
     def __post_init__(self):
         if self.hidden_dim % self.num_heads:
@@ -111,6 +122,13 @@ class HeadConfig:
             raise ValueError(f"HeadConfig.pc_range must be (x0, y0, z0, x1, y1, z1) with x0 < x1 etc, got {self.pc_range}")
         if self.num_layers < 1 or self.num_queries < 1:
             raise ValueError("HeadConfig: num_layers and num_queries must be >= 1")
+        if self.num_proposals < 0 or (self.num_proposals and not self.image_aux):
+            raise ValueError("HeadConfig: num_proposals must be >= 0 and needs image_aux")
+
+    @property
+    def num_newborn(self) -> int:
+        """Newborn detection queries per frame: the grid queries and the heatmap proposals."""
+        return self.num_queries + self.num_proposals
 
 
 @dataclass(frozen=True)
@@ -217,6 +235,8 @@ class LossConfig:
         focal_alpha / focal_gamma: sigmoid focal loss parameters.
         aux_layers: also supervise every intermediate decoder layer (DETR's auxiliary losses).
         match_cls / match_box: weights of the matching cost terms.
+        image_heat / image_depth: weights of the image auxiliary head's heatmap and depth terms
+            (used when model.head.image_aux).
     """
 
     cls: float = 2.0
@@ -229,6 +249,8 @@ class LossConfig:
     aux_layers: bool = True
     match_cls: float = 2.0
     match_box: float = 0.25
+    image_heat: float = 1.0
+    image_depth: float = 1.0
 
     def __post_init__(self):
         if len(self.box_component_weights) != 10:
@@ -298,7 +320,7 @@ CPU_TINY = ViP3DConfig(
     name="cpu-tiny",
     model=ModelConfig(
         backbone=BackboneConfig(layers=(1, 1, 1, 1), widths=(8, 16, 32, 32), stem_channels=8, out_stages=(1, 2)),
-        head=HeadConfig(hidden_dim=32, num_layers=2, num_heads=4, ffn_dim=64, num_queries=16),
+        head=HeadConfig(hidden_dim=32, num_layers=2, num_heads=4, ffn_dim=64, num_queries=16, num_proposals=4),
         tracker=TrackerConfig(max_tracks=32),
         map=MapConfig(hidden_dim=32, subgraph_layers=2, num_heads=4),
         prediction=PredictionConfig(hidden_dim=32, num_modes=3),
@@ -311,7 +333,7 @@ CPU_SMALL = ViP3DConfig(
     name="cpu-small",
     model=ModelConfig(
         backbone=BackboneConfig(layers=(1, 1, 1, 1), widths=(32, 64, 128, 256), stem_channels=32, out_stages=(1, 2, 3)),
-        head=HeadConfig(hidden_dim=128, num_layers=3, num_heads=8, ffn_dim=256, num_queries=100),
+        head=HeadConfig(hidden_dim=128, num_layers=3, num_heads=8, ffn_dim=256, num_queries=100, num_proposals=32),
         tracker=TrackerConfig(max_tracks=100),
         map=MapConfig(hidden_dim=64, subgraph_layers=3, num_heads=4),
         prediction=PredictionConfig(hidden_dim=64, num_modes=6),

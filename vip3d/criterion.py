@@ -10,7 +10,15 @@ Loss of a clip = sum over frames of the weighted terms (``weights``):
     cls       sigmoid focal loss over all real queries, normalised by the matched count
     box       weighted L1 on box codes of matched queries, normalised by the matched count
               (cls and box are averaged over the decoder layers when ``aux_layers``)
+
+Auxiliary layers (DETR's deep supervision) keep the track queries' assignment but match the
+newborn agents to the detection queries again with that layer's own outputs (``layer_assignment``),
+as DETR and DETR3D do. Supervising every layer with the last layer's matching instead makes a
+feedback loop: the last layer learns large constant offsets, matching then pairs queries with
+agents far from their reference points, the first layer is pulled there too, and on the small
+dataset every query collapsed to one image-independent offset (box loss rising 2 -> 10, AP 0).
     traj_*    the trajectory decoder's own terms on the matched queries with a future
+    image_*   the image auxiliary head's centre-heatmap and depth terms (model/image_aux.py)
 """
 from __future__ import annotations
 
@@ -24,6 +32,7 @@ from vip3d.data.batch import ClipBatch, FrameBatch
 from vip3d.matcher import HungarianMatcher, build_matcher
 from vip3d.model.boxes import encode_boxes
 from vip3d.model.decoders import TrajectoryDecoder, TrajectoryTarget
+from vip3d.model.image_aux import heatmap_loss, heatmap_targets
 from vip3d.model.tracker import TrackAssignment, TrackState
 from vip3d.model.vip3d import FrameOutput, ViP3D
 
@@ -55,7 +64,8 @@ class ViP3DCriterion:
 
     def weight(self, term: str) -> float:
         """The weight table: cls, box, traj_mode, and every other decoder term under traj."""
-        table = {"cls": self.cfg.cls, "box": self.cfg.box, "traj_mode": self.cfg.traj_mode}
+        table = {"cls": self.cfg.cls, "box": self.cfg.box, "traj_mode": self.cfg.traj_mode,
+                 "image_heat": self.cfg.image_heat, "image_depth": self.cfg.image_depth}
         return table.get(term, self.cfg.traj if term.startswith("traj_") else 0.0)
 
     @torch.no_grad()
@@ -87,6 +97,31 @@ class ViP3DCriterion:
             target[i, qi.to(dev)] = mi.to(dev)
         instance = torch.gather(frame.gt_instance, 1, target.clamp_max(max(m - 1, 0))) if m else target
         return TrackAssignment(matched=matched, target_index=target, instance=instance, freed=freed, newborn=newborn)
+
+    @torch.no_grad()
+    def layer_assignment(self, out: FrameOutput, frame: FrameBatch, a: TrackAssignment, layer: int) -> TrackAssignment:
+        """The assignment supervising decoder layer ``layer``: track queries as in ``a`` (their agents
+        are fixed by the tracklets), newborn agents Hungarian-matched with this layer's outputs."""
+        if layer in (-1, out.logits.shape[0] - 1):
+            return a
+        kept = a.matched & ~a.newborn  # track queries holding their agent
+        m = frame.gt_valid.shape[1]
+        held = torch.zeros_like(frame.gt_valid)
+        bi, qi = torch.nonzero(kept, as_tuple=True)
+        held[bi, a.target_index[bi, qi]] = True
+        qt = out.num_track_slots
+        detection = torch.zeros_like(a.matched)
+        detection[:, qt:] = out.valid[:, qt:]
+        pairs = self.matcher(out.logits[layer], out.codes[layer], frame.gt_labels, encode_boxes(frame.gt_boxes),
+                             frame.gt_valid & ~held, detection)
+        matched, target, newborn = kept.clone(), torch.where(kept, a.target_index, 0), torch.zeros_like(kept)
+        dev = matched.device
+        for i, (q, mi) in enumerate(pairs):
+            matched[i, q.to(dev)] = True
+            newborn[i, q.to(dev)] = True
+            target[i, q.to(dev)] = mi.to(dev)
+        instance = torch.gather(frame.gt_instance, 1, target.clamp_max(max(m - 1, 0))) if m else target
+        return TrackAssignment(matched=matched, target_index=target, instance=instance, freed=a.freed, newborn=newborn)
 
     def loss_cls(self, logits: torch.Tensor, out: FrameOutput, frame: FrameBatch, a: TrackAssignment) -> torch.Tensor:
         """Sigmoid focal loss of (B, Q, C) logits; matched queries target their agent's class."""
@@ -121,9 +156,20 @@ class ViP3DCriterion:
     def frame_terms(self, out: FrameOutput, frame: FrameBatch, a: TrackAssignment) -> dict[str, torch.Tensor]:
         """Unweighted loss terms of one frame."""
         layers = range(out.logits.shape[0]) if self.cfg.aux_layers else [out.logits.shape[0] - 1]
-        cls = torch.stack([self.loss_cls(out.logits[l], out, frame, a) for l in layers]).mean()
-        box = torch.stack([self.loss_box(out.codes[l], frame, a) for l in layers]).mean()
-        return {"cls": cls, "box": box, **self.loss_traj(out, frame, a)}
+        per_layer = [(l, self.layer_assignment(out, frame, a, l)) for l in layers]
+        cls = torch.stack([self.loss_cls(out.logits[l], out, frame, al) for l, al in per_layer]).mean()
+        box = torch.stack([self.loss_box(out.codes[l], frame, al) for l, al in per_layer]).mean()
+        return {"cls": cls, "box": box, **self.loss_traj(out, frame, a), **self.loss_image(out, frame)}
+
+    def loss_image(self, out: FrameOutput, frame: FrameBatch) -> dict[str, torch.Tensor]:
+        """The image auxiliary head's terms (none when the model has no such head or is in eval mode)."""
+        if out.image_heat is None:
+            return {}
+        heat, centre, log_depth = heatmap_targets(
+            frame.gt_boxes, frame.gt_labels, frame.gt_valid, frame.ego_to_image, tuple(frame.images.shape[-2:]),
+            tuple(out.image_heat.shape[-2:]), self.num_classes)
+        heat_loss, depth_loss = heatmap_loss(out.image_heat, out.image_depth, heat, centre, log_depth)
+        return {"image_heat": heat_loss, "image_depth": depth_loss}
 
     def clip_loss(self, results: list[tuple[FrameOutput, TrackAssignment]], clip: ClipBatch) -> ClipLoss:
         """Weighted terms summed over the frames of a clip."""

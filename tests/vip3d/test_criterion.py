@@ -98,3 +98,29 @@ def test_tracks_keep_their_agent_across_frames_and_disappeared_are_freed():
     kept = [i for i in range(qt2) if i != slot9]
     assert a2.matched[0, kept].all() and a2.instance[0, kept].tolist() == [h for h in held2 if h != 9]
     assert a2.newborn.sum() == 0
+
+
+def test_auxiliary_layers_match_newborns_with_their_own_outputs():
+    """Layer 0 and layer 1 disagree on which detection query sits on the new agent: each layer is
+    supervised with its own Hungarian matching, while the track query keeps its agent in both."""
+    crit, model = _criterion()
+    agents = {7: (0, 19.0, 0.0, 0.0, 0.0, 0.0, None), 3: (0, 5.0, 0.0, 0.0, 0.0, 0.0, None)}
+    frame = make_frame(0, agents=agents, ego_speed_mps=0.0)  # gt rows: 0 -> instance 7, 1 -> instance 3
+    state = model.tracker.initial_state(1, torch.device("cpu"))
+    state.valid = torch.ones(1, 1, dtype=torch.bool)
+    state.assigned = torch.ones(1, 1, dtype=torch.bool)
+    state.instance = torch.tensor([[3]])
+    last = _output([5.0, 19.0, 60.0], num_tracks=1)  # last layer: detection query 1 on agent 7
+    first = _output([5.0, 60.0, 19.0], num_tracks=1)  # first layer: detection query 2 on agent 7
+    out = FrameOutput(torch.cat([first.logits, last.logits]), torch.cat([first.codes, last.codes]), last.query,
+                      last.valid, 1, last.trajectory, last.agent_centre, last.agent_yaw)
+    a = crit.assign(out, frame, state)
+    assert a.matched.tolist() == [[True, True, False]]
+    a0 = crit.layer_assignment(out, frame, a, 0)
+    assert a0.matched.tolist() == [[True, False, True]]
+    assert a0.target_index[0, 0].item() == 1 and a0.target_index[0, 2].item() == 0
+    assert a0.newborn.tolist() == [[False, False, True]] and a0.instance[0, 2].item() == 7
+    assert crit.layer_assignment(out, frame, a, 1) is a
+    # with auxiliary layers both layers' boxes are exact under their own matching: zero box loss
+    exact = build_criterion(LossConfig(aux_layers=True, box_component_weights=(1, 1, 0, 0, 0, 0, 0, 0, 0, 0)), model)
+    assert exact.frame_terms(out, frame, a)["box"].item() < 1e-5

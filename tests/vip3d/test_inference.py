@@ -32,7 +32,7 @@ def _set_bias(model, bias):
 
 def test_ids_are_stable_and_misses_kill_after_five():
     model, stream = _stream(5.0)  # every query scores 0.993 >= birth
-    qd = CPU_TINY.model.head.num_queries
+    qd = CPU_TINY.model.head.num_newborn
     p0 = stream.step(make_frame(0))
     assert p0.track_ids.tolist() == list(range(qd))  # all newborn, ids 0 .. 15
     assert p0.trajectories.shape == (qd, 3, 12, 2) and p0.boxes.shape == (qd, 9)
@@ -50,7 +50,7 @@ def test_ids_are_stable_and_misses_kill_after_five():
 
 def test_tracks_are_reported_with_their_ids_next_frame():
     _, stream = _stream(5.0)
-    qd = CPU_TINY.model.head.num_queries
+    qd = CPU_TINY.model.head.num_newborn
     stream.step(make_frame(0))
     p1 = stream.step(make_frame(1))
     # 16 tracks (ids 0..15, first) plus 16 newborns (16..31), every one reported
@@ -63,7 +63,7 @@ def test_new_scene_resets_and_batch_must_be_one():
     other = make_frame(1)
     other.scene_name = ["another"]
     p = stream.step(other)
-    assert p.track_ids.tolist() == list(range(CPU_TINY.model.head.num_queries))
+    assert p.track_ids.tolist() == list(range(CPU_TINY.model.head.num_newborn))
     from vip3d.data.batch import FrameBatch
     with pytest.raises(ValueError, match="B = 1"):
         stream.step(FrameBatch.cat([make_frame(0), make_frame(0)]))

@@ -12,6 +12,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).parent))
 from fake_nuscenes import make_fake_nuscenes  # noqa: E402
 
+from vip3d.config import CPU_TINY  # noqa: E402
 from vip3d.predict import ego_to_global  # noqa: E402
 
 
@@ -65,7 +66,7 @@ def test_predict_writes_every_sample_in_the_global_frame(tiny_run):
     tokens = list(reader.scene("scene-0001").sample_tokens)
     assert sorted(data["results"]) == sorted(tokens) and data["meta"]["method"] == "vip3d"
     first = data["results"][tokens[0]]
-    assert len(first) == 16  # every newborn query of CPU_TINY is born at birth score 0
+    assert len(first) == CPU_TINY.model.head.num_newborn  # every newborn query is born at birth score 0
     assert np.array(first[0]["trajectories"]).shape == (3, 12, 2)
     # Track ids carry over: the ids of frame 0 are still there at frame 1 (miss score 0: nobody dies)
     ids0 = {r["tracking_id"] for r in first}
@@ -133,5 +134,5 @@ def test_detections_method_reports_every_query_above_the_floor_frame_by_frame(ti
         # with no floor every newborn query is reported, and the same frame twice gives the same
         # boxes: nothing is carried from one frame to the next
         a = everything.step(frame, T)
-        assert len(a) == cfg.model.head.num_queries
+        assert len(a) == cfg.model.head.num_newborn
         np.testing.assert_array_equal(a.translation, everything.step(frame, T).translation)

@@ -26,6 +26,7 @@ from vip3d.model.decoders import TrajectoryDecoder, TrajectoryOutput, build_deco
 from vip3d.model.decoders.base import AgentContext
 from vip3d.model.detr3d_head import DETR3DHead, build_head, grid_reference_points
 from vip3d.model.fpn import FPN, build_fpn
+from vip3d.model.image_aux import ImageAuxHead, heatmap_proposals
 from vip3d.model.map_encoder import AgentMapAttention, VectorNetEncoder, build_map_encoder
 from vip3d.model.tracker import QueryTracker, TrackAssignment, TrackState, build_tracker
 
@@ -42,6 +43,8 @@ class FrameOutput:
         num_track_slots: Qt; queries [:Qt] are track queries, [Qt:] newborn detection queries.
         trajectory: the decoder's output, trajectories (B, Q, K, T, 2) [m, ego].
         agent_centre: (B, Q, 2) and agent_yaw (B, Q): the pose the decoder predicted from.
+        image_heat: (B, N, K, h, w) centre-heatmap logits and image_depth (B, N, h, w) log depth
+            of the image auxiliary head (model/image_aux.py); None without it.
     """
 
     logits: torch.Tensor
@@ -52,6 +55,8 @@ class FrameOutput:
     trajectory: TrajectoryOutput
     agent_centre: torch.Tensor
     agent_yaw: torch.Tensor
+    image_heat: torch.Tensor | None = None
+    image_depth: torch.Tensor | None = None
 
     @property
     def scores(self) -> torch.Tensor:
@@ -73,7 +78,7 @@ class ViP3D(nn.Module):
         self.backbone, self.fpn, self.head, self.tracker = backbone, fpn, head, tracker
         self.map_encoder, self.agent_map, self.decoder = map_encoder, agent_map, decoder
         c, cp = cfg.head.hidden_dim, cfg.prediction.hidden_dim
-        self.det_query = nn.Parameter(torch.randn(cfg.head.num_queries, c) * 0.02)  # newborn query content
+        self.det_query = nn.Parameter(torch.randn(cfg.head.num_queries, c))  # newborn query content (N(0, 1), like nn.Embedding)
         if cfg.head.grid_init:
             det_ref = grid_reference_points(cfg.head.num_queries, cfg.head)
         else:
@@ -82,6 +87,11 @@ class ViP3D(nn.Module):
         self.agent_proj = nn.Sequential(nn.Linear(c, cp), nn.LayerNorm(cp), nn.ReLU())
         # a frame without map input still needs a valid key for the agents (see map_encoder.py)
         self.no_map = nn.Parameter(torch.zeros(1, 1, cp)) if map_encoder is None else None
+        self.image_aux = ImageAuxHead(c, cfg.head.num_classes) if cfg.head.image_aux else None
+        if cfg.head.num_proposals:
+            # content of a proposal query: a learned embedding plus the FPN feature at its peak
+            self.proposal_query = nn.Parameter(torch.randn(1, 1, c))
+            self.proposal_proj = nn.Linear(c, c)
 
     def image_features(self, images: torch.Tensor) -> list[torch.Tensor]:
         """(B, N, 3, H, W) -> FPN levels, each (B, N, C, h, w)."""
@@ -93,12 +103,20 @@ class ViP3D(nn.Module):
         """Detect, track and predict on one frame given the tracks carried from the previous one."""
         b = frame.batch_size
         features = self.image_features(frame.images)
+        image_hw = tuple(frame.images.shape[-2:])
         track_ref = self.tracker.propagate(state, frame.T_global_ego, frame.timestamp_s)  # (B, Qt, 3)
         det_ref = self.head.denormalise(self.det_ref_norm).expand(b, -1, -1)
-        query = torch.cat([state.query, self.det_query.expand(b, -1, -1)], dim=1)
+        det_query = self.det_query.expand(b, -1, -1)
+        heat = depth = None
+        if self.image_aux is not None:
+            heat, depth = self.image_aux(features[0])
+        if self.cfg.head.num_proposals:
+            prop_ref, prop_query = self.proposals(features[0], heat, depth, frame.ego_to_image, image_hw)
+            det_ref, det_query = torch.cat([det_ref, prop_ref], 1), torch.cat([det_query, prop_query], 1)
+        query = torch.cat([state.query, det_query], dim=1)
         ref = torch.cat([track_ref, det_ref], dim=1)
-        valid = torch.cat([state.valid, state.valid.new_ones(b, self.cfg.head.num_queries)], dim=1)
-        head = self.head(query, ref, features, frame.ego_to_image, tuple(frame.images.shape[-2:]), ~valid)
+        valid = torch.cat([state.valid, state.valid.new_ones(b, det_ref.shape[1])], dim=1)
+        head = self.head(query, ref, features, frame.ego_to_image, image_hw, ~valid)
 
         last = head.codes[-1]
         centre, yaw = last[..., :2], code_yaw(last)
@@ -111,7 +129,19 @@ class ViP3D(nn.Module):
             map_feat, map_valid = self.no_map.expand(b, 1, -1), valid.new_ones(b, 1)
         agents = self.agent_map(agents, centre, yaw, map_feat, map_valid)
         ctx = AgentContext(agents, centre, yaw, map_feat, map_valid, frame.map_polylines, frame.map_valid)
-        return FrameOutput(head.logits, head.codes, head.query, valid, state.num_slots, self.decoder(ctx), centre, yaw)
+        return FrameOutput(head.logits, head.codes, head.query, valid, state.num_slots, self.decoder(ctx), centre, yaw,
+                           heat, depth)
+
+    def proposals(self, finest: torch.Tensor, heat: torch.Tensor, depth: torch.Tensor, ego_to_image: torch.Tensor,
+                  image_hw: tuple[int, int]) -> tuple[torch.Tensor, torch.Tensor]:
+        """Reference points (B, P, 3) [m] and content (B, P, C) of the heatmap-proposal queries."""
+        points, _, index = heatmap_proposals(heat, depth, ego_to_image, image_hw, self.cfg.head.num_proposals)
+        lo, hi = self.head.pc_min, self.head.pc_min + self.head.pc_size
+        points = torch.minimum(torch.maximum(points, lo), hi)  # peaks beyond the range sit on its border
+        b, n, c = finest.shape[:3]
+        cells = finest.permute(0, 1, 3, 4, 2).reshape(b, -1, c)  # (B, N*h*w, C)
+        peak_feat = cells.gather(1, index.unsqueeze(-1).expand(-1, -1, c))
+        return points, self.proposal_query + self.proposal_proj(peak_feat)
 
     def carry_training(self, state: TrackState, out: FrameOutput, frame: FrameBatch, assignment: TrackAssignment) -> TrackState:
         """Next state in training: keep exactly the queries that hold a ground-truth agent."""
