@@ -155,3 +155,18 @@ def test_results_file_round_trip(gt, tmp_path):
     np.testing.assert_allclose(a.trajectories, b.trajectories, atol=1e-4)
     assert list(b.tracking_ids) == list(a.tracking_ids) and back.meta == {"method": "gt"}
     assert not list(tmp_path.glob(".*tmp"))  # no temporary file left behind
+
+
+def test_cli_max_range_caps_the_class_ranges(gt, tmp_path, capsys):
+    res = tmp_path / "results.json"
+    save_results(res, results_from_gt(gt))
+    full, near = tmp_path / "full.json", tmp_path / "near.json"
+    args = ["eval", "--results", str(res), "--data", str(gt.reader.root), "--future-steps", str(T), "--no-progress"]
+    assert main([*args, "--out", str(full)]) == 0
+    assert main([*args, "--out", str(near), "--max-range", "0.01"]) == 0
+    f, n = json.loads(full.read_text()), json.loads(near.read_text())
+    assert f["per_class"]["vehicle"]["counts"]["num_gt"] > 0
+    assert n["per_class"]["vehicle"]["counts"]["num_gt"] == 0 == n["per_class"]["pedestrian"]["counts"]["num_gt"]
+    assert n["meta"]["config"]["class_range_m"] == {"vehicle": 0.01, "pedestrian": 0.01}
+    assert main(["eval", "--results", str(res), "--data", str(gt.reader.root), "--max-range", "-3"]) == 2
+    assert "--max-range must be > 0" in capsys.readouterr().err

@@ -5,6 +5,7 @@ import argparse
 import math
 from pathlib import Path
 
+from vip3d.errors import UserError
 from vip3d.evaluate import EvalConfig, evaluate_files, format_markdown
 from vip3d.metrics.epa import EPAConfig
 from vip3d.metrics.results_file import write_json_atomic
@@ -23,6 +24,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--min-score", type=float, default=0.0,
                    help="drop predictions below this detection score for EPA/minADE/minFDE/MR (default 0)")
     p.add_argument("--fp-penalty", type=float, default=0.5, help="EPA's alpha (default 0.5)")
+    p.add_argument("--max-range", type=float, default=None,
+                   help="evaluate only within this distance of the ego [m] (caps the class ranges 50 / 40 m)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -39,7 +42,12 @@ def _clean(obj):
 
 def run(args: argparse.Namespace) -> int:
     """Evaluate, print the table, write JSON (+ Markdown) if asked."""
-    cfg = EvalConfig(future_steps=args.future_steps, min_pred_score=args.min_score,
+    ranges = EvalConfig().class_range_m
+    if args.max_range is not None:
+        if not args.max_range > 0:
+            raise UserError(f"--max-range must be > 0 m, got {args.max_range}")
+        ranges = tuple((name, min(r, args.max_range)) for name, r in ranges)
+    cfg = EvalConfig(future_steps=args.future_steps, min_pred_score=args.min_score, class_range_m=ranges,
                      epa=EPAConfig(fp_penalty=args.fp_penalty), ambiguous_only=args.ambiguous_only)
     metrics = evaluate_files(args.results, args.data, args.split, cfg, progress=not args.no_progress)
     table = format_markdown(metrics)
