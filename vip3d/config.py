@@ -141,6 +141,10 @@ class TrackerConfig:
         miss_score: a track scoring below this is missed this frame (inference).
         max_misses: a track missed this many consecutive frames is killed (inference).
         max_tracks: at most this many track queries are carried (oldest tracks first).
+        birth_suppress_m: a newborn is not born within this distance [m] of a same-class track
+            that is alive this frame or of a higher-scoring newborn (0: off). Training supervises a
+            newborn query on a tracked agent as empty, but an hour on a CPU does not learn that well:
+            without the rule 30% of the reported boxes had another within 2 m.
     """
 
     memory_bank_size: int = 4
@@ -148,8 +152,11 @@ class TrackerConfig:
     miss_score: float = 0.35
     max_misses: int = 5
     max_tracks: int = 300
+    birth_suppress_m: float = 1.5
 
     def __post_init__(self):
+        if self.birth_suppress_m < 0:
+            raise ValueError(f"TrackerConfig.birth_suppress_m must be >= 0, got {self.birth_suppress_m}")
         if not 0.0 <= self.miss_score <= self.birth_score <= 1.0:
             raise ValueError(f"TrackerConfig: need 0 <= miss_score <= birth_score <= 1, got {self.miss_score}, {self.birth_score}")
         if self.memory_bank_size < 1 or self.max_misses < 1 or self.max_tracks < 1:

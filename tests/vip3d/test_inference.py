@@ -1,5 +1,6 @@
 """StreamingInference: B = 1 frame by frame, stable ids, birth / miss / kill applied, reset per scene."""
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -17,8 +18,11 @@ from vip3d.model import build_model  # noqa: E402
 
 
 def _stream(bias: float):
+    """An untrained cpu-tiny model whose every query scores sigmoid(bias); the newborn-suppression
+    rule is off (every newborn of this model sits on its grid point, on top of the last frame's tracks)."""
     torch.manual_seed(0)
-    model = build_model(CPU_TINY.model)
+    cfg = CPU_TINY.model
+    model = build_model(replace(cfg, tracker=replace(cfg.tracker, birth_suppress_m=0.0)))
     for branch in model.head.cls_branches:
         torch.nn.init.zeros_(branch[-1].weight)  # scores = sigmoid(bias) for every query
         torch.nn.init.constant_(branch[-1].bias, bias)

@@ -155,8 +155,22 @@ class QueryTracker(nn.Module):
             started=torch.ones(b, dtype=torch.bool, device=query.device), next_id=next_id,
         )
 
-    def inference_keep(self, state: TrackState, scores: torch.Tensor, query_valid: torch.Tensor):
+    def _suppress_births(self, newborn, hit, scores, centres, labels):
+        """``newborn`` (B, Q) with the candidates near a live track or a better newborn removed."""
+        out = torch.zeros_like(newborn)
+        for b in range(newborn.shape[0]):
+            cand = torch.nonzero(newborn[b]).flatten().tolist()
+            anchors = torch.nonzero(hit[b]).flatten().tolist()
+            for q in _greedy_births(cand, anchors, scores[b], centres[b], labels[b], self.cfg.birth_suppress_m):
+                out[b, q] = True
+        return out
+
+    def inference_keep(self, state: TrackState, scores: torch.Tensor, query_valid: torch.Tensor,
+                       centres: torch.Tensor | None = None, labels: torch.Tensor | None = None):
         """Birth / miss / kill rules on this frame's scores (B, Q) (track slots first).
+
+        With ``centres`` (B, Q, 2) [m] and ``labels`` (B, Q), a newborn candidate is suppressed within
+        ``birth_suppress_m`` of a same-class track alive this frame or of a higher-scoring newborn.
 
         Returns keep (B, Q), track_id (B, Q), misses (B, Q), reported (B, Q) and next_id (B,):
         a newborn query with score >= birth_score starts a track with a new id; a track scoring
@@ -171,6 +185,8 @@ class QueryTracker(nn.Module):
         newborn[:, qt:] = scores[:, qt:] >= self.cfg.birth_score
         newborn &= query_valid
         hit = is_track & (scores >= self.cfg.miss_score)
+        if centres is not None and labels is not None and self.cfg.birth_suppress_m > 0:
+            newborn = self._suppress_births(newborn, hit, scores, centres, labels)
         misses = torch.zeros(b, q, dtype=torch.long, device=scores.device)
         misses[:, :qt] = torch.where(hit[:, :qt], 0, state.misses + 1)
         alive = is_track & (misses < self.cfg.max_misses)
@@ -181,6 +197,22 @@ class QueryTracker(nn.Module):
         track_id = torch.where(newborn, state.next_id[:, None] + rank, track_id)
         next_id = state.next_id + newborn.sum(dim=1)
         return alive | newborn, track_id, misses, hit | newborn, next_id
+
+
+def _greedy_births(cand: list[int], anchors: list[int], scores: torch.Tensor, centres: torch.Tensor,
+                   labels: torch.Tensor, radius: float) -> list[int]:
+    """Candidates (query indices) kept, best score first, none within ``radius`` of a same-class anchor
+    or of an earlier kept candidate."""
+    kept: list[int] = []
+    for q in sorted(cand, key=lambda i: -float(scores[i])):
+        others = anchors + kept
+        if others:
+            idx = torch.tensor(others)
+            near = ((centres[idx] - centres[q]).norm(dim=-1) < radius) & (labels[idx] == labels[q])
+            if bool(near.any()):
+                continue
+        kept.append(q)
+    return kept
 
 
 def build_tracker(cfg: TrackerConfig, hidden_dim: int, num_heads: int) -> QueryTracker:

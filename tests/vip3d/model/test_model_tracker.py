@@ -53,3 +53,25 @@ def test_birth_miss_kill():
         assert alive == ([0, 1] if frame < 4 else [1])  # killed at its 5th consecutive miss
         if frame < 4:
             assert s.misses[0, 0].item() == frame + 1 and s.misses[0, 1].item() == 0
+
+
+def test_births_are_suppressed_near_live_tracks_and_better_newborns():
+    tr = _tracker()
+    s = tr.initial_state(1, torch.device("cpu"))
+    s.query = torch.zeros(1, 1, 8)  # one live track at the origin (class 0)
+    s.valid = torch.ones(1, 1, dtype=torch.bool)
+    s.misses = torch.zeros(1, 1, dtype=torch.long)
+    s.track_id = torch.zeros(1, 1, dtype=torch.long)
+    s.next_id = torch.ones(1, dtype=torch.long)
+    # query 0: the track (hit). Newborns: 1 on the track (suppressed), 2 and 3 within 1 m of each other
+    # (3 scores higher and wins), 4 a pedestrian next to the track (other class: born), 5 far (born)
+    scores = torch.tensor([[0.9, 0.95, 0.6, 0.7, 0.8, 0.5]])
+    centres = torch.tensor([[[0.0, 0.0], [0.5, 0.0], [10.0, 0.0], [10.8, 0.0], [0.3, 0.3], [30.0, 0.0]]])
+    labels = torch.tensor([[0, 0, 0, 0, 1, 0]])
+    valid = torch.ones(1, 6, dtype=torch.bool)
+    keep, ids, _, reported, next_id = tr.inference_keep(s, scores, valid, centres=centres, labels=labels)
+    assert keep.tolist() == [[True, False, False, True, True, True]]
+    assert reported.tolist() == keep.tolist() and next_id.item() == 4
+    # without positions (or with the rule off) every newborn above the birth score is born
+    keep, *_ = tr.inference_keep(s, scores, valid)
+    assert keep.all()
