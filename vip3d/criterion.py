@@ -86,11 +86,18 @@ class ViP3DCriterion:
         freed = torch.zeros_like(matched)
         freed[:, :qt] = state.assigned & state.valid & ~kept
         newborn_gt = frame.gt_valid & ~holds.any(dim=1)  # (B, M)
-        detection = torch.zeros_like(matched)
-        detection[:, qt:] = out.valid[:, qt:]
-        pairs = self.matcher(out.logits[-1], out.codes[-1], frame.gt_labels, encode_boxes(frame.gt_boxes),
+        return self._match_newborns(out, frame, -1, matched, target, newborn_gt, freed)
+
+    def _match_newborns(self, out: FrameOutput, frame: FrameBatch, layer: int, kept: torch.Tensor,
+                        target: torch.Tensor, newborn_gt: torch.Tensor, freed: torch.Tensor) -> TrackAssignment:
+        """The assignment of track queries ``kept`` (B, Q) holding agents ``target`` (B, Q), plus
+        the agents ``newborn_gt`` (B, M) Hungarian-matched to detection queries with ``layer``'s outputs."""
+        m, dev = frame.gt_valid.shape[1], kept.device
+        detection = torch.zeros_like(kept)
+        detection[:, out.num_track_slots:] = out.valid[:, out.num_track_slots:]
+        pairs = self.matcher(out.logits[layer], out.codes[layer], frame.gt_labels, encode_boxes(frame.gt_boxes),
                              newborn_gt, detection)
-        newborn = torch.zeros_like(matched)
+        matched, target, newborn = kept.clone(), target.clone(), torch.zeros_like(kept)
         for i, (qi, mi) in enumerate(pairs):
             matched[i, qi.to(dev)] = True
             newborn[i, qi.to(dev)] = True
@@ -105,23 +112,11 @@ class ViP3DCriterion:
         if layer in (-1, out.logits.shape[0] - 1):
             return a
         kept = a.matched & ~a.newborn  # track queries holding their agent
-        m = frame.gt_valid.shape[1]
         held = torch.zeros_like(frame.gt_valid)
         bi, qi = torch.nonzero(kept, as_tuple=True)
         held[bi, a.target_index[bi, qi]] = True
-        qt = out.num_track_slots
-        detection = torch.zeros_like(a.matched)
-        detection[:, qt:] = out.valid[:, qt:]
-        pairs = self.matcher(out.logits[layer], out.codes[layer], frame.gt_labels, encode_boxes(frame.gt_boxes),
-                             frame.gt_valid & ~held, detection)
-        matched, target, newborn = kept.clone(), torch.where(kept, a.target_index, 0), torch.zeros_like(kept)
-        dev = matched.device
-        for i, (q, mi) in enumerate(pairs):
-            matched[i, q.to(dev)] = True
-            newborn[i, q.to(dev)] = True
-            target[i, q.to(dev)] = mi.to(dev)
-        instance = torch.gather(frame.gt_instance, 1, target.clamp_max(max(m - 1, 0))) if m else target
-        return TrackAssignment(matched=matched, target_index=target, instance=instance, freed=a.freed, newborn=newborn)
+        return self._match_newborns(out, frame, layer, kept, torch.where(kept, a.target_index, 0),
+                                    frame.gt_valid & ~held, a.freed)
 
     def loss_cls(self, logits: torch.Tensor, out: FrameOutput, frame: FrameBatch, a: TrackAssignment) -> torch.Tensor:
         """Sigmoid focal loss of (B, Q, C) logits; matched queries target their agent's class."""

@@ -16,7 +16,7 @@ Methods (``METHODS``):
     detections               the checkpoint's detector frame by frame with no track carried over: every
                              query scoring >= DETECTION_MIN_SCORE with the model's own trajectories (what
                              detection mAP is measured on: the tracks' birth threshold would cap recall)
-The last four need ``predictor``: a checkpoint of ``vip3d.baselines.predictor`` trained by
+The four in ``NEEDS_PREDICTOR`` need ``predictor``: a checkpoint of ``vip3d.baselines.predictor`` trained by
 ``vip3d experiments`` (or ``train_predictor``).
 """
 from __future__ import annotations

@@ -35,14 +35,21 @@ def _criterion():
     return build_criterion(LossConfig(aux_layers=False), model), model
 
 
+def _two_agents_and_tracks(model, held: list[int]):
+    """A frame with agents 7 (x = 19 m, gt row 0) and 3 (x = 5 m, row 1), and a track state whose
+    slots hold the instances ``held``."""
+    agents = {7: (0, 19.0, 0.0, 0.0, 0.0, 0.0, None), 3: (0, 5.0, 0.0, 0.0, 0.0, 0.0, None)}
+    frame = make_frame(0, agents=agents, ego_speed_mps=0.0)
+    state = model.tracker.initial_state(1, torch.device("cpu"))
+    state.valid = torch.ones(1, len(held), dtype=torch.bool)
+    state.assigned = torch.ones(1, len(held), dtype=torch.bool)
+    state.instance = torch.tensor([held])
+    return frame, state
+
+
 def test_keep_free_and_newborn_assignment_with_hand_losses():
     crit, model = _criterion()
-    agents = {7: (0, 19.0, 0.0, 0.0, 0.0, 0.0, None), 3: (0, 5.0, 0.0, 0.0, 0.0, 0.0, None)}
-    frame = make_frame(0, agents=agents, ego_speed_mps=0.0)  # gt rows: 0 -> instance 7, 1 -> instance 3
-    state = model.tracker.initial_state(1, torch.device("cpu"))
-    state.valid = torch.ones(1, 2, dtype=torch.bool)
-    state.assigned = torch.ones(1, 2, dtype=torch.bool)
-    state.instance = torch.tensor([[3, 9]])  # slot 0 holds 3 (present), slot 1 holds 9 (gone)
+    frame, state = _two_agents_and_tracks(model, [3, 9])  # slot 0 holds 3 (present), slot 1 holds 9 (gone)
     # slot 0 sits far from its agent, slot 1 exactly on the new agent 7: neither changes the assignment
     out = _output([100.0, 19.0, 0.0, 20.0, 40.0], num_tracks=2)
     a = crit.assign(out, frame, state)
@@ -104,12 +111,7 @@ def test_auxiliary_layers_match_newborns_with_their_own_outputs():
     """Layer 0 and layer 1 disagree on which detection query sits on the new agent: each layer is
     supervised with its own Hungarian matching, while the track query keeps its agent in both."""
     crit, model = _criterion()
-    agents = {7: (0, 19.0, 0.0, 0.0, 0.0, 0.0, None), 3: (0, 5.0, 0.0, 0.0, 0.0, 0.0, None)}
-    frame = make_frame(0, agents=agents, ego_speed_mps=0.0)  # gt rows: 0 -> instance 7, 1 -> instance 3
-    state = model.tracker.initial_state(1, torch.device("cpu"))
-    state.valid = torch.ones(1, 1, dtype=torch.bool)
-    state.assigned = torch.ones(1, 1, dtype=torch.bool)
-    state.instance = torch.tensor([[3]])
+    frame, state = _two_agents_and_tracks(model, [3])
     last = _output([5.0, 19.0, 60.0], num_tracks=1)  # last layer: detection query 1 on agent 7
     first = _output([5.0, 60.0, 19.0], num_tracks=1)  # first layer: detection query 2 on agent 7
     out = FrameOutput(torch.cat([first.logits, last.logits]), torch.cat([first.codes, last.codes]), last.query,

@@ -18,6 +18,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from vip3d.config import NormType
+from vip3d.model.backbone import make_norm
+
 
 class FPN(nn.Module):
     """Top-down pyramid over the given input widths, all outputs ``out_channels`` wide."""
@@ -26,7 +29,7 @@ class FPN(nn.Module):
         super().__init__()
         self.lateral = nn.ModuleList(nn.Conv2d(c, out_channels, 1) for c in in_channels)
         self.output = nn.ModuleList(
-            nn.Sequential(nn.Conv2d(out_channels, out_channels, 3, padding=1), nn.GroupNorm(_groups(out_channels), out_channels))
+            nn.Sequential(nn.Conv2d(out_channels, out_channels, 3, padding=1), make_norm(NormType.GROUP, out_channels))
             for _ in in_channels)
 
     def forward(self, features: list[torch.Tensor]) -> list[torch.Tensor]:
@@ -35,11 +38,6 @@ class FPN(nn.Module):
         for i in range(len(laterals) - 2, -1, -1):
             laterals[i] = laterals[i] + F.interpolate(laterals[i + 1], size=laterals[i].shape[-2:], mode="nearest")
         return [conv(p) for conv, p in zip(self.output, laterals)]
-
-
-def _groups(channels: int) -> int:
-    """GroupNorm groups: 32 where the width allows (as in Wu & He), else the largest divisor <= 32."""
-    return max(g for g in range(1, 33) if channels % g == 0)
 
 
 def build_fpn(in_channels: tuple[int, ...], out_channels: int) -> FPN:

@@ -156,13 +156,18 @@ class QueryTracker(nn.Module):
         )
 
     def _suppress_births(self, newborn, hit, scores, centres, labels):
-        """``newborn`` (B, Q) with the candidates near a live track or a better newborn removed."""
+        """``newborn`` (B, Q) without the candidates within birth_suppress_m of a same-class live
+        track (``hit``) or of a better-scoring candidate kept before them."""
         out = torch.zeros_like(newborn)
         for b in range(newborn.shape[0]):
-            cand = torch.nonzero(newborn[b]).flatten().tolist()
-            anchors = torch.nonzero(hit[b]).flatten().tolist()
-            for q in _greedy_births(cand, anchors, scores[b], centres[b], labels[b], self.cfg.birth_suppress_m):
-                out[b, q] = True
+            taken = torch.nonzero(hit[b]).flatten().tolist()  # live tracks, then the births kept so far
+            for q in sorted(torch.nonzero(newborn[b]).flatten().tolist(), key=lambda i: -float(scores[b, i])):
+                idx = torch.tensor(taken, dtype=torch.long)
+                near = ((centres[b, idx] - centres[b, q]).norm(dim=-1) < self.cfg.birth_suppress_m) \
+                    & (labels[b, idx] == labels[b, q])
+                if not bool(near.any()):
+                    out[b, q] = True
+                    taken.append(q)
         return out
 
     def inference_keep(self, state: TrackState, scores: torch.Tensor, query_valid: torch.Tensor,
@@ -197,22 +202,6 @@ class QueryTracker(nn.Module):
         track_id = torch.where(newborn, state.next_id[:, None] + rank, track_id)
         next_id = state.next_id + newborn.sum(dim=1)
         return alive | newborn, track_id, misses, hit | newborn, next_id
-
-
-def _greedy_births(cand: list[int], anchors: list[int], scores: torch.Tensor, centres: torch.Tensor,
-                   labels: torch.Tensor, radius: float) -> list[int]:
-    """Candidates (query indices) kept, best score first, none within ``radius`` of a same-class anchor
-    or of an earlier kept candidate."""
-    kept: list[int] = []
-    for q in sorted(cand, key=lambda i: -float(scores[i])):
-        others = anchors + kept
-        if others:
-            idx = torch.tensor(others)
-            near = ((centres[idx] - centres[q]).norm(dim=-1) < radius) & (labels[idx] == labels[q])
-            if bool(near.any()):
-                continue
-        kept.append(q)
-    return kept
 
 
 def build_tracker(cfg: TrackerConfig, hidden_dim: int, num_heads: int) -> QueryTracker:

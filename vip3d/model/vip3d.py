@@ -136,8 +136,7 @@ class ViP3D(nn.Module):
                   image_hw: tuple[int, int]) -> tuple[torch.Tensor, torch.Tensor]:
         """Reference points (B, P, 3) [m] and content (B, P, C) of the heatmap-proposal queries."""
         points, _, index = heatmap_proposals(heat, depth, ego_to_image, image_hw, self.cfg.head.num_proposals)
-        lo, hi = self.head.pc_min, self.head.pc_min + self.head.pc_size
-        points = torch.minimum(torch.maximum(points, lo), hi)  # peaks beyond the range sit on its border
+        points = points.clamp(self.head.pc_min, self.head.pc_min + self.head.pc_size)  # beyond the range: on its border
         b, n, c = finest.shape[:3]
         cells = finest.permute(0, 1, 3, 4, 2).reshape(b, -1, c)  # (B, N*h*w, C)
         peak_feat = cells.gather(1, index.unsqueeze(-1).expand(-1, -1, c))
