@@ -242,8 +242,8 @@ class LossConfig:
         focal_alpha / focal_gamma: sigmoid focal loss parameters.
         aux_layers: also supervise every intermediate decoder layer (DETR's auxiliary losses).
         match_cls / match_box: weights of the matching cost terms.
-        image_heat / image_depth: weights of the image auxiliary head's heatmap and depth terms
-            (used when model.head.image_aux).
+        image_heat / image_depth / image_offset: weights of the image auxiliary head's heatmap,
+            depth and sub-cell offset terms (used when model.head.image_aux).
     """
 
     cls: float = 2.0
@@ -258,6 +258,7 @@ class LossConfig:
     match_box: float = 0.25
     image_heat: float = 1.0
     image_depth: float = 1.0
+    image_offset: float = 1.0
 
     def __post_init__(self):
         if len(self.box_component_weights) != 10:
@@ -339,15 +340,17 @@ CPU_TINY = ViP3DConfig(
 CPU_SMALL = ViP3DConfig(
     name="cpu-small",
     model=ModelConfig(
-        backbone=BackboneConfig(layers=(1, 1, 1, 1), widths=(32, 64, 128, 256), stem_channels=32, out_stages=(1, 2, 3)),
+        # stage 0 (stride 4) feeds the FPN too: the image head's finest map is 50x28, not 25x14 (at 1500
+        # detection-only steps: vehicle / pedestrian AP at 2 m 0.163 / 0.198 against 0.130 / 0.161 at stride 8)
+        backbone=BackboneConfig(layers=(1, 1, 1, 1), widths=(32, 64, 128, 256), stem_channels=32, out_stages=(0, 1, 2, 3)),
         head=HeadConfig(hidden_dim=128, num_layers=3, num_heads=8, ffn_dim=256, num_queries=100, num_proposals=32),
         tracker=TrackerConfig(max_tracks=100),
         map=MapConfig(hidden_dim=64, subgraph_layers=3, num_heads=4),
         prediction=PredictionConfig(hidden_dim=64, num_modes=6),
     ),
     data=replace(CPU_SMALL_DATA, augment=True),  # flips with left/right cameras swapped (DESIGN lessons)
-    # ~0.46 s per step here (1 thread): 7500 steps is about an hour, so the cosine ends with the hour
-    train=TrainConfig(warmup_steps=200, max_steps=7500, checkpoint_every=200, val_every=500, val_clips=8),
+    # ~0.63 s per step here (2 threads): 5500 steps is about an hour, so the cosine ends with the hour
+    train=TrainConfig(warmup_steps=200, max_steps=5500, checkpoint_every=200, val_every=500, val_clips=8),
 )
 
 PAPER = ViP3DConfig(

@@ -65,7 +65,8 @@ class ViP3DCriterion:
     def weight(self, term: str) -> float:
         """The weight table: cls, box, traj_mode, and every other decoder term under traj."""
         table = {"cls": self.cfg.cls, "box": self.cfg.box, "traj_mode": self.cfg.traj_mode,
-                 "image_heat": self.cfg.image_heat, "image_depth": self.cfg.image_depth}
+                 "image_heat": self.cfg.image_heat, "image_depth": self.cfg.image_depth,
+                 "image_offset": self.cfg.image_offset}
         return table.get(term, self.cfg.traj if term.startswith("traj_") else 0.0)
 
     @torch.no_grad()
@@ -158,13 +159,12 @@ class ViP3DCriterion:
 
     def loss_image(self, out: FrameOutput, frame: FrameBatch) -> dict[str, torch.Tensor]:
         """The image auxiliary head's terms (none when the model has no such head or is in eval mode)."""
-        if out.image_heat is None:
+        if out.image is None:
             return {}
-        heat, centre, log_depth = heatmap_targets(
-            frame.gt_boxes, frame.gt_labels, frame.gt_valid, frame.ego_to_image, tuple(frame.images.shape[-2:]),
-            tuple(out.image_heat.shape[-2:]), self.num_classes)
-        heat_loss, depth_loss = heatmap_loss(out.image_heat, out.image_depth, heat, centre, log_depth)
-        return {"image_heat": heat_loss, "image_depth": depth_loss}
+        target = heatmap_targets(frame.gt_boxes, frame.gt_labels, frame.gt_valid, frame.ego_to_image,
+                                 tuple(frame.images.shape[-2:]), tuple(out.image.heat.shape[-2:]), self.num_classes)
+        heat_loss, depth_loss, offset_loss = heatmap_loss(out.image, target)
+        return {"image_heat": heat_loss, "image_depth": depth_loss, "image_offset": offset_loss}
 
     def clip_loss(self, results: list[tuple[FrameOutput, TrackAssignment]], clip: ClipBatch) -> ClipLoss:
         """Weighted terms summed over the frames of a clip."""

@@ -3,10 +3,17 @@
 The paper's ViP3D starts from a pretrained image backbone (DETR3D's, itself from FCOS3D). No
 weights can be downloaded here, and trained from scratch the backbone only receives gradient at
 the few hundred points the queries sample: on the small dataset the queries then learned little
-more than "which grid point is nearest" (AP at 2 m near 0 after 1500 steps). A 1x1 head on the
-finest FPN level predicts, per camera, a heatmap of projected agent centres per class and the log
-depth at those centres (CenterNet-style, as the 2D auxiliary heads of Focal-PETR / StreamPETR).
-It only adds a loss: inference never reads it.
+more than "which grid point is nearest" (AP at 2 m near 0 after 1500 steps). A small head on the
+finest FPN level (a 3x3 convolution and ReLU, then 1x1 outputs, as CenterNet's) predicts, per
+camera, a heatmap of projected agent centres per class, the log depth at those centres and the
+centre's position inside its cell (CenterNet-style, as the 2D auxiliary heads of Focal-PETR /
+StreamPETR). Its peaks also seed the heatmap-proposal queries (``heatmap_proposals``).
+
+A convolution cannot tell where in the image (and so along which ray) a cell lies, yet on a flat
+road the ray is most of the depth: a ground point seen at an angle a below the horizontal from a
+camera h metres up is h / tan(a) away. The head therefore also reads each cell's viewing ray, the
+unit ego-frame direction through its pixel centre (``camera_rays``; PETR encodes the same rays as
+its 3D position embedding).
 
 Targets at FPN cell (i, j) of camera n, for each agent m whose centre projects into camera n:
 
@@ -14,11 +21,14 @@ Targets at FPN cell (i, j) of camera n, for each agent m whose centre projects i
     sigma_nm  = clamp(projected box width [cells] / 6, 0.5, 2)
     heat_k    = max_m [class_m = k] exp(-|(j + 0.5, i + 0.5) - c_nm|^2 / (2 sigma_nm^2)); 1 at c_nm's cell
     loss_heat = CenterNet focal loss (alpha 2, beta 4), normalised by the number of centre cells
-    loss_dep  = |pred_depth - log depth_nm| at the centre cells, normalised the same way
+    loss_dep  = |pred_depth - log depth_nm| at the cells where heat_nm >= 1/2, of the nearest such
+                agent; normalised by the number of those cells
+    loss_off  = |pred_offset - (c_nm - floor(c_nm))|_1 at the centre cells, normalised by their number
 """
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
@@ -30,41 +40,102 @@ from vip3d.model.detr3d_head import MIN_DEPTH_M, project_points
 MIN_TARGET_DEPTH_M = 0.5
 
 
-class ImageAuxHead(nn.Module):
-    """1x1 convolutions: (B, N, C, h, w) -> heatmap logits (B, N, K, h, w) and log depth (B, N, h, w)."""
+@dataclass
+class ImageAuxOutput:
+    """What ``ImageAuxHead`` predicts for B samples of N cameras on an (h, w) feature map.
 
-    def __init__(self, channels: int, num_classes: int):
+    Attributes:
+        heat: (B, N, K, h, w) centre-heatmap logits per class.
+        depth: (B, N, h, w) log depth [log m] of a centre in the cell.
+        offset: (B, N, 2, h, w) (u, v) position of that centre inside its cell, in [0, 1] cells.
+    """
+
+    heat: torch.Tensor
+    depth: torch.Tensor
+    offset: torch.Tensor
+
+
+class ImageAuxHead(nn.Module):
+    """(B, N, C, h, w) -> ``ImageAuxOutput``: a shared 3x3 conv + ReLU, then 1x1 heads."""
+
+    def __init__(self, channels: int, num_classes: int, hidden: int = 64):
         super().__init__()
-        self.heat = nn.Conv2d(channels, num_classes, 1)
-        self.depth = nn.Conv2d(channels, 1, 1)
+        self.trunk = nn.Sequential(nn.Conv2d(channels + 3, hidden, 3, padding=1), nn.ReLU())
+        self.heat = nn.Conv2d(hidden, num_classes, 1)
+        self.depth = nn.Conv2d(hidden, 1, 1)
+        self.offset = nn.Conv2d(hidden, 2, 1)
         nn.init.constant_(self.heat.bias, -math.log((1 - 0.01) / 0.01))  # start as "no centre here"
         nn.init.constant_(self.depth.bias, math.log(20.0))
 
-    def forward(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(self, features: torch.Tensor, rays: torch.Tensor) -> ImageAuxOutput:
+        """features (B, N, C, h, w) and their cells' ``camera_rays`` (B, N, 3, h, w)."""
         b, n = features.shape[:2]
-        flat = features.flatten(0, 1)
-        heat = self.heat(flat)
-        return heat.reshape(b, n, *heat.shape[1:]), self.depth(flat).reshape(b, n, *heat.shape[2:])
+        x = self.trunk(torch.cat([features, rays.to(features.dtype)], dim=2).flatten(0, 1))
+        heat, depth, offset = self.heat(x), self.depth(x)[:, 0], self.offset(x).sigmoid()
+        return ImageAuxOutput(heat.reshape(b, n, *heat.shape[1:]), depth.reshape(b, n, *depth.shape[1:]),
+                              offset.reshape(b, n, *offset.shape[1:]))
+
+
+@torch.no_grad()
+def camera_rays(ego_to_image: torch.Tensor, image_hw: tuple[int, int], map_hw: tuple[int, int]) -> torch.Tensor:
+    """Unit ego-frame directions (B, N, 3, h, w) of the rays through the pixel centres of an (h, w) map.
+
+    The points X with P [X, 1] ~ (u, v, 1) for P = [M | p] are the camera centre -M^-1 p plus
+    multiples of M^-1 (u, v, 1): that is the ray's direction.
+    """
+    h, w = map_hw
+    su, sv = image_hw[1] / w, image_hw[0] / h
+    u = (torch.arange(w, device=ego_to_image.device, dtype=torch.float64) + 0.5) * su
+    v = (torch.arange(h, device=ego_to_image.device, dtype=torch.float64) + 0.5) * sv
+    pix = torch.stack([u.view(1, w).expand(h, w), v.view(h, 1).expand(h, w), torch.ones(h, w, dtype=u.dtype,
+                                                                                          device=u.device)])
+    dirs = torch.einsum("bnij,jhw->bnihw", torch.linalg.inv(ego_to_image[..., :3].double()), pix)
+    return F.normalize(dirs, dim=2).to(ego_to_image.dtype)
+
+
+@dataclass
+class HeatmapTargets:
+    """Targets of ``ImageAuxHead`` on an (h, w) map of N cameras for B samples.
+
+    Attributes:
+        heat: (B, N, K, h, w) Gaussian targets in [0, 1], exactly 1 at centre cells.
+        centre: (B, N, h, w) bool, the cells that hold a projected agent centre.
+        depth_cells: (B, N, h, w) bool, the cells with a depth target: those where some agent's
+            Gaussian is >= ``DEPTH_TARGET_MIN_HEAT`` (the centre cells and their near neighbours).
+        log_depth: (B, N, h, w) log depth [log m] of the nearest such agent's centre (0 elsewhere).
+        offset: (B, N, 2, h, w) (u, v) of the centre inside its cell [cells] at centre cells (0 elsewhere).
+    """
+
+    heat: torch.Tensor
+    centre: torch.Tensor
+    depth_cells: torch.Tensor
+    log_depth: torch.Tensor
+    offset: torch.Tensor
+
+
+#: cells where an agent's Gaussian reaches this get its centre depth as a target (not only its
+#: centre cell: with 2-4 agents per frame, centre cells alone gave the depth head ~4 targets a frame).
+DEPTH_TARGET_MIN_HEAT = 0.5
 
 
 @torch.no_grad()
 def heatmap_targets(gt_boxes: torch.Tensor, gt_labels: torch.Tensor, gt_valid: torch.Tensor,
                     ego_to_image: torch.Tensor, image_hw: tuple[int, int], map_hw: tuple[int, int],
-                    num_classes: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+                    num_classes: int) -> HeatmapTargets:
     """Targets of ``ImageAuxHead`` for one frame of B samples.
 
     Args:
         gt_boxes: (B, M, 9) ego-frame boxes.  gt_labels: (B, M).  gt_valid: (B, M).
         ego_to_image: (B, N, 3, 4).  image_hw: (H, W) [px].  map_hw: (h, w) of the head's map.
-    Returns:
-        heat: (B, N, K, h, w) Gaussian targets in [0, 1], exactly 1 at centre cells.
-        centre: (B, N, h, w) bool, the centre cells.
-        log_depth: (B, N, h, w) log depth [log m] at centre cells (0 elsewhere).
     """
     b, m = gt_valid.shape
     n = ego_to_image.shape[1]
     h, w = map_hw
     dev = gt_boxes.device
+    if m == 0:
+        z = gt_boxes.new_zeros(b, n, h, w)
+        return HeatmapTargets(gt_boxes.new_zeros(b, n, num_classes, h, w), z.bool(), z.bool(), z,
+                              gt_boxes.new_zeros(b, n, 2, h, w))
     uv, depth = project_points(gt_boxes[..., :3], ego_to_image)  # (B, N, M, 2), (B, N, M)
     su, sv = image_hw[1] / w, image_hw[0] / h
     cu, cv = uv[..., 0] / su, uv[..., 1] / sv  # centre in cells
@@ -86,52 +157,64 @@ def heatmap_targets(gt_boxes: torch.Tensor, gt_labels: torch.Tensor, gt_valid: t
     at_centre &= inside[..., None, None]
     gauss = torch.where(at_centre, torch.ones_like(gauss), gauss)
     onehot = F.one_hot(gt_labels.clamp(0, num_classes - 1), num_classes).to(gauss.dtype)  # (B, M, K)
-    heat = (gauss.unsqueeze(3) * onehot[:, None, :, :, None, None]).amax(dim=2) if m else gauss.new_zeros(b, n, num_classes, h, w)
-    centre = at_centre.any(dim=2) if m else torch.zeros(b, n, h, w, dtype=torch.bool, device=dev)
-    # log depth of the nearest agent centred in each cell
-    log_depth = torch.where(at_centre, depth.clamp_min(MIN_TARGET_DEPTH_M).log()[..., None, None], torch.full_like(gauss, float("inf")))
-    log_depth = log_depth.amin(dim=2) if m else gauss.new_zeros(b, n, h, w)
-    log_depth = torch.where(centre, log_depth, torch.zeros_like(log_depth))
-    return heat, centre, log_depth
+    heat = (gauss.unsqueeze(3) * onehot[:, None, :, :, None, None]).amax(dim=2)
+    centre = at_centre.any(dim=2)
+    # depth: the nearest agent whose Gaussian covers the cell (at a centre cell: the nearest centred there)
+    agent_log_depth = depth.clamp_min(MIN_TARGET_DEPTH_M).log()[..., None, None]  # (B, N, M, 1, 1)
+    covers = (gauss >= DEPTH_TARGET_MIN_HEAT) & inside[..., None, None]
+    covers = torch.where(centre.unsqueeze(2), at_centre, covers)  # a centre cell belongs to its centred agents
+    log_depth = torch.where(covers, agent_log_depth, torch.full_like(gauss, float("inf"))).amin(dim=2)
+    depth_cells = covers.any(dim=2)
+    log_depth = torch.where(depth_cells, log_depth, torch.zeros_like(log_depth))
+    # the sub-cell position of the nearest agent centred in the cell
+    nearest = at_centre & (log_depth.unsqueeze(2) == agent_log_depth)
+    frac = torch.stack([cu - cu.floor(), cv - cv.floor()], dim=2)  # (B, N, 2, M)
+    weight = nearest.to(frac.dtype)
+    weight = weight / weight.sum(dim=2, keepdim=True).clamp_min(1)  # ties of equal depth: their mean
+    offset = torch.einsum("bncm,bnmhw->bnchw", frac, weight)
+    return HeatmapTargets(heat, centre, depth_cells, log_depth, offset)
 
 
-def heatmap_loss(heat_logits: torch.Tensor, depth_pred: torch.Tensor, heat: torch.Tensor, centre: torch.Tensor,
-                 log_depth: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """CenterNet focal loss of the heatmap and L1 of log depth at centre cells, each per centre cell."""
-    p = heat_logits.sigmoid().clamp(1e-4, 1 - 1e-4)
-    pos = heat >= 1.0
+def heatmap_loss(pred: ImageAuxOutput, target: HeatmapTargets) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """CenterNet focal loss of the heatmap (per centre cell), L1 of log depth (per depth cell) and of
+    the sub-cell offset (per centre cell)."""
+    p = pred.heat.sigmoid().clamp(1e-4, 1 - 1e-4)
+    pos = target.heat >= 1.0
     pos_loss = -((1 - p) ** 2 * p.log())[pos].sum()
-    neg_loss = -((1 - heat) ** 4 * p**2 * (1 - p).log())[~pos].sum()
-    num = centre.sum().clamp_min(1)
-    depth = (depth_pred - log_depth).abs()[centre].sum()
-    return (pos_loss + neg_loss) / num, depth / num
+    neg_loss = -((1 - target.heat) ** 4 * p**2 * (1 - p).log())[~pos].sum()
+    num = target.centre.sum().clamp_min(1)
+    depth = (pred.depth - target.log_depth).abs()[target.depth_cells].sum() / target.depth_cells.sum().clamp_min(1)
+    off = (pred.offset - target.offset).abs().sum(dim=2)[target.centre].sum()
+    return (pos_loss + neg_loss) / num, depth, off / num
 
 
 @torch.no_grad()
-def heatmap_proposals(heat_logits: torch.Tensor, log_depth: torch.Tensor, ego_to_image: torch.Tensor,
-                      image_hw: tuple[int, int], num: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def heatmap_proposals(pred: ImageAuxOutput, ego_to_image: torch.Tensor, image_hw: tuple[int, int],
+                      num: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """The ``num`` strongest heatmap peaks of all cameras lifted to 3D ego points with their depth.
 
-    A peak is a cell that is the maximum of its 3x3 neighbourhood (CenterNet's NMS). Its pixel centre
-    (u, v) at depth d (along the optical axis) is the ego point X with P [X, 1] = d (u, v, 1):
-    X = M^-1 (d (u, v, 1) - p) for P = [M | p].
+    A peak is a cell that is the maximum of its 3x3 neighbourhood (CenterNet's NMS). Its centre
+    (u, v) = stride * (cell + predicted offset) [px] at depth d (along the optical axis) is the ego
+    point X with P [X, 1] = d (u, v, 1): X = M^-1 (d (u, v, 1) - p) for P = [M | p].
 
     Args:
-        heat_logits: (B, N, K, h, w).  log_depth: (B, N, h, w).  ego_to_image: (B, N, 3, 4).
+        pred: the head's output.  ego_to_image: (B, N, 3, 4).
     Returns:
         points: (B, num, 3) ego points [m];  scores: (B, num) peak probabilities;
         index: (B, num) flat index n * h * w + i * w + j of each peak's cell.
     """
-    b, n, _, h, w = heat_logits.shape
-    score = heat_logits.sigmoid().amax(dim=2)  # (B, N, h, w)
+    b, n, _, h, w = pred.heat.shape
+    score = pred.heat.sigmoid().amax(dim=2)  # (B, N, h, w)
     peak = score == F.max_pool2d(score.flatten(0, 1), 3, 1, 1).reshape(b, n, h, w)
     flat = torch.where(peak, score, torch.zeros_like(score)).flatten(1)  # (B, N*h*w)
     scores, index = flat.topk(min(num, flat.shape[1]), dim=1)
     cam, cell = index // (h * w), index % (h * w)
     i, j = cell // w, cell % w
     su, sv = image_hw[1] / w, image_hw[0] / h
-    d = log_depth.flatten(1).gather(1, index).exp()
-    pix = torch.stack([(j + 0.5) * su * d, (i + 0.5) * sv * d, d], dim=-1)  # (B, num, 3)
+    d = pred.depth.flatten(1).gather(1, index).exp()
+    off = pred.offset.transpose(1, 2).flatten(2)  # (B, 2, N*h*w)
+    du, dv = off[:, 0].gather(1, index), off[:, 1].gather(1, index)
+    pix = torch.stack([(j + du) * su * d, (i + dv) * sv * d, d], dim=-1)  # (B, num, 3)
     P = ego_to_image.gather(1, cam[..., None, None].expand(-1, -1, 3, 4))  # (B, num, 3, 4)
     points = torch.linalg.solve(P[..., :3].double(), (pix.double() - P[..., 3].double()).unsqueeze(-1)).squeeze(-1)
-    return points.to(heat_logits.dtype), scores, index
+    return points.to(pred.heat.dtype), scores, index

@@ -26,7 +26,7 @@ from vip3d.model.decoders import TrajectoryDecoder, TrajectoryOutput, build_deco
 from vip3d.model.decoders.base import AgentContext
 from vip3d.model.detr3d_head import DETR3DHead, build_head, grid_reference_points
 from vip3d.model.fpn import FPN, build_fpn
-from vip3d.model.image_aux import ImageAuxHead, heatmap_proposals
+from vip3d.model.image_aux import ImageAuxHead, ImageAuxOutput, camera_rays, heatmap_proposals
 from vip3d.model.map_encoder import AgentMapAttention, VectorNetEncoder, build_map_encoder
 from vip3d.model.tracker import QueryTracker, TrackAssignment, TrackState, build_tracker
 
@@ -43,8 +43,8 @@ class FrameOutput:
         num_track_slots: Qt; queries [:Qt] are track queries, [Qt:] newborn detection queries.
         trajectory: the decoder's output, trajectories (B, Q, K, T, 2) [m, ego].
         agent_centre: (B, Q, 2) and agent_yaw (B, Q): the pose the decoder predicted from.
-        image_heat: (B, N, K, h, w) centre-heatmap logits and image_depth (B, N, h, w) log depth
-            of the image auxiliary head (model/image_aux.py); None without it.
+        image: the image auxiliary head's centre heatmaps, depth and offsets (model/image_aux.py);
+            None without it.
     """
 
     logits: torch.Tensor
@@ -55,8 +55,7 @@ class FrameOutput:
     trajectory: TrajectoryOutput
     agent_centre: torch.Tensor
     agent_yaw: torch.Tensor
-    image_heat: torch.Tensor | None = None
-    image_depth: torch.Tensor | None = None
+    image: ImageAuxOutput | None = None
 
     @property
     def scores(self) -> torch.Tensor:
@@ -107,11 +106,11 @@ class ViP3D(nn.Module):
         track_ref = self.tracker.propagate(state, frame.T_global_ego, frame.timestamp_s)  # (B, Qt, 3)
         det_ref = self.head.denormalise(self.det_ref_norm).expand(b, -1, -1)
         det_query = self.det_query.expand(b, -1, -1)
-        heat = depth = None
+        image = None
         if self.image_aux is not None:
-            heat, depth = self.image_aux(features[0])
+            image = self.image_aux(features[0], camera_rays(frame.ego_to_image, image_hw, tuple(features[0].shape[-2:])))
         if self.cfg.head.num_proposals:
-            prop_ref, prop_query = self.proposals(features[0], heat, depth, frame.ego_to_image, image_hw)
+            prop_ref, prop_query = self.proposals(features[0], image, frame.ego_to_image, image_hw)
             det_ref, det_query = torch.cat([det_ref, prop_ref], 1), torch.cat([det_query, prop_query], 1)
         query = torch.cat([state.query, det_query], dim=1)
         ref = torch.cat([track_ref, det_ref], dim=1)
@@ -130,12 +129,12 @@ class ViP3D(nn.Module):
         agents = self.agent_map(agents, centre, yaw, map_feat, map_valid)
         ctx = AgentContext(agents, centre, yaw, map_feat, map_valid, frame.map_polylines, frame.map_valid)
         return FrameOutput(head.logits, head.codes, head.query, valid, state.num_slots, self.decoder(ctx), centre, yaw,
-                           heat, depth)
+                           image)
 
-    def proposals(self, finest: torch.Tensor, heat: torch.Tensor, depth: torch.Tensor, ego_to_image: torch.Tensor,
+    def proposals(self, finest: torch.Tensor, image: ImageAuxOutput, ego_to_image: torch.Tensor,
                   image_hw: tuple[int, int]) -> tuple[torch.Tensor, torch.Tensor]:
         """Reference points (B, P, 3) [m] and content (B, P, C) of the heatmap-proposal queries."""
-        points, _, index = heatmap_proposals(heat, depth, ego_to_image, image_hw, self.cfg.head.num_proposals)
+        points, _, index = heatmap_proposals(image, ego_to_image, image_hw, self.cfg.head.num_proposals)
         points = points.clamp(self.head.pc_min, self.head.pc_min + self.head.pc_size)  # beyond the range: on its border
         b, n, c = finest.shape[:3]
         cells = finest.permute(0, 1, 3, 4, 2).reshape(b, -1, c)  # (B, N*h*w, C)

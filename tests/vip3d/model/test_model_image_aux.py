@@ -6,7 +6,7 @@ import torch
 from vip3d_synthetic import RIG, make_frame
 
 from vip3d.model.detr3d_head import project_points
-from vip3d.model.image_aux import heatmap_loss, heatmap_targets
+from vip3d.model.image_aux import DEPTH_TARGET_MIN_HEAT, HeatmapTargets, ImageAuxOutput, heatmap_loss, heatmap_targets
 
 torch.set_num_threads(1)
 
@@ -17,8 +17,8 @@ def test_targets_sit_on_the_projected_centre_with_its_depth_and_class():
     # a car 12 m straight ahead and a pedestrian 8 m behind the ego (ego parked at the origin)
     frame = make_frame(0, hw=HW, agents={1: (0, 12.0, 0.0, 0.0, 0.0, 0.0, None), 2: (1, -8.0, 0.0, 0.0, 0.0, 0.0, None)},
                        ego_speed_mps=0.0)
-    heat, centre, log_depth = heatmap_targets(frame.gt_boxes, frame.gt_labels, frame.gt_valid, frame.ego_to_image,
-                                              HW, MAP_HW, num_classes=2)
+    t = heatmap_targets(frame.gt_boxes, frame.gt_labels, frame.gt_valid, frame.ego_to_image, HW, MAP_HW, num_classes=2)
+    heat, centre, log_depth, offset = t.heat, t.centre, t.log_depth, t.offset
     names = list(RIG)
     front, back = names.index("CAM_FRONT"), names.index("CAM_BACK")
     uv, depth = project_points(frame.gt_boxes[..., :3], frame.ego_to_image)
@@ -27,19 +27,26 @@ def test_targets_sit_on_the_projected_centre_with_its_depth_and_class():
         assert centre[0, cam, i, j] and heat[0, cam, label, i, j] == 1.0
         assert heat[0, cam, 1 - label].max() == 0.0  # the other class has nothing in this camera
         assert abs(log_depth[0, cam, i, j].exp() - depth[0, cam, agent]) < 1e-4
+        # the centre's place inside its cell: (u / 8 - j, v / 8 - i)
+        assert torch.allclose(offset[0, cam, :, i, j], uv[0, cam, agent] / 8 - torch.tensor([j, i]), atol=1e-5)
         # the Gaussian falls off with distance from the centre cell
         assert heat[0, cam, label, i, (j + 3) % MAP_HW[1]] < heat[0, cam, label, i, j]
     # the car is ~12 m ahead of the front camera, not of the rear one
     assert abs(depth[0, front, 0] - (12.0 - RIG["CAM_FRONT"][3][0])) < 1e-3
     assert centre.sum() == 2  # no other camera sees either centre (side cameras look sideways)
+    assert offset[~centre.unsqueeze(2).expand_as(offset)].abs().max() == 0.0
+    # depth targets: the centre cells and the neighbours their Gaussian covers, with the centre's depth
+    assert (t.depth_cells >= centre).all() and t.depth_cells.sum() > centre.sum()
+    assert t.depth_cells.equal((heat.amax(dim=2) >= DEPTH_TARGET_MIN_HEAT))
+    cam_front = t.log_depth[0, front][t.depth_cells[0, front]]
+    assert torch.allclose(cam_front.exp(), depth[0, front, 0].expand_as(cam_front), atol=1e-4)
 
 
 def test_agent_behind_every_camera_plane_or_invalid_gets_no_target():
     frame = make_frame(0, hw=HW, agents={1: (0, 0.5, 0.0, 0.0, 0.0, 0.0, None)}, ego_speed_mps=0.0)
     frame.gt_valid[:] = False
-    heat, centre, _ = heatmap_targets(frame.gt_boxes, frame.gt_labels, frame.gt_valid, frame.ego_to_image,
-                                      HW, MAP_HW, num_classes=2)
-    assert not centre.any() and heat.max() == 0.0
+    t = heatmap_targets(frame.gt_boxes, frame.gt_labels, frame.gt_valid, frame.ego_to_image, HW, MAP_HW, num_classes=2)
+    assert not t.centre.any() and not t.depth_cells.any() and t.heat.max() == 0.0
 
 
 def test_focal_and_depth_loss_by_hand():
@@ -50,27 +57,55 @@ def test_focal_and_depth_loss_by_hand():
     logits = torch.zeros(1, 1, 1, 1, 3)  # p = 1/2 everywhere
     log_depth = torch.tensor([[[[math.log(10.0), 0.0, 0.0]]]])
     depth_pred = torch.full((1, 1, 1, 3), math.log(20.0))
-    heat_loss, depth_loss = heatmap_loss(logits, depth_pred, heat, centre, log_depth)
+    offset = torch.zeros(1, 1, 2, 1, 3)
+    offset[..., 0] = torch.tensor([0.25, 0.75]).view(1, 1, 2, 1)
+    offset_pred = torch.full((1, 1, 2, 1, 3), 0.5)  # off by 0.25 in u and 0.25 in v at the centre
+    depth_cells = torch.tensor([[[[True, True, False]]]])  # the centre and the flank cell
+    log_depth[..., 1] = math.log(40.0)
+    target = HeatmapTargets(heat, centre, depth_cells, log_depth, offset)
+    heat_loss, depth_loss, offset_loss = heatmap_loss(ImageAuxOutput(logits, depth_pred, offset_pred), target)
     ln2 = math.log(2.0)
     expected = 0.25 * ln2 + (0.5**4) * 0.25 * ln2 + 1.0 * 0.25 * ln2  # positive, flank, background
     assert abs(heat_loss.item() - expected) < 1e-5
-    assert abs(depth_loss.item() - math.log(2.0)) < 1e-5  # |log 20 - log 10| at the one centre cell
+    assert abs(depth_loss.item() - math.log(2.0)) < 1e-5  # (|log 20 - log 10| + |log 20 - log 40|) / 2 cells
+    assert abs(offset_loss.item() - 0.5) < 1e-6  # |0.5 - 0.25| + |0.5 - 0.75|
 
 
 def test_proposals_lift_the_heatmap_peak_back_to_the_agent_centre():
     from vip3d.model.image_aux import heatmap_proposals
 
     frame = make_frame(0, hw=HW, agents={1: (0, 15.0, 1.0, 0.0, 0.0, 0.0, None)}, ego_speed_mps=0.0)
-    heat, centre, log_depth = heatmap_targets(frame.gt_boxes, frame.gt_labels, frame.gt_valid, frame.ego_to_image,
-                                              HW, MAP_HW, num_classes=2)
+    t = heatmap_targets(frame.gt_boxes, frame.gt_labels, frame.gt_valid, frame.ego_to_image, HW, MAP_HW, num_classes=2)
+    heat, centre, log_depth, offset = t.heat, t.centre, t.log_depth, t.offset
     logits = torch.where(heat > 0, heat * 8 - 4, torch.full_like(heat, -6.0))  # a peak where the target is 1
-    points, scores, index = heatmap_proposals(logits, log_depth, frame.ego_to_image, HW, num=3)
-    assert scores[0, 0] > 0.95 and scores[0, 1] < scores[0, 0]
-    # the lifted point projects onto the centre of the agent's cell, at the agent's depth
-    uv_p, d_p = project_points(points[:, :1], frame.ego_to_image)
     uv_g, d_g = project_points(frame.gt_boxes[:, :1, :3], frame.ego_to_image)
-    cam = int(index[0, 0]) // (MAP_HW[0] * MAP_HW[1])
-    assert torch.allclose(uv_p[0, cam, 0], (uv_g[0, cam, 0] // 8) * 8 + 4, atol=1e-3)
-    assert abs(d_p[0, cam, 0] - d_g[0, cam, 0]) < 1e-3
-    assert (points[0, 0] - frame.gt_boxes[0, 0, :3]).norm() < 1.0  # half a cell at ~14 m
-    assert index[0, 0] == int(torch.nonzero(centre.flatten())[0])
+    for off, expect_uv in ((torch.full_like(offset, 0.5), lambda uv: (uv // 8) * 8 + 4),  # the cell's middle
+                           (offset, lambda uv: uv)):  # the true offset: the agent's own pixel
+        points, scores, index = heatmap_proposals(ImageAuxOutput(logits, log_depth, off), frame.ego_to_image, HW, num=3)
+        assert scores[0, 0] > 0.95 and scores[0, 1] < scores[0, 0]
+        assert index[0, 0] == int(torch.nonzero(centre.flatten())[0])
+        uv_p, d_p = project_points(points[:, :1], frame.ego_to_image)
+        cam = int(index[0, 0]) // (MAP_HW[0] * MAP_HW[1])
+        assert torch.allclose(uv_p[0, cam, 0], expect_uv(uv_g[0, cam, 0]), atol=1e-3)
+        assert abs(d_p[0, cam, 0] - d_g[0, cam, 0]) < 1e-3  # at the agent's depth
+    assert (points[0, 0] - frame.gt_boxes[0, 0, :3]).norm() < 1e-3  # with the true offset: the agent's centre
+
+
+def test_camera_rays_point_from_the_camera_through_their_pixels():
+    from vip3d.model.image_aux import camera_rays
+
+    frame = make_frame(0, hw=HW, agents={}, ego_speed_mps=0.0)
+    rays = camera_rays(frame.ego_to_image, HW, MAP_HW)  # (1, N, 3, h, w)
+    assert rays.shape == (1, len(RIG), 3, *MAP_HW)
+    assert torch.allclose(rays.norm(dim=2), torch.ones(1, len(RIG), *MAP_HW), atol=1e-5)
+    P = frame.ego_to_image[0].double()
+    centres = -torch.linalg.solve(P[:, :, :3], P[:, :, 3:]).squeeze(-1)  # (N, 3) camera centres, ego frame
+    for cam, i, j in ((0, 0, 0), (1, 3, 7), (len(RIG) - 1, 7, 13)):
+        point = centres[cam] + 10.0 * rays[0, cam, :, i, j].double()  # 10 m along the ray
+        uv, depth = project_points(point.float().view(1, 1, 3), frame.ego_to_image)
+        assert depth[0, cam, 0] > 0  # in front of the camera
+        assert torch.allclose(uv[0, cam, 0], torch.tensor([(j + 0.5) * 8, (i + 0.5) * 8]), atol=1e-3)
+    # the front camera's rays look forward (+x), the back camera's backward
+    names = list(RIG)
+    assert rays[0, names.index("CAM_FRONT"), 0].min() > 0 and rays[0, names.index("CAM_BACK"), 0].max() < 0
+
