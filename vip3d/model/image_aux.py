@@ -15,6 +15,11 @@ camera h metres up is h / tan(a) away. The head therefore also reads each cell's
 unit ego-frame direction through its pixel centre (``camera_rays``; PETR encodes the same rays as
 its 3D position embedding).
 
+Measured on the small dataset's val split (1500 detection-only steps of cpu-small, vehicle /
+pedestrian AP at 2 m): a 1x1 head on the stride-8 level 0.057 / 0.171; with the 3x3 trunk and
+offsets 0.073 / 0.134; with the rays as well 0.110 / 0.188; on the stride-4 level with depth targets
+around the centres too 0.163 / 0.198.
+
 Targets at FPN cell (i, j) of camera n, for each agent m whose centre projects into camera n:
 
     c_nm      = projected centre in cells (u / stride_u, v / stride_v)

@@ -109,3 +109,28 @@ def test_camera_rays_point_from_the_camera_through_their_pixels():
     names = list(RIG)
     assert rays[0, names.index("CAM_FRONT"), 0].min() > 0 and rays[0, names.index("CAM_BACK"), 0].max() < 0
 
+
+
+def test_depth_targets_of_overlapping_agents_take_the_nearer_one_except_at_a_centre():
+    # two cars ahead, 6 m and 9 m away, the far one lowered so that its centre lies inside the near
+    # one's Gaussian (on a stride-2 map, so that both Gaussians span several cells)
+    frame = make_frame(0, hw=HW, agents={1: (0, 6.0, 0.0, 0.0, 0.0, 0.0, None), 2: (0, 9.0, 0.3, 0.0, 0.0, 0.0, None)},
+                       ego_speed_mps=0.0)
+    frame.gt_boxes[0, 1, 2] = 0.3
+
+    def targets(*agents):
+        valid = torch.zeros_like(frame.gt_valid)
+        valid[0, list(agents)] = True
+        return heatmap_targets(frame.gt_boxes, frame.gt_labels, valid, frame.ego_to_image, HW, (32, 56), num_classes=2)
+
+    both, near, far = targets(0, 1), targets(0), targets(1)
+    assert both.depth_cells.equal(near.depth_cells | far.depth_cells)
+    centre_of_far = far.centre & near.depth_cells
+    assert centre_of_far.any()  # the far car's centre cell is covered by the near car
+    # at the far car's centre cell: the far car's own depth; elsewhere where both cover: the nearer car's
+    assert torch.allclose(both.log_depth[centre_of_far], far.log_depth[centre_of_far])
+    rest = near.depth_cells & far.depth_cells & ~both.centre
+    assert rest.any() and torch.allclose(both.log_depth[rest], near.log_depth[rest])
+    assert (near.log_depth[rest] < far.log_depth[rest]).all()
+    at_far = far.centre.unsqueeze(2).expand_as(far.offset)
+    assert torch.allclose(both.offset[at_far], far.offset[at_far])
