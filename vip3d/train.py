@@ -133,7 +133,12 @@ def load_checkpoint(path: str | Path, device: str = "cpu") -> tuple[ViP3D, ViP3D
     except (KeyError, ValueError, RuntimeError, EOFError) as err:
         raise UserError(f"{path}: not a vip3d checkpoint ({err})") from None
     model = build_model(cfg.model).to(device)
-    model.load_state_dict(payload["model"])
+    try:
+        model.load_state_dict(payload["model"])
+    except RuntimeError as err:  # missing / unexpected / reshaped weights
+        first = str(err).splitlines()[1:2]
+        raise UserError(f"{path}: its weights do not fit this version's model (the checkpoint is from an "
+                        f"older or changed vip3d; train it again): {first[0].strip() if first else err}") from None
     return model.eval(), cfg
 
 

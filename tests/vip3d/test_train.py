@@ -18,6 +18,7 @@ from fake_nuscenes import make_fake_nuscenes  # noqa: E402
 
 from vip3d.cli import main  # noqa: E402
 from vip3d.config import CPU_TINY, load_config  # noqa: E402
+from vip3d.errors import UserError  # noqa: E402
 from vip3d.train import TrainRun, load_checkpoint, train  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
@@ -54,6 +55,11 @@ def test_train_writes_metrics_and_a_loadable_checkpoint(data, tmp_path, capsys):
     payload = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=False)
     assert payload["step"] == 4 and (payload["epoch"], payload["batch"]) == (0, 4)
     assert torch.equal(model.backbone.first_conv.weight, payload["model"]["backbone.stem.0.weight"])
+    # weights that do not fit the model (a checkpoint of an older version): a clear error, no traceback
+    stale = dict(payload, model={k: v for k, v in payload["model"].items() if not k.startswith("image_aux.")})
+    torch.save(stale, tmp_path / "stale.pt")
+    with pytest.raises(UserError, match="stale.pt: its weights do not fit this version's model.*image_aux"):
+        load_checkpoint(tmp_path / "stale.pt")
     # a second run into the same directory must not overwrite it
     assert main(["train", "--data", str(ds), "--preset", "cpu-tiny", "--out", str(tmp_path / "run")]) == 2
     assert "already holds a checkpoint" in capsys.readouterr().err
