@@ -341,7 +341,8 @@ CPU_SMALL = ViP3DConfig(
     name="cpu-small",
     model=ModelConfig(
         # stage 0 (stride 4) feeds the FPN too: the image head's finest map is 50x28, not 25x14 (at 1500
-        # detection-only steps: vehicle / pedestrian AP at 2 m 0.163 / 0.198 against 0.130 / 0.161 at stride 8)
+        # detection-only steps, with the wider depth targets: vehicle / pedestrian AP at 2 m 0.163 / 0.198;
+        # the same head at stride 8 without them 0.110 / 0.188; see model/image_aux.py)
         backbone=BackboneConfig(layers=(1, 1, 1, 1), widths=(32, 64, 128, 256), stem_channels=32, out_stages=(0, 1, 2, 3)),
         head=HeadConfig(hidden_dim=128, num_layers=3, num_heads=8, ffn_dim=256, num_queries=100, num_proposals=32),
         tracker=TrackerConfig(max_tracks=100),

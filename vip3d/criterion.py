@@ -18,7 +18,7 @@ feedback loop: the last layer learns large constant offsets, matching then pairs
 agents far from their reference points, the first layer is pulled there too, and on the small
 dataset every query collapsed to one image-independent offset (box loss rising 2 -> 10, AP 0).
     traj_*    the trajectory decoder's own terms on the matched queries with a future
-    image_*   the image auxiliary head's centre-heatmap and depth terms (model/image_aux.py)
+    image_*   the image auxiliary head's centre-heatmap, depth and offset terms (model/image_aux.py)
 """
 from __future__ import annotations
 
@@ -158,7 +158,7 @@ class ViP3DCriterion:
         return {"cls": cls, "box": box, **self.loss_traj(out, frame, a), **self.loss_image(out, frame)}
 
     def loss_image(self, out: FrameOutput, frame: FrameBatch) -> dict[str, torch.Tensor]:
-        """The image auxiliary head's terms (none when the model has no such head or is in eval mode)."""
+        """The image auxiliary head's terms (none when the model has no such head)."""
         if out.image is None:
             return {}
         target = heatmap_targets(frame.gt_boxes, frame.gt_labels, frame.gt_valid, frame.ego_to_image,
