@@ -16,6 +16,10 @@ class DataConfig:
     Attributes:
         image_hw: (H, W) of the images the model sees [pixels]; images are resized to it and the
             intrinsics scaled with it.
+        crop_rows: (top, bottom) band of each camera image kept, as fractions of its height, before
+            the resize (BEVDet-style cropping): (0.3, 0.8) keeps the rows around the horizon
+            (nuScenes' level cameras have it at 0.55), where distant agents are, and drops sky and
+            bonnet, so the same pixels buy twice the vertical resolution.
         clip_len: keyframes per training clip (the paper's 3).
         future_steps: future positions per agent at 2 Hz (12 = 6 s).
         past_steps: past positions per agent at 2 Hz (4 = 2 s).
@@ -37,6 +41,7 @@ class DataConfig:
     """
 
     image_hw: tuple[int, int] = (112, 200)
+    crop_rows: tuple[float, float] = (0.0, 1.0)
     clip_len: int = 3
     future_steps: int = 12
     past_steps: int = 4
@@ -55,11 +60,13 @@ class DataConfig:
 
     def __post_init__(self) -> None:
         # A config file gives lists where the fields are tuples: store tuples (hashable, comparable).
-        for name in ("image_hw", "classes", "mean_rgb", "std_rgb", "cameras"):
+        for name in ("image_hw", "crop_rows", "classes", "mean_rgb", "std_rgb", "cameras"):
             object.__setattr__(self, name, tuple(getattr(self, name)))
         h, w = self.image_hw
         if h <= 0 or w <= 0:
             raise ValueError(f"DataConfig.image_hw must be positive, got {self.image_hw}")
+        if len(self.crop_rows) != 2 or not 0.0 <= self.crop_rows[0] < self.crop_rows[1] <= 1.0:
+            raise ValueError(f"DataConfig.crop_rows must be (top, bottom) with 0 <= top < bottom <= 1, got {self.crop_rows}")
         if self.clip_len < 1 or self.future_steps < 1 or self.past_steps < 0:
             raise ValueError("DataConfig: clip_len and future_steps must be >= 1, past_steps >= 0")
         if self.max_polylines < 1 or self.vectors_per_polyline < 1 or self.max_agents < 1:

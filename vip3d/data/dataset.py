@@ -77,8 +77,8 @@ class FrameBuilder:
             cam = info.cameras.get(channel)
             if cam is None:
                 raise UserError(f"sample {sample_token} (scene {info.scene_name}) has no key-frame {channel} image")
-            images.append(load_image(cam.path, cfg.image_hw, expect_wh=(cam.width, cam.height)))
-            Ks.append(scale_intrinsics(cam.intrinsics, (cam.width, cam.height), cfg.image_hw))
+            images.append(load_image(cam.path, cfg.image_hw, expect_wh=(cam.width, cam.height), crop_rows=cfg.crop_rows))
+            Ks.append(scale_intrinsics(cam.intrinsics, (cam.width, cam.height), cfg.image_hw, cfg.crop_rows))
             Ts.append(cam.T_ego_cam)
         polylines, map_valid = polylines_near(self.map_pieces(info.location), info.T_global_ego,
                                               cfg.map_radius_m, cfg.max_polylines)

@@ -16,21 +16,28 @@ from PIL import Image, UnidentifiedImageError
 from vip3d.errors import UserError
 
 
-def load_image(path: Path, out_hw: tuple[int, int], expect_wh: tuple[int, int] | None = None) -> np.ndarray:
-    """RGB image (H, W, 3) uint8 resized to ``out_hw``; JPEGs are decoded at reduced size.
+def load_image(path: Path, out_hw: tuple[int, int], expect_wh: tuple[int, int] | None = None,
+               crop_rows: tuple[float, float] = (0.0, 1.0)) -> np.ndarray:
+    """RGB image (H, W, 3) uint8: the band ``crop_rows`` of it resized to ``out_hw``.
 
-    ``expect_wh`` is the size its sample_data record claims (the intrinsics belong to it).
+    ``crop_rows`` is (top, bottom) as fractions of the image height (continuous coordinates, so the
+    band need not start on a pixel edge); JPEGs are decoded at reduced size where that still leaves
+    the band at least ``out_hw``. ``expect_wh`` is the size its sample_data record claims (the
+    intrinsics belong to it).
     """
     h, w = out_hw
+    top, bottom = crop_rows
     try:
         with Image.open(path) as img:
             if expect_wh is not None and img.size != tuple(expect_wh):
                 raise UserError(f"image {path} is {img.size[0]}x{img.size[1]} but its sample_data "
                                 f"record says {expect_wh[0]}x{expect_wh[1]}")
             # draft() lets libjpeg decode at 1/2, 1/4 or 1/8 scale, never below the asked size.
-            img.draft("RGB", (w, h))
+            img.draft("RGB", (w, int(np.ceil(h / (bottom - top)))))
             img = img.convert("RGB")
-            if img.size != (w, h):
+            if (top, bottom) != (0.0, 1.0):
+                img = img.resize((w, h), Image.BILINEAR, box=(0.0, top * img.height, img.width, bottom * img.height))
+            elif img.size != (w, h):
                 img = img.resize((w, h), Image.BILINEAR)
             return np.asarray(img, dtype=np.uint8)
     except FileNotFoundError:
@@ -39,10 +46,14 @@ def load_image(path: Path, out_hw: tuple[int, int], expect_wh: tuple[int, int] |
         raise UserError(f"camera image {path} cannot be decoded: {err}") from None
 
 
-def scale_intrinsics(K: np.ndarray, src_wh: tuple[int, int], out_hw: tuple[int, int]) -> np.ndarray:
-    """K (3, 3) of an image of size ``src_wh`` after resizing it to ``out_hw``."""
-    sx, sy = out_hw[1] / src_wh[0], out_hw[0] / src_wh[1]
-    return np.diag([sx, sy, 1.0]) @ K
+def scale_intrinsics(K: np.ndarray, src_wh: tuple[int, int], out_hw: tuple[int, int],
+                     crop_rows: tuple[float, float] = (0.0, 1.0)) -> np.ndarray:
+    """K (3, 3) of an image of size ``src_wh`` after cutting the band ``crop_rows`` (fractions of
+    its height, as ``load_image``) out of it and resizing that to ``out_hw``: v -> (v - top) * sy."""
+    top, bottom = crop_rows[0] * src_wh[1], crop_rows[1] * src_wh[1]
+    sx, sy = out_hw[1] / src_wh[0], out_hw[0] / (bottom - top)
+    shift = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, -top], [0.0, 0.0, 1.0]])
+    return np.diag([sx, sy, 1.0]) @ shift @ K
 
 
 def ego_to_image(K: np.ndarray, T_ego_cam: np.ndarray) -> np.ndarray:

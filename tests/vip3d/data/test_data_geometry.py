@@ -132,3 +132,50 @@ def test_box_centres_in_camera_frames_agree_with_the_devkit(fake_copy):
             checked += 1
         np.testing.assert_allclose(frame.intrinsics[0, n].double().numpy(), K, rtol=1e-6)
     assert checked == 6 * 5  # car_ahead, truck_late, ped, parked, car_gap in every camera
+
+
+@pytest.mark.parametrize("fixture", ["fake_root_400", "fake_root_1600"])
+def test_cropped_band_projection_matches_raw_calibration(fixture, request):
+    """With crop_rows the rows above the band are cut and the band is resized: v -> (v - top) * sy."""
+    pytest.importorskip("pyquaternion")
+    root = request.getfixturevalue(fixture)
+    cfg = DataConfig(image_hw=(112, 400), crop_rows=(0.3, 0.8))
+    frame = FrameBuilder(NuScenesReader(root), cfg).build("sample_0_1")
+    src_w, src_h = (400, 224) if fixture == "fake_root_400" else (1600, 900)
+    assert frame.images.shape[-2:] == (112, 400)
+    for n, channel in enumerate(CAMERA_NAMES):
+        pts, _ = _points_in_front(frame.T_ego_cam[0, n].double().numpy())
+        uv, _ = _project(frame.ego_to_image[0, n].double().numpy(), pts)
+        uv_raw, _ = _devkit_project(root, "sample_0_1", channel, pts)
+        expected = (uv_raw - [0.0, 0.3 * src_h]) * [400 / src_w, 112 / (0.5 * src_h)]
+        np.testing.assert_allclose(uv, expected, atol=2e-3)
+
+
+@pytest.mark.parametrize("suffix", [".png", ".jpg"])
+def test_cropped_image_pixels_agree_with_cropped_intrinsics(tmp_path, suffix):
+    """A bright square's centre lands where scale_intrinsics with the same crop maps its pixel."""
+    from PIL import Image
+
+    from vip3d.data.images import load_image
+
+    src = np.zeros((224, 400, 3), np.uint8)
+    src[120:140, 200:220] = 255  # centre (u, v) = (210, 130) in continuous pixel coordinates
+    path = tmp_path / f"cam{suffix}"
+    Image.fromarray(src).save(path, quality=95)
+    K = np.array([[300.0, 0.0, 210.0], [0.0, 300.0, 130.0], [0.0, 0.0, 1.0]])  # principal point on the square
+    for out_hw in [(112, 400), (56, 200)]:
+        img = load_image(path, out_hw, expect_wh=(400, 224), crop_rows=(0.25, 0.75))
+        assert img.shape == (*out_hw, 3)
+        w = img[..., 0].astype(float)
+        w = np.where(w > 128, w, 0.0)
+        vv, uu = np.mgrid[:out_hw[0], :out_hw[1]] + 0.5  # pixel centres
+        centre = [(uu * w).sum() / w.sum(), (vv * w).sum() / w.sum()]
+        K2 = scale_intrinsics(K, (400, 224), out_hw, crop_rows=(0.25, 0.75))
+        np.testing.assert_allclose(centre, K2[:2, 2], atol=0.3)
+    np.testing.assert_allclose(scale_intrinsics(K, (400, 224), (56, 200), (0.25, 0.75))[1], [0, 150, (130 - 56) / 2])
+
+
+def test_crop_rows_must_be_an_increasing_band_of_the_image():
+    for bad in [(0.5, 0.5), (0.8, 0.3), (-0.1, 0.5), (0.2, 1.2), (0.1,)]:
+        with pytest.raises(ValueError, match="crop_rows"):
+            DataConfig(crop_rows=bad)
