@@ -19,7 +19,8 @@ class DataConfig:
         crop_rows: (top, bottom) band of each camera image kept, as fractions of its height, before
             the resize (BEVDet-style cropping): (0.3, 0.8) keeps the rows around the horizon
             (nuScenes' level cameras have it at 0.55), where distant agents are, and drops sky and
-            bonnet, so the same pixels buy twice the vertical resolution.
+            bonnet, so the same pixels buy twice the vertical resolution. (Off in the presets:
+            cpu-small at 400x112 with this band learnt no better in its hour than at 200x112.)
         clip_len: keyframes per training clip (the paper's 3).
         future_steps: future positions per agent at 2 Hz (12 = 6 s).
         past_steps: past positions per agent at 2 Hz (4 = 2 s).
