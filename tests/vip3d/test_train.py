@@ -75,7 +75,7 @@ def test_resume_after_kill_gives_the_uninterrupted_losses(data, tmp_path):
                              "--config", str(cfg_file), "--out", str(killed), "--seed", "3", "--max-steps", "6",
                              "--threads", "1"],
                             cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 60
+    deadline = time.monotonic() + 600  # generous: a loaded machine takes minutes to import and step
     while time.monotonic() < deadline:
         metrics = killed / "metrics.jsonl"
         if metrics.exists() and len(metrics.read_text().splitlines()) >= 3:
