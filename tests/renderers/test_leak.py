@@ -1,6 +1,9 @@
-"""The OSMesa shader-cache leak must not come back: memory and the shader cache stay flat."""
+"""The OSMesa shader-cache leak must not come back: memory and the shader cache stay flat (render time: an opt-in benchmark)."""
+
+import time
 
 import numpy as np
+import pytest
 
 from renderers import gl_fixes
 from renderers.sample_world import make_agent
@@ -38,10 +41,26 @@ def test_memory_and_shader_cache_stay_flat(renderer, flat_world):
     for step in range(8, 68):
         renderer.render(np.eye(4), agents_at(step))
     growth = rss_mb() - rss0
-    # No timing here (it fails on a loaded machine: 42 -> 805 ms seen beside a training run);
-    # render time over 500 keyframes is benchmarks/render_bench.py's figure.
+    # Render time is checked in the opt-in benchmark below (a unit test timing failed on a loaded
+    # machine: 42 -> 805 ms beside a training run).
     assert renderer.program_cache.size() == programs, "shader programs are being recompiled"
     assert growth < 30.0, f"RSS grew by {growth:.1f} MB over 60 renders"
+
+
+@pytest.mark.benchmark
+def test_render_time_stays_flat(renderer, flat_world):
+    """A leak makes every render slower: the median time of the last 20 renders stays within 1.5x the first."""
+    renderer.set_scene(flat_world, agents_at(0))
+    for step in range(8):
+        renderer.render(np.eye(4), agents_at(step))
+    times = []
+    for step in range(8, 68):
+        t = time.perf_counter()
+        renderer.render(np.eye(4), agents_at(step))
+        times.append(time.perf_counter() - t)
+    first, last = np.median(times[:20]), np.median(times[-20:])
+    print(f"\nrender time, median of renders 8-27 / 48-67: {first * 1e3:.1f} / {last * 1e3:.1f} ms")
+    assert last < 1.5 * first, f"render time grows: {first * 1e3:.1f} -> {last * 1e3:.1f} ms"
 
 
 def test_leak_check_detects_missing_fix(renderer, flat_world):
