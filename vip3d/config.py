@@ -43,6 +43,14 @@ class DecoderKind(enum.Enum):
     HEATMAP = "heatmap"  # heatmap, HOME-style (decoders/heatmap.py, added with the evaluation issue)
 
 
+class ImagePrecision(enum.Enum):
+    """Number format of the image convolutions (backbone, FPN, image-head trunk; model/precision.py)."""
+
+    AUTO = "auto"  # bfloat16 on a CPU with bfloat16 matrix units (AMX / AVX512-BF16), else float32
+    FLOAT32 = "float32"
+    BFLOAT16 = "bfloat16"  # weights, optimiser and all geometry stay float32
+
+
 class PredictionFrame(enum.Enum):
     """Coordinates the decoder predicts in (the paper's Table: allocentric is better)."""
 
@@ -216,13 +224,18 @@ class PredictionConfig:
 
 @dataclass(frozen=True)
 class ModelConfig:
-    """The whole ViP3D model, one nested config per part."""
+    """The whole ViP3D model, one nested config per part.
+
+    Attributes:
+        image_precision: number format of the image convolutions (model/precision.py).
+    """
 
     backbone: BackboneConfig = field(default_factory=BackboneConfig)
     head: HeadConfig = field(default_factory=HeadConfig)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     map: MapConfig = field(default_factory=MapConfig)
     prediction: PredictionConfig = field(default_factory=PredictionConfig)
+    image_precision: ImagePrecision = ImagePrecision.FLOAT32
 
     def __post_init__(self):
         if self.map.hidden_dim != self.prediction.hidden_dim:
@@ -348,6 +361,7 @@ CPU_SMALL = ViP3DConfig(
         tracker=TrackerConfig(max_tracks=100),
         map=MapConfig(hidden_dim=64, subgraph_layers=3, num_heads=4),
         prediction=PredictionConfig(hidden_dim=64, num_modes=6),
+        image_precision=ImagePrecision.AUTO,
     ),
     data=replace(CPU_SMALL_DATA, augment=True),  # flips with left/right cameras swapped (DESIGN lessons)
     # ~0.63 s per step here (2 threads): 5500 steps is about an hour, so the cosine ends with the hour

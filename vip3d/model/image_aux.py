@@ -61,7 +61,11 @@ class ImageAuxOutput:
 
 
 class ImageAuxHead(nn.Module):
-    """(B, N, C, h, w) -> ``ImageAuxOutput``: a shared 3x3 conv + ReLU, then 1x1 heads."""
+    """(B, N, C, h, w) -> ``ImageAuxOutput``: a shared 3x3 conv + ReLU, then 1x1 heads.
+
+    The trunk runs in whatever autocast the caller holds (model/precision.py); the 1x1 heads always
+    run in float32, so log depth and offsets are never rounded to bfloat16.
+    """
 
     def __init__(self, channels: int, num_classes: int, hidden: int = 64):
         super().__init__()
@@ -76,7 +80,9 @@ class ImageAuxHead(nn.Module):
         """features (B, N, C, h, w) and their cells' ``camera_rays`` (B, N, 3, h, w)."""
         b, n = features.shape[:2]
         x = self.trunk(torch.cat([features, rays.to(features.dtype)], dim=2).flatten(0, 1))
-        heat, depth, offset = self.heat(x), self.depth(x)[:, 0], self.offset(x).sigmoid()
+        with torch.autocast(x.device.type, enabled=False):  # the outputs in float32 (model/precision.py)
+            x = x.float()
+            heat, depth, offset = self.heat(x), self.depth(x)[:, 0], self.offset(x).sigmoid()
         return ImageAuxOutput(heat.reshape(b, n, *heat.shape[1:]), depth.reshape(b, n, *depth.shape[1:]),
                               offset.reshape(b, n, *offset.shape[1:]))
 

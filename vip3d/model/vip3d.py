@@ -26,6 +26,7 @@ from vip3d.model.decoders import TrajectoryDecoder, TrajectoryOutput, build_deco
 from vip3d.model.decoders.base import AgentContext
 from vip3d.model.detr3d_head import DETR3DHead, build_head, grid_reference_points
 from vip3d.model.fpn import FPN, build_fpn
+from vip3d.model.precision import image_autocast
 from vip3d.model.image_aux import ImageAuxHead, ImageAuxOutput, camera_rays, heatmap_proposals
 from vip3d.model.map_encoder import AgentMapAttention, VectorNetEncoder, build_map_encoder
 from vip3d.model.tracker import QueryTracker, TrackAssignment, TrackState, build_tracker
@@ -95,8 +96,9 @@ class ViP3D(nn.Module):
     def image_features(self, images: torch.Tensor) -> list[torch.Tensor]:
         """(B, N, 3, H, W) -> FPN levels, each (B, N, C, h, w)."""
         b, n = images.shape[:2]
-        levels = self.fpn(self.backbone(images.flatten(0, 1)))
-        return [f.reshape(b, n, *f.shape[1:]) for f in levels]
+        with image_autocast(self.cfg.image_precision, images.device):
+            levels = self.fpn(self.backbone(images.flatten(0, 1)))
+        return [f.float().reshape(b, n, *f.shape[1:]) for f in levels]
 
     def forward_frame(self, frame: FrameBatch, state: TrackState) -> FrameOutput:
         """Detect, track and predict on one frame given the tracks carried from the previous one."""
@@ -108,7 +110,9 @@ class ViP3D(nn.Module):
         det_query = self.det_query.expand(b, -1, -1)
         image = None
         if self.image_aux is not None:
-            image = self.image_aux(features[0], camera_rays(frame.ego_to_image, image_hw, tuple(features[0].shape[-2:])))
+            rays = camera_rays(frame.ego_to_image, image_hw, tuple(features[0].shape[-2:]))
+            with image_autocast(self.cfg.image_precision, frame.images.device):
+                image = self.image_aux(features[0], rays)
         if self.cfg.head.num_proposals:
             prop_ref, prop_query = self.proposals(features[0], image, frame.ego_to_image, image_hw)
             det_ref, det_query = torch.cat([det_ref, prop_ref], 1), torch.cat([det_query, prop_query], 1)
