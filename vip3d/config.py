@@ -294,6 +294,9 @@ class TrainConfig:
         val_every: steps between validation losses (0: never).
         val_clips: clips of the val split used for the validation loss (the first ones, fixed).
         num_workers: DataLoader worker processes (0 loads in the training process).
+        history_frames: keyframes run before each training clip without gradient or loss, only to
+            carry track queries into it: the clip's frames then supervise track queries up to
+            ``history_frames + clip_len - 1`` frames old, not 2 (0: the paper's 3-frame clips).
         loss: loss weights.
     """
 
@@ -308,9 +311,12 @@ class TrainConfig:
     val_every: int = 500
     val_clips: int = 8
     num_workers: int = 0
+    history_frames: int = 0
     loss: LossConfig = field(default_factory=LossConfig)
 
     def __post_init__(self):
+        if self.history_frames < 0:
+            raise ValueError(f"TrainConfig.history_frames must be >= 0, got {self.history_frames}")
         if self.batch_size < 1 or self.max_steps < 1 or self.checkpoint_every < 1:
             raise ValueError("TrainConfig: batch_size, max_steps and checkpoint_every must be >= 1")
         if self.lr <= 0 or self.warmup_steps < 0 or not 0 <= self.min_lr_ratio <= 1:

@@ -30,7 +30,8 @@ from vip3d.errors import UserError
 from vip3d.metrics.detection import DetectionSample, mean_average_precision
 from vip3d.metrics.epa import EPAConfig, EPACounts, epa_frame, mean_over_types
 from vip3d.metrics.results_file import CLASS_NAMES, ResultsFile, load_results
-from vip3d.metrics.tracking import TrackingFrame, average_track_scores, interpolate_tracks, tracking_metrics
+from vip3d.metrics.tracking import (TrackingFrame, average_track_scores, interpolate_tracks, on_agent_by_track_age,
+                                    tracking_metrics)
 
 
 @dataclass(frozen=True)
@@ -66,6 +67,7 @@ class _ClassData:
 
     detection: list = field(default_factory=list)  # DetectionSample per sample
     tracking: list = field(default_factory=list)  # per scene: list of TrackingFrame
+    raw_tracks: list = field(default_factory=list)  # the same before score averaging / interpolation
     epa: EPACounts = field(default_factory=EPACounts)
 
 
@@ -135,6 +137,7 @@ def evaluate(results: ResultsFile, gt, split: str = "val", config: EvalConfig = 
                 timing["prediction_metrics_s"] += time.perf_counter() - t0
                 t0 = time.perf_counter()
         for name in CLASS_NAMES:
+            data[name].raw_tracks.append(frames[name])
             data[name].tracking.append(interpolate_tracks(average_track_scores(frames[name]), times))
     t0 = time.perf_counter()
     det = mean_average_precision({c: data[c].detection for c in CLASS_NAMES})
@@ -150,6 +153,7 @@ def evaluate(results: ResultsFile, gt, split: str = "val", config: EvalConfig = 
             "AMOTA": tr.amota, "AMOTP": tr.amotp, "IDS": tr.ids, "MOTA": tr.mota, "MOTP": tr.motp,
             "recall": tr.recall, "mAP": det["AP"][c], "AP_by_threshold": det["AP_by_threshold"][c],
             "counts": asdict(e),
+            "on_agent_by_track_age": on_agent_by_track_age(data[c].raw_tracks, cfg.epa.match_threshold_m),
         }
     has_gt = [c for c in CLASS_NAMES if sum(len(s.gt_xy) for s in data[c].detection) > 0]
     mean = {m: mean_over_types({c: per_class[c][m] for c in CLASS_NAMES})
@@ -232,6 +236,12 @@ def format_markdown(metrics: dict) -> str:
     lines += ["", "EPA counts: " + "; ".join(
         f"{c}: N_GT {counts[c]['num_gt']}, hits {counts[c]['num_hit']}, FP {counts[c]['num_fp']}, "
         f"predicted {counts[c]['num_pred']}" for c in CLASS_NAMES)]
+    ages = {c: metrics["per_class"][c].get("on_agent_by_track_age") for c in CLASS_NAMES}
+    if all(ages.values()):
+        within = m["config"]["epa"]["match_threshold_m"]
+        lines.append(f"Boxes within {within:g} m of an agent, by track age [keyframes] (boxes): " + "; ".join(
+            f"{c}: " + ", ".join(f"{a} {_fmt(v['on_agent'], '{:.2f}')} ({v['boxes']})" for a, v in ages[c].items())
+            for c in CLASS_NAMES))
     t = metrics["time_s"]
     lines.append("Evaluation time: " + ", ".join(f"{k[:-2].replace('_', ' ')} {v:.2f} s" for k, v in t.items()))
     return "\n".join(lines) + "\n"

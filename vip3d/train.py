@@ -153,12 +153,13 @@ def truncate_metrics(path: Path, last_step: int) -> None:
 
 
 @torch.no_grad()
-def validation_loss(model: ViP3D, criterion: ViP3DCriterion, clips: list[ClipBatch], device: str) -> dict[str, float]:
+def validation_loss(model: ViP3D, criterion: ViP3DCriterion, clips: list[ClipBatch], device: str,
+                    history: int = 0) -> dict[str, float]:
     """Mean loss terms over fixed validation clips (eval mode; no RNG is consumed)."""
     model.eval()
     sums: dict[str, float] = {}
     for clip in clips:
-        loss = criterion(model, clip.to(device))
+        loss = criterion(model, clip.to(device), history)
         for k, v in {"val_loss": float(loss.total.detach()), **{f"val_{n}": v for n, v in loss.terms.items()}}.items():
             sums[k] = sums.get(k, 0.0) + v
     model.train()
@@ -194,11 +195,19 @@ def train(run: TrainRun) -> dict:
     tc = cfg.train
 
     # --- data: training clips in a (seed, epoch)-determined order, a few fixed validation clips
-    train_set = ClipDataset(run.data_dir, "train", cfg.data, seed=seed)
+    # a clip is history_frames (run without gradient) + clip_len supervised keyframes
+    clip_data = replace(cfg.data, clip_len=cfg.data.clip_len + tc.history_frames)
+    try:
+        train_set = ClipDataset(run.data_dir, "train", clip_data, seed=seed)
+    except UserError as err:
+        if not tc.history_frames:
+            raise
+        raise UserError(f"{err} (a training clip: train.history_frames {tc.history_frames} + "
+                        f"data.clip_len {cfg.data.clip_len})") from None
     val_clips = []
     if tc.val_every > 0:
         try:
-            val_set = ClipDataset(train_set.reader, "val", replace(cfg.data, augment=False), seed=seed)
+            val_set = ClipDataset(train_set.reader, "val", replace(clip_data, augment=False), seed=seed)
             val_clips = [val_set[i] for i in range(min(tc.val_clips, len(val_set)))]
         except UserError:
             val_clips = []  # no val split with full clips: no validation loss
@@ -238,7 +247,7 @@ def train(run: TrainRun) -> dict:
                 check_finite_inputs(clip)
                 clip = clip.to(run.device)
 
-                loss = criterion(model, clip)
+                loss = criterion(model, clip, tc.history_frames)
                 if not torch.isfinite(loss.total):
                     bad = [k for k, v in loss.terms.items() if not math.isfinite(v)] or ["total"]
                     raise NonFiniteError(f"non-finite loss term '{bad[0]}' at step {step + 1} "
@@ -259,7 +268,7 @@ def train(run: TrainRun) -> dict:
                 row = {"step": step, "epoch": epoch, "lr": lr, **last,
                        "num_matched": loss.num_matched, "grad_norm": float(grad_norm), "data_s": data_s, "step_s": step_s}
                 if val_clips and step % tc.val_every == 0:
-                    row.update(validation_loss(model, criterion, val_clips, run.device))
+                    row.update(validation_loss(model, criterion, val_clips, run.device, tc.history_frames))
                 log.write(json.dumps(row) + "\n")
                 log.flush()
                 bar.update(1)

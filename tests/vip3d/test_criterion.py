@@ -3,6 +3,7 @@ import math
 import sys
 from pathlib import Path
 
+import pytest
 import torch
 
 torch.set_num_threads(1)  # shared 2-core machine: one thread is faster than two spinning
@@ -126,3 +127,39 @@ def test_auxiliary_layers_match_newborns_with_their_own_outputs():
     # with auxiliary layers both layers' boxes are exact under their own matching: zero box loss
     exact = build_criterion(LossConfig(aux_layers=True, box_component_weights=(1, 1, 0, 0, 0, 0, 0, 0, 0, 0)), model)
     assert exact.frame_terms(out, frame, a)["box"].item() < 1e-5
+
+
+def test_history_frames_carry_tracks_without_gradient_and_supervise_older_tracks():
+    """``history`` frames run without gradient and give no loss, but the tracks they start are
+    supervised in the later frames: at frame 4 the queries of instances 3 and 7 are 4 frames old."""
+    torch.manual_seed(0)
+    crit, model = _criterion()
+    clip = make_clip(0, 5)
+    for f in clip.frames:
+        f.images.requires_grad_(True)
+    log = []
+
+    def recording_assigner(out, frame, state):
+        a = crit.assign(out, frame, state)
+        log.append((out, a))
+        return a
+
+    results = model.forward_clip(clip, recording_assigner, history=3)
+    assert all(not out.logits.requires_grad for out, _ in log[:3]) and log[3][0].logits.requires_grad
+    # the queries born at frame 0 keep instances 3 and 7 through frames 1 .. 4 (not newborn again)
+    held0 = {int(i): q for q, i in enumerate(log[0][1].instance[0]) if log[0][1].matched[0, q] and i in (3, 7)}
+    assert sorted(held0) == [3, 7]
+    for out, a in log[1:]:
+        kept = a.matched[0] & ~a.newborn[0]
+        assert sorted(int(i) for i in a.instance[0][kept] if i in (3, 7)) == [3, 7]
+    # the loss: only frames 3 and 4, and its gradient reaches their pixels, not the history's
+    model.zero_grad()
+    loss = crit(model, clip, history=3)
+    direct = crit.clip_loss(results[3:], type(clip)(clip.frames[3:]))
+    assert math.isclose(float(loss.total.detach()), float(direct.total.detach()), rel_tol=1e-5)
+    assert loss.num_matched == int(log[3][1].matched.sum() + log[4][1].matched.sum())
+    loss.total.backward()
+    assert all(f.images.grad is None for f in clip.frames[:3])
+    assert all(f.images.grad.abs().sum() > 0 for f in clip.frames[3:])
+    with pytest.raises(ValueError, match="at least one of the clip's 5 frames"):
+        crit(model, clip, history=5)

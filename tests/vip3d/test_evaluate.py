@@ -104,11 +104,17 @@ def test_identity_switch(gt):
     p = m["per_class"]["pedestrian"]
     assert p["IDS"] == 1 and p["AMOTA"] == pytest.approx(32 / 40)
     assert m["per_class"]["vehicle"]["AMOTA"] == pytest.approx(1.0)
+    # track ages: the pedestrian's boxes are 0, 1, 2 keyframes old under each id, all on their agent
+    ages = {k: (v["boxes"], v["on_agent"]) for k, v in p["on_agent_by_track_age"].items() if v["boxes"]}
+    assert ages == {"0": (2, 1.0), "1-2": (4, 1.0)}
+    unswitched = evaluate(results_from_gt(gt), gt, "val", CFG)["per_class"]["pedestrian"]["on_agent_by_track_age"]
+    assert [unswitched[k]["boxes"] for k in ("0", "1-2", "3-9")] == [1, 2, 3]
 
 
 def test_markdown_table(gt):
     md = format_markdown(evaluate(results_from_gt(gt, extra_fp=True), gt, "val", CFG))
     assert "| EPA ↑ | 0.800 | 1.000 | 0.900 |" in md
+    assert "Boxes within 2 m of an agent, by track age [keyframes] (boxes): vehicle: 0 " in md
     assert "Evaluation time" in md
 
 

@@ -115,3 +115,26 @@ def test_non_finite_input_stops_and_keeps_the_last_good_checkpoint(data, tmp_pat
     assert "non-finite input 'ego_to_image' in frame 0 of sample" in err
     assert torch.load(run / "checkpoint.pt", weights_only=False)["step"] == 2
     assert [r["step"] for r in _rows(run)] == [1, 2]
+
+
+def test_history_frames_lengthen_the_clips_and_leave_the_loss_to_the_last_ones(data, tmp_path, capsys):
+    ds, cfg_file = data
+    with_history = tmp_path / "history.json"
+    with_history.write_text(json.dumps({**FAST, "train": {**FAST["train"], "history_frames": 2}}))
+    args = ["train", "--data", str(ds), "--preset", "cpu-tiny", "--config", str(with_history), "--max-steps", "3"]
+    assert main(args + ["--out", str(tmp_path / "run")]) == 0
+    rows = _rows(tmp_path / "run")
+    # 6 keyframes -> 2 clips of 2 + 3 frames per epoch (4 clips of 3 without history): step 3 opens epoch 1
+    assert [r["epoch"] for r in rows] == [0, 0, 1]
+    assert all(r["loss"] > 0 and r["num_matched"] > 0 for r in rows)
+    # a history no scene is long enough for: the dataset's clear error
+    too_long = tmp_path / "too_long.json"
+    too_long.write_text(json.dumps({"train": {"history_frames": 4}}))
+    capsys.readouterr()
+    assert main(["train", "--data", str(ds), "--preset", "cpu-tiny", "--config", str(too_long),
+                 "--out", str(tmp_path / "run2")]) == 2
+    assert "7 or more keyframes (a training clip: train.history_frames 4 + data.clip_len 3)" in capsys.readouterr().err
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"train": {"history_frames": -1}}))
+    with pytest.raises(UserError, match="history_frames"):
+        load_config(bad, CPU_TINY)

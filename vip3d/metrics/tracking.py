@@ -309,3 +309,36 @@ def interpolate_tracks(frames: Sequence[TrackingFrame], timestamps_us: Sequence[
     p_ids, p_xy, p_s = _interpolate([f.pred_ids for f in frames], [f.pred_xy for f in frames], times,
                                     [f.pred_scores for f in frames])
     return [TrackingFrame(gt_ids[k], gt_xy[k], p_ids[k], p_xy[k], p_s[k]) for k in range(len(frames))]
+
+
+#: track-age bins [keyframes] of ``on_agent_by_track_age``: (first, last) inclusive
+TRACK_AGE_BINS: tuple[tuple[int, int | None], ...] = ((0, 0), (1, 2), (3, 9), (10, None))
+
+
+def on_agent_by_track_age(scenes: Sequence[Sequence[TrackingFrame]], within_m: float = 2.0,
+                          bins: tuple[tuple[int, int | None], ...] = TRACK_AGE_BINS) -> dict[str, dict]:
+    """How well predicted boxes stay on agents as their tracks age (a drift diagnostic, not a devkit metric).
+
+    A box's track age is the number of keyframes since its track id first appeared in the scene
+    (0 in the id's first frame). Per bin: ``boxes``, the number of predicted boxes of that age, and
+    ``on_agent``, the fraction of them within ``within_m`` of any GT centre of the frame (nan for an
+    empty bin). Run it on the frames before ``interpolate_tracks`` (interpolated boxes are not reported).
+
+    Returns:
+        {"0": {"boxes": n, "on_agent": f}, "1-2": ..., "3-9": ..., "10+": ...} for the default bins.
+    """
+    near: dict[int, list[bool]] = {}
+    for frames in scenes:
+        first_seen: dict = {}
+        for k, f in enumerate(frames):
+            d = np.linalg.norm(f.pred_xy[:, None] - f.gt_xy[None], axis=2)  # (P, G)
+            on = d.min(axis=1) <= within_m if f.gt_xy.shape[0] else np.zeros(len(f.pred_ids), dtype=bool)
+            for tid, hit in zip(f.pred_ids, on):
+                age = k - first_seen.setdefault(tid, k)
+                near.setdefault(age, []).append(bool(hit))
+    table = {}
+    for lo, hi in bins:
+        label = str(lo) if hi == lo else (f"{lo}+" if hi is None else f"{lo}-{hi}")
+        hits = [h for age, hs in near.items() if age >= lo and (hi is None or age <= hi) for h in hs]
+        table[label] = {"boxes": len(hits), "on_agent": float(np.mean(hits)) if hits else float("nan")}
+    return table

@@ -155,12 +155,19 @@ class ViP3D(nn.Module):
             track_id=zeros, misses=zeros, instance=assignment.instance, assigned=assignment.matched,
             T_global_ego=frame.T_global_ego, timestamp_s=frame.timestamp_s, next_id=state.next_id)
 
-    def forward_clip(self, clip: ClipBatch, assigner: Assigner) -> list[tuple[FrameOutput, TrackAssignment]]:
-        """Run a training clip frame by frame; the criterion's ``assigner`` decides what is carried."""
+    def forward_clip(self, clip: ClipBatch, assigner: Assigner,
+                     history: int = 0) -> list[tuple[FrameOutput, TrackAssignment]]:
+        """Run a training clip frame by frame; the criterion's ``assigner`` decides what is carried.
+
+        The first ``history`` frames run without gradient: they only carry track queries (assigned
+        as in any frame) into the frames after them.
+        """
         state = self.tracker.initial_state(clip.batch_size, clip.frames[0].images.device)
         results = []
-        for frame in clip.frames:
-            out = self.forward_frame(frame, state)
+        grad = torch.is_grad_enabled()
+        for t, frame in enumerate(clip.frames):
+            with torch.set_grad_enabled(grad and t >= history):
+                out = self.forward_frame(frame, state)
             assignment = assigner(out, frame, state)
             state = self.carry_training(state, out, frame, assignment)
             results.append((out, assignment))

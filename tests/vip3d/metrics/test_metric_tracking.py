@@ -124,3 +124,24 @@ def test_tie_two_hypotheses_at_the_same_distance():
     r = tracking_metrics([frames])  # equal scores: every recall level shares one threshold
     assert r.amota == pytest.approx(0.0)  # MOTAR = max(0, 1 - (0 + 0 + 2 - 0) / 2) = 0
     assert r.mota == 0.0 and r.ids == 0.0
+
+
+def test_on_agent_by_track_age_by_hand():
+    from vip3d.metrics.tracking import on_agent_by_track_age
+    gt = [[0.0, 0.0], [10.0, 0.0]]
+    f = TrackingFrame.build
+    frames = [
+        f(["x", "y"], gt, ["a"], [[0.5, 0.0]], [0.9]),            # a age 0, on x
+        f(["x", "y"], gt, ["a"], [[1.9, 0.0]], [0.9]),            # a age 1, 1.9 m from x: on
+        f(["x", "y"], gt, ["a", "b"], [[5.0, 0.0], [10.0, 1.0]], [0.9, 0.8]),  # a age 2 off (5 m); b age 0 on
+        f([], [], ["a", "b"], [[0.0, 0.0], [10.0, 0.0]], [0.9, 0.8]),  # no GT: a age 3, b age 1, both off
+        f(["x"], [[0.0, 0.0]], [], [], []),                        # no boxes
+    ]
+    other_scene = [f(["x"], [[0.0, 0.0]], ["a"], [[0.0, 0.0]], [0.5])]  # a new scene: "a" is young again
+    table = on_agent_by_track_age([frames, other_scene])
+    assert list(table) == ["0", "1-2", "3-9", "10+"]
+    assert table["0"] == {"boxes": 3, "on_agent": 1.0}
+    assert table["1-2"]["boxes"] == 3 and abs(table["1-2"]["on_agent"] - 1 / 3) < 1e-12
+    assert table["3-9"] == {"boxes": 1, "on_agent": 0.0}
+    assert table["10+"]["boxes"] == 0 and np.isnan(table["10+"]["on_agent"])
+    assert on_agent_by_track_age([frames], within_m=6.0)["1-2"]["on_agent"] == 2 / 3  # a at 5 m now counts
