@@ -153,6 +153,13 @@ class TrackerConfig:
             that is alive this frame or of a higher-scoring newborn (0: off). Training supervises a
             newborn query on a tracked agent as empty, but an hour on a CPU does not learn that well:
             without the rule 30% of the reported boxes had another within 2 m.
+        displacement_weight: how a track's velocity (which moves its reference point to the next
+            frame) is estimated. A newborn has only its regressed velocity, which one image barely
+            determines (the cpu-small model regressed ~0.2 m/s for vehicles driving 8 m/s, and its
+            tracks fell 4-6 m behind their agents within 3 frames). A track's own displacement
+            between its last two boxes does determine it: its first displacement replaces the
+            regressed velocity, later ones are blended in with this weight (exponential smoothing;
+            0: the regressed velocity only, as MUTR3D).
     """
 
     memory_bank_size: int = 4
@@ -161,8 +168,11 @@ class TrackerConfig:
     max_misses: int = 5
     max_tracks: int = 300
     birth_suppress_m: float = 1.5
+    displacement_weight: float = 0.0
 
     def __post_init__(self):
+        if not 0.0 <= self.displacement_weight <= 1.0:
+            raise ValueError(f"TrackerConfig.displacement_weight must be in [0, 1], got {self.displacement_weight}")
         if self.birth_suppress_m < 0:
             raise ValueError(f"TrackerConfig.birth_suppress_m must be >= 0, got {self.birth_suppress_m}")
         if not 0.0 <= self.miss_score <= self.birth_score <= 1.0:

@@ -1,10 +1,13 @@
 """The query tracker: track queries carried from frame to frame (MOTR / MUTR3D style).
 
 Between frame t-1 and t a kept query's reference point r (centre [m], ego frame of t-1) moves with
-its predicted velocity v and is carried into the new ego frame:
+its velocity v and is carried into the new ego frame:
 
     r_t = T_{t <- t-1} [r + (v dt, 0), 1],      T_{t <- t-1} = inv(T_global_ego_t) @ T_global_ego_{t-1}
     v_t = R_{t <- t-1} v
+
+A newborn's v is its regressed velocity; a track's v comes from its own displacement between
+frames (``track_velocity``), which one image cannot give.
 
 Its content is updated by temporal attention over its own memory bank (the last S states,
 first in first out) and an FFN (the paper's "query memory bank"):
@@ -31,7 +34,8 @@ class TrackState:
     Attributes:
         query: (B, Qt, C) query content after the temporal update (next frame's input).
         ref_ego: (B, Qt, 3) reference point [m] in the ego frame of ``T_global_ego``.
-        velocity: (B, Qt, 2) predicted velocity [m/s] in that ego frame.
+        velocity: (B, Qt, 2) velocity [m/s] in that ego frame (regressed for newborns, from the
+            track's displacement after; ``QueryTracker.track_velocity``).
         memory: (B, Qt, S, C) memory bank, oldest first; memory_valid (B, Qt, S).
         valid: (B, Qt) bool.
         track_id: (B, Qt) int64, stable id of each track (inference).
@@ -131,6 +135,7 @@ class QueryTracker(nn.Module):
         b, q, c = query.shape
         s = self.cfg.memory_bank_size
         qt = state.num_slots
+        velocity = self.track_velocity(state, centre_ego, velocity, T_global_ego, timestamp_s)
         # memory of this frame's queries: track slots bring theirs, newborns start empty
         memory = torch.cat([state.memory, query.new_zeros(b, q - qt, s, c)], dim=1)
         memory_valid = torch.cat([state.memory_valid, keep.new_zeros(b, q - qt, s)], dim=1)
@@ -154,6 +159,26 @@ class QueryTracker(nn.Module):
             T_global_ego=T_global_ego.double(), timestamp_s=timestamp_s.double(),
             started=torch.ones(b, dtype=torch.bool, device=query.device), next_id=next_id,
         )
+
+    def track_velocity(self, state: TrackState, centre_ego: torch.Tensor, velocity: torch.Tensor,
+                       T_global_ego: torch.Tensor, timestamp_s: torch.Tensor) -> torch.Tensor:
+        """(B, Q, 2) velocities [m/s, this ego frame] to carry: the regressed ``velocity`` for newborns;
+        for track slots their displacement since the last frame, d = (c_t - T_{t <- t-1} c_{t-1}) / dt,
+        as is at a track's first step and blended as w d + (1 - w) R_{t <- t-1} v_{t-1} after
+        (w = ``displacement_weight``; 0 keeps the regressed velocity)."""
+        qt, w = state.num_slots, self.cfg.displacement_weight
+        if qt == 0 or w == 0:
+            return velocity
+        dt = (timestamp_s.double() - state.timestamp_s).clamp_min(1e-3)[:, None, None]  # (B, 1, 1)
+        T_new_old = torch.linalg.solve(T_global_ego.double(), state.T_global_ego)  # (B, 4, 4)
+        prev = torch.einsum("bij,bqj->bqi", T_new_old[:, :3, :3], state.ref_ego.double()) + T_new_old[:, None, :3, 3]
+        moved = (centre_ego[:, :qt, :2].detach().double() - prev[..., :2]) / dt
+        prev_v = torch.einsum("bij,bqj->bqi", T_new_old[:, :2, :2], state.velocity.double())
+        # a track born last frame has one box before this one: its velocity so far was regressed
+        first = ~state.memory_valid[..., -2] if state.memory_valid.shape[-1] >= 2 else torch.ones_like(state.valid)
+        v = torch.where(first.unsqueeze(-1), moved, w * moved + (1 - w) * prev_v)
+        v = torch.where(state.valid.unsqueeze(-1), v, velocity[:, :qt].double())
+        return torch.cat([v.to(velocity.dtype), velocity[:, qt:]], dim=1)
 
     def _suppress_births(self, newborn, hit, scores, centres, labels):
         """``newborn`` (B, Q) without the candidates within birth_suppress_m of a same-class live

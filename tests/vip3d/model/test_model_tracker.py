@@ -75,3 +75,37 @@ def test_births_are_suppressed_near_live_tracks_and_better_newborns():
     # without positions (or with the rule off) every newborn above the birth score is born
     keep, *_ = tr.inference_keep(s, scores, valid)
     assert keep.all()
+
+
+def test_track_velocity_from_its_displacement_then_blended():
+    from dataclasses import replace
+    tr = QueryTracker(TrackerConfig(displacement_weight=0.5), 8, 2)
+    s = tr.initial_state(1, torch.device("cpu"))
+    # two track slots and their last boxes (old ego frame); slot 1 is older than slot 0
+    s.ref_ego = torch.tensor([[[10.0, 0.0, 0.8], [0.0, 5.0, 0.8]]])
+    s.velocity = torch.tensor([[[0.1, 0.0], [0.0, 4.0]]])  # slot 0: regressed at birth; slot 1: from motion
+    s.valid = torch.ones(1, 2, dtype=torch.bool)
+    s.query, s.memory = torch.zeros(1, 2, 8), torch.zeros(1, 2, 4, 8)
+    s.memory_valid = torch.tensor([[[False, False, False, True], [False, False, True, True]]])  # ages 1 and 2+
+    s.started[:] = True
+    s.timestamp_s[:] = 100.0
+    s.T_global_ego = torch.eye(4, dtype=torch.float64)[None].clone()
+    # new ego: 1 m further along x, turned 90 deg left; half a second later
+    T_new = torch.eye(4, dtype=torch.float64)[None].clone()
+    T_new[0, 0, 3] = 1.0
+    T_new[0, :2, :2] = torch.tensor([[0.0, -1.0], [1.0, 0.0]])
+    # this frame's boxes (new ego frame): slot 0 moved +2 m along old x (-> new -y), slot 1 +1 m along old y;
+    # a third query is a newborn with its regressed velocity
+    # old (10, 0) -> new (0, -9); moved 2 m along old +x = new -y: (0, -11)
+    # old (0, 5) -> new (5, 1); moved 1 m along old +y = new +x: (6, 1)
+    centre = torch.tensor([[[0.0, -11.0, 0.8], [6.0, 1.0, 0.8], [3.0, 3.0, 0.8]]])
+    regressed = torch.tensor([[[0.2, 0.2], [0.3, 0.3], [1.5, -1.5]]])
+    v = tr.track_velocity(s, centre, regressed, T_new, torch.tensor([100.5], dtype=torch.float64))
+    # slot 0, first displacement: 2 m / 0.5 s along new -y, as is
+    assert torch.allclose(v[0, 0], torch.tensor([0.0, -4.0]), atol=1e-5)
+    # slot 1: displacement 1 m / 0.5 s along new +x = (2, 0), its old (0, 4) is new (4, 0): mean (3, 0)
+    assert torch.allclose(v[0, 1], torch.tensor([3.0, 0.0]), atol=1e-5)
+    assert torch.equal(v[0, 2], regressed[0, 2])  # the newborn keeps its regressed velocity
+    # weight 0: the regressed velocities, untouched (MUTR3D)
+    tr.cfg = replace(tr.cfg, displacement_weight=0.0)
+    assert torch.equal(tr.track_velocity(s, centre, regressed, T_new, torch.tensor([100.5], dtype=torch.float64)), regressed)
