@@ -379,9 +379,14 @@ CPU_SMALL = ViP3DConfig(
         prediction=PredictionConfig(hidden_dim=64, num_modes=6),
         image_precision=ImagePrecision.AUTO,
     ),
-    data=replace(CPU_SMALL_DATA, augment=True),  # flips with left/right cameras swapped (DESIGN lessons)
-    # ~0.63 s per step here (2 threads): 5500 steps is about an hour, so the cosine ends with the hour
-    train=TrainConfig(warmup_steps=200, max_steps=5500, checkpoint_every=200, val_every=500, val_clips=8),
+    # flips with left/right cameras swapped (DESIGN lessons); the band of rows 0.3-0.8 around the horizon
+    # at 400x112: twice the pixels per agent of 200x112 for twice the pixels. With bfloat16 convolutions
+    # (AUTO) that costs ~0.85 s per step (2 threads, here): vehicle / pedestrian AP at 2 m 0.343 / 0.380
+    # after the hour, against 0.294 / 0.338 at 200x112 in float32 (5456 steps of 0.64 s) and 0.291 / 0.361
+    # for this band in float32 (2700 steps of 1.18 s)
+    data=replace(CPU_SMALL_DATA, augment=True, image_hw=(112, 400), crop_rows=(0.3, 0.8)),
+    # 4200 steps is about an hour at ~0.85 s per step, so the cosine ends with the hour
+    train=TrainConfig(warmup_steps=200, max_steps=4200, checkpoint_every=200, val_every=500, val_clips=8),
 )
 
 PAPER = ViP3DConfig(

@@ -9,7 +9,8 @@ def test_presets_have_the_documented_sizes():
     assert PAPER.model.backbone.block is BlockType.BOTTLENECK and PAPER.model.backbone.layers == (3, 4, 6, 3)
     assert (PAPER.model.head.num_layers, PAPER.model.head.num_queries, PAPER.model.head.hidden_dim) == (6, 300, 256)
     assert PAPER.model.prediction.hidden_dim == 128 and PAPER.data.image_hw == (900, 1600)
-    assert CPU_SMALL.data.image_hw == (112, 200) and CPU_SMALL.model.head.num_layers == 3
+    assert CPU_SMALL.data.image_hw == (112, 400) and CPU_SMALL.data.crop_rows == (0.3, 0.8)
+    assert CPU_SMALL.model.head.num_layers == 3
     assert CPU_SMALL.model.head.num_queries == 100 and CPU_SMALL.model.head.grid_init
     assert PAPER.model.tracker.birth_score == 0.4 and PAPER.model.tracker.miss_score == 0.35
     assert PAPER.model.tracker.max_misses == 5 and PAPER.model.tracker.memory_bank_size == 4

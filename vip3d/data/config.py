@@ -19,8 +19,9 @@ class DataConfig:
         crop_rows: (top, bottom) band of each camera image kept, as fractions of its height, before
             the resize (BEVDet-style cropping): (0.3, 0.8) keeps the rows around the horizon
             (nuScenes' level cameras have it at 0.55), where distant agents are, and drops sky and
-            bonnet, so the same pixels buy twice the vertical resolution. (Off in the presets:
-            cpu-small at 400x112 with this band learnt no better in its hour than at 200x112.)
+            bonnet, so the same pixels buy twice the vertical resolution. (cpu-small uses it at
+            400x112: in float32 it learnt no better in its hour than 200x112, as its steps cost twice
+            as much; with bfloat16 convolutions it did, vehicle AP at 2 m 0.343 against 0.294.)
         clip_len: keyframes per training clip (the paper's 3).
         future_steps: future positions per agent at 2 Hz (12 = 6 s).
         past_steps: past positions per agent at 2 Hz (4 = 2 s).
