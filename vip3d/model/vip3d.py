@@ -26,9 +26,9 @@ from vip3d.model.decoders import TrajectoryDecoder, TrajectoryOutput, build_deco
 from vip3d.model.decoders.base import AgentContext
 from vip3d.model.detr3d_head import DETR3DHead, build_head, grid_reference_points
 from vip3d.model.fpn import FPN, build_fpn
-from vip3d.model.precision import image_autocast
 from vip3d.model.image_aux import ImageAuxHead, ImageAuxOutput, camera_rays, heatmap_proposals
 from vip3d.model.map_encoder import AgentMapAttention, VectorNetEncoder, build_map_encoder
+from vip3d.model.precision import image_autocast
 from vip3d.model.tracker import QueryTracker, TrackAssignment, TrackState, build_tracker
 
 
