@@ -307,6 +307,9 @@ class TrainConfig:
         history_frames: keyframes run before each training clip without gradient or loss, only to
             carry track queries into it: the clip's frames then supervise track queries up to
             ``history_frames + clip_len - 1`` frames old, not 2 (0: the paper's 3-frame clips).
+            Measured on cpu-small with 3: detection collapsed (vehicle AP at 2 m 0.000 after the hour):
+            no supervised frame is then a clip's first, so the newborn queries are almost never
+            matched (the agents are held by tracks from the history) and learn not to fire.
         loss: loss weights.
     """
 
