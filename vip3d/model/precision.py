@@ -1,6 +1,6 @@
 """Lower-precision image convolutions: bfloat16 autocast over the backbone, FPN and image-head trunk.
 
-About 60% of a cpu-small training step is convolution (forward and backward) on six camera images.
+About half of a cpu-small training step (53% in a profile) is convolution, forward and backward, on six camera images.
 On CPUs with bfloat16 matrix units (Intel AMX, AVX512-BF16) oneDNN runs those in bfloat16 at about
 twice the speed (measured here: backbone + FPN + image trunk of 3 frames forward and backward,
 0.38-0.46 s in float32, 0.21 s in bfloat16). The weights, the optimiser and everything geometric

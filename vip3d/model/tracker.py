@@ -103,10 +103,17 @@ class QueryTracker(nn.Module):
         dt = torch.where(state.started, timestamp_s.double() - state.timestamp_s, torch.zeros_like(state.timestamp_s))
         ref = state.ref_ego.double()
         moved = torch.cat([ref[..., :2] + state.velocity.double() * dt[:, None, None], ref[..., 2:]], dim=-1)
-        # float64: T_global_ego holds km-scale translations, whose float32 product loses centimetres.
-        T_new_old = torch.linalg.solve(T_global_ego.double(), state.T_global_ego)  # (B, 4, 4)
+        T_new_old = QueryTracker.ego_motion(state, T_global_ego)
         out = torch.einsum("bij,bqj->bqi", T_new_old[:, :3, :3], moved) + T_new_old[:, None, :3, 3]
         return out.to(state.ref_ego.dtype)
+
+    @staticmethod
+    def ego_motion(state: TrackState, T_global_ego: torch.Tensor) -> torch.Tensor:
+        """(B, 4, 4) float64 T_{t <- t-1}: the state's ego frame -> the ego frame of ``T_global_ego``.
+
+        float64: T_global_ego holds km-scale translations, whose float32 product loses centimetres.
+        """
+        return torch.linalg.solve(T_global_ego.double(), state.T_global_ego)
 
     def temporal_update(self, query: torch.Tensor, memory: torch.Tensor, memory_valid: torch.Tensor) -> torch.Tensor:
         """(B, Q, C) queries attended over their own memory bank (B, Q, S, C) -> (B, Q, C)."""
@@ -170,7 +177,7 @@ class QueryTracker(nn.Module):
         if qt == 0 or w == 0:
             return velocity
         dt = (timestamp_s.double() - state.timestamp_s).clamp_min(1e-3)[:, None, None]  # (B, 1, 1)
-        T_new_old = torch.linalg.solve(T_global_ego.double(), state.T_global_ego)  # (B, 4, 4)
+        T_new_old = self.ego_motion(state, T_global_ego)
         prev = torch.einsum("bij,bqj->bqi", T_new_old[:, :3, :3], state.ref_ego.double()) + T_new_old[:, None, :3, 3]
         moved = (centre_ego[:, :qt, :2].detach().double() - prev[..., :2]) / dt
         prev_v = torch.einsum("bij,bqj->bqi", T_new_old[:, :2, :2], state.velocity.double())
