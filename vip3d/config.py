@@ -108,6 +108,11 @@ class HeadConfig:
         num_proposals: extra newborn detection queries per frame whose reference points are the
             image head's strongest heatmap peaks lifted to 3D with its depth (needs image_aux;
             0: only the grid queries, as DETR3D).
+        quality_branch: a branch per decoder layer that predicts how near each query's box centre
+            is to its agent (trained on the matched queries towards exp(-distance /
+            ``LossConfig.quality_scale_m``), as IoU-aware / centerness branches are); a reported
+            box then scores sqrt(class probability x quality) (``FrameOutput.detection_scores``).
+            The tracker's birth / miss rules keep the class probability.
     """
 
     hidden_dim: int = 256
@@ -121,6 +126,7 @@ class HeadConfig:
     dropout: float = 0.0
     image_aux: bool = True
     num_proposals: int = 0
+    quality_branch: bool = False
 
     def __post_init__(self):
         if self.hidden_dim % self.num_heads:
@@ -160,6 +166,13 @@ class TrackerConfig:
             between its last two boxes does determine it: its first displacement replaces the
             regressed velocity, later ones are blended in with this weight (exponential smoothing;
             0: the regressed velocity only, as MUTR3D).
+        snap_radius_m: before the decoder refines a track query, its propagated reference point
+            moves to the nearest heatmap proposal (HeadConfig.num_proposals) of its class within
+            this ground-plane distance [m], when there is one whose peak reaches
+            ``snap_min_peak`` (0: off). The image head finds where the agent went; the track query
+            keeps its identity and memory. Without it a track whose velocity is off (one image
+            barely gives velocity) samples the image where its agent was.
+        snap_min_peak: the heatmap probability a proposal needs to take a track's reference point.
     """
 
     memory_bank_size: int = 4
@@ -169,8 +182,13 @@ class TrackerConfig:
     max_tracks: int = 300
     birth_suppress_m: float = 1.5
     displacement_weight: float = 0.0
+    snap_radius_m: float = 0.0
+    snap_min_peak: float = 0.1
 
     def __post_init__(self):
+        if self.snap_radius_m < 0 or not 0.0 <= self.snap_min_peak <= 1.0:
+            raise ValueError(f"TrackerConfig: need snap_radius_m >= 0 and 0 <= snap_min_peak <= 1, "
+                             f"got {self.snap_radius_m}, {self.snap_min_peak}")
         if not 0.0 <= self.displacement_weight <= 1.0:
             raise ValueError(f"TrackerConfig.displacement_weight must be in [0, 1], got {self.displacement_weight}")
         if self.birth_suppress_m < 0:
@@ -267,6 +285,9 @@ class LossConfig:
         match_cls / match_box: weights of the matching cost terms.
         image_heat / image_depth / image_offset: weights of the image auxiliary head's heatmap,
             depth and sub-cell offset terms (used when model.head.image_aux).
+        quality: weight of the quality branch's binary cross-entropy (used when model.head.quality_branch).
+        quality_scale_m: a matched query's quality target is exp(-d / this), d its box centre's
+            ground-plane distance to its agent [m] (1 m: 0.61 at 0.5 m, 0.14 at 2 m).
     """
 
     cls: float = 2.0
@@ -282,8 +303,12 @@ class LossConfig:
     image_heat: float = 1.0
     image_depth: float = 1.0
     image_offset: float = 1.0
+    quality: float = 1.0
+    quality_scale_m: float = 1.0
 
     def __post_init__(self):
+        if not self.quality_scale_m > 0:
+            raise ValueError(f"LossConfig.quality_scale_m must be > 0 m, got {self.quality_scale_m}")
         if len(self.box_component_weights) != 10:
             raise ValueError("LossConfig.box_component_weights needs 10 entries (x y z logw logl logh sin cos vx vy)")
 

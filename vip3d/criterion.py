@@ -19,6 +19,9 @@ agents far from their reference points, the first layer is pulled there too, and
 dataset every query collapsed to one image-independent offset (box loss rising 2 -> 10, AP 0).
     traj_*    the trajectory decoder's own terms on the matched queries with a future
     image_*   the image auxiliary head's centre-heatmap, depth and offset terms (model/image_aux.py)
+    quality   binary cross-entropy of the quality branch on matched queries towards
+              exp(-|centre_xy - agent_xy| / quality_scale_m), the distance taken without gradient
+              (the branch learns to rate boxes, not to move them); averaged over layers like box
 """
 from __future__ import annotations
 
@@ -66,7 +69,7 @@ class ViP3DCriterion:
         """The weight table: cls, box, traj_mode, and every other decoder term under traj."""
         table = {"cls": self.cfg.cls, "box": self.cfg.box, "traj_mode": self.cfg.traj_mode,
                  "image_heat": self.cfg.image_heat, "image_depth": self.cfg.image_depth,
-                 "image_offset": self.cfg.image_offset}
+                 "image_offset": self.cfg.image_offset, "quality": self.cfg.quality}
         return table.get(term, self.cfg.traj if term.startswith("traj_") else 0.0)
 
     @torch.no_grad()
@@ -139,6 +142,16 @@ class ViP3DCriterion:
         l1 = (codes[bi, qi] - gt).abs() * self.box_weights.to(codes)
         return l1.sum() / bi.numel()
 
+    def loss_quality(self, quality: torch.Tensor, codes: torch.Tensor, frame: FrameBatch,
+                     a: TrackAssignment) -> torch.Tensor:
+        """BCE of (B, Q) quality logits of matched queries towards their boxes' ``quality_target``."""
+        bi, qi = torch.nonzero(a.matched, as_tuple=True)
+        if bi.numel() == 0:
+            return quality.new_zeros(())
+        gt_xy = frame.gt_boxes[bi, a.target_index[bi, qi], :2]
+        target = quality_target(codes[bi, qi, :2].detach(), gt_xy, self.cfg.quality_scale_m)
+        return F.binary_cross_entropy_with_logits(quality[bi, qi], target)
+
     def loss_traj(self, out: FrameOutput, frame: FrameBatch, a: TrackAssignment) -> dict[str, torch.Tensor]:
         """The decoder's terms on matched queries whose agent has at least one future step."""
         bi, qi = torch.nonzero(a.matched, as_tuple=True)
@@ -155,7 +168,11 @@ class ViP3DCriterion:
         per_layer = [(l, self.layer_assignment(out, frame, a, l)) for l in layers]
         cls = torch.stack([self.loss_cls(out.logits[l], out, frame, al) for l, al in per_layer]).mean()
         box = torch.stack([self.loss_box(out.codes[l], frame, al) for l, al in per_layer]).mean()
-        return {"cls": cls, "box": box, **self.loss_traj(out, frame, a), **self.loss_image(out, frame)}
+        terms = {"cls": cls, "box": box, **self.loss_traj(out, frame, a), **self.loss_image(out, frame)}
+        if out.quality is not None:
+            terms["quality"] = torch.stack([self.loss_quality(out.quality[l], out.codes[l], frame, al)
+                                            for l, al in per_layer]).mean()
+        return terms
 
     def loss_image(self, out: FrameOutput, frame: FrameBatch) -> dict[str, torch.Tensor]:
         """The image auxiliary head's terms (none when the model has no such head)."""
@@ -184,6 +201,11 @@ class ViP3DCriterion:
             raise ValueError(f"history {history} must leave at least one of the clip's {clip.num_frames} frames")
         results = model.forward_clip(clip, self.assign, history=history)
         return self.clip_loss(results[history:], ClipBatch(clip.frames[history:]))
+
+
+def quality_target(pred_xy: torch.Tensor, gt_xy: torch.Tensor, scale_m: float) -> torch.Tensor:
+    """exp(-|pred_xy - gt_xy| / scale_m) for (..., 2) ground-plane centres [m]: 1 on the agent."""
+    return torch.exp(-(pred_xy - gt_xy).norm(dim=-1) / scale_m)
 
 
 def build_criterion(cfg: LossConfig, model: ViP3D) -> ViP3DCriterion:

@@ -86,9 +86,10 @@ class StreamingInference:
             state, scores, out.valid, centres=codes[..., :2], labels=out.logits[-1].argmax(-1))
         no_gt = torch.zeros_like(track_id)
         self.state = tracker.carry(state, out.query, codes[..., :3], codes[..., 8:10], keep, track_id, misses,
-                                   no_gt, torch.zeros_like(keep), frame.T_global_ego, frame.timestamp_s, next_id)
+                                   no_gt, torch.zeros_like(keep), frame.T_global_ego, frame.timestamp_s, next_id,
+                                   labels=out.logits[-1].argmax(dim=-1))
         sel = reported[0]
         return FramePrediction(
-            boxes=decode_boxes(codes[0, sel]), scores=scores[0, sel], labels=out.logits[-1][0, sel].argmax(-1),
+            boxes=decode_boxes(codes[0, sel]), scores=out.detection_scores[0, sel], labels=out.logits[-1][0, sel].argmax(-1),
             track_ids=track_id[0, sel], trajectories=out.trajectory.trajectories[0, sel],
             traj_scores=out.trajectory.mode_logits[0, sel].softmax(-1), query_features=out.query[0, sel])

@@ -151,10 +151,11 @@ class DetectionPipeline:
 
         frame = frame.to(next(self.model.parameters()).device)
         out = self.model.forward_frame(frame, self.model.tracker.initial_state(1, frame.images.device))
-        keep = (out.scores[0] >= self.min_score) & out.valid[0]
+        scores = out.detection_scores[0]
+        keep = (scores >= self.min_score) & out.valid[0]
         sel = torch.nonzero(keep).squeeze(1)
         pred = FramePrediction(
-            boxes=decode_boxes(out.codes[-1][0, sel]), scores=out.scores[0, sel],
+            boxes=decode_boxes(out.codes[-1][0, sel]), scores=scores[sel],
             labels=out.logits[-1][0, sel].argmax(-1), track_ids=sel,
             trajectories=out.trajectory.trajectories[0, sel],
             traj_scores=out.trajectory.mode_logits[0, sel].softmax(-1), query_features=out.query[0, sel])

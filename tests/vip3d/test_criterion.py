@@ -163,3 +163,58 @@ def test_history_frames_carry_tracks_without_gradient_and_supervise_older_tracks
     assert all(f.images.grad.abs().sum() > 0 for f in clip.frames[3:])
     with pytest.raises(ValueError, match="at least one of the clip's 5 frames"):
         crit(model, clip, history=5)
+
+
+def test_quality_term_by_hand_on_the_matched_queries_only():
+    """BCE of the quality logits of the matched queries towards exp(-centre distance / scale)."""
+    from vip3d.criterion import quality_target
+    crit, model = _criterion()
+    frame, state = _two_agents_and_tracks(model, [3, 9])
+    out = _output([100.0, 19.0, 0.0, 20.0, 40.0], num_tracks=2)
+    a = crit.assign(out, frame, state)  # slot 0 holds agent 3 (x = 5 m), query 3 is agent 7's newborn (19 m)
+    logits = torch.tensor([[math.log(3.0), 5.0, -5.0, 0.0, 7.0]], requires_grad=True)  # p = 0.75, .., 0.5, ..
+    codes = out.codes[-1].clone().requires_grad_(True)
+    loss = crit.loss_quality(logits, codes, frame, a)
+    gt_xy = frame.gt_boxes[0, :, :2]
+    xy = out.codes[-1][0, :, :2]
+    t0 = math.exp(-float((xy[0] - gt_xy[1]).norm()))  # 95 m away: ~0
+    t3 = math.exp(-float((xy[3] - gt_xy[0]).norm()))  # 1 m away: e^-1 at the scale of 1 m
+    assert abs(t3 - math.exp(-1.0)) < 1e-6
+    bce0 = -(t0 * math.log(0.75) + (1 - t0) * math.log(0.25))
+    bce3 = math.log(2.0)  # p = 1/2: ln 2 whatever the target
+    assert abs(loss.item() - (bce0 + bce3) / 2) < 1e-5
+    loss.backward()
+    assert logits.grad[0, [1, 2, 4]].abs().max() == 0  # unmatched queries are not rated
+    assert codes.grad is None or codes.grad.abs().max() == 0  # the target is not a way to move boxes
+    # the target itself: 1 on the agent, e^-1 one scale away, halved per ln 2 scales
+    xy = torch.tensor([[0.0, 0.0], [3.0, 4.0]])
+    assert torch.allclose(quality_target(xy, torch.zeros(2, 2), 5.0), torch.tensor([1.0, math.exp(-1.0)]))
+    assert abs(crit.weight("quality") - LossConfig().quality) < 1e-12
+
+
+def test_quality_branch_trains_and_rescales_the_reported_score():
+    """With HeadConfig.quality_branch the model outputs per-layer quality logits, the criterion adds
+    the quality term, and detection_scores = sqrt(class score x quality)."""
+    from dataclasses import replace
+    cfg = replace(CPU_TINY.model, head=replace(CPU_TINY.model.head, quality_branch=True))
+    torch.manual_seed(0)
+    model = build_model(cfg)
+    crit = build_criterion(LossConfig(), model)
+    clip = make_clip(2)
+    loss = crit(model, clip)
+    assert "quality" in loss.terms and loss.terms["quality"] > 0
+    with torch.no_grad():
+        out = model.forward_frame(clip.frames[0], model.tracker.initial_state(1, torch.device("cpu")))
+    assert out.quality.shape == out.logits.shape[:3]
+    expected = (out.logits[-1].sigmoid().amax(-1) * out.quality[-1].sigmoid()).sqrt()
+    assert torch.allclose(out.detection_scores, expected)
+    assert not torch.allclose(out.detection_scores, out.scores)
+    loss.total.backward()
+    branch = model.head.quality_branches[-1][-1].weight
+    assert branch.grad is not None and branch.grad.abs().sum() > 0
+    # without the branch: no quality, no term, the class score is the reported score
+    plain = build_model(CPU_TINY.model)
+    assert "quality" not in build_criterion(LossConfig(), plain)(plain, clip).terms
+    with torch.no_grad():
+        out = plain.forward_frame(clip.frames[0], plain.tracker.initial_state(1, torch.device("cpu")))
+    assert out.quality is None and torch.equal(out.detection_scores, out.scores)

@@ -129,7 +129,7 @@ def test_detections_method_reports_every_query_above_the_floor_frame_by_frame(ti
         with torch.no_grad():
             ref = model.forward_frame(frame, model.tracker.initial_state(1, "cpu"))
         got = res.samples[frame.sample_token[0]]
-        assert len(got) == int((ref.scores[0] >= DETECTION_MIN_SCORE).sum())
+        assert len(got) == int((ref.detection_scores[0] >= DETECTION_MIN_SCORE).sum())
         assert (got.scores >= DETECTION_MIN_SCORE).all()
         # with no floor every newborn query is reported, and the same frame twice gives the same
         # boxes: nothing is carried from one frame to the next

@@ -119,12 +119,14 @@ class HeadOutput:
         codes: (L, B, Q, 10) box codes per layer (x, y, z [m], log w, log l, log h, sin, cos, vx, vy).
         query: (B, Q, C) last layer's query features (the agent queries).
         ref_ego: (B, Q, 3) last layer's refined centre [m], detached (the next frame's reference).
+        quality: (L, B, Q) localisation-quality logits per layer (``HeadConfig.quality_branch``), else None.
     """
 
     logits: torch.Tensor
     codes: torch.Tensor
     query: torch.Tensor
     ref_ego: torch.Tensor
+    quality: torch.Tensor | None = None
 
 
 class DETR3DHead(nn.Module):
@@ -143,6 +145,9 @@ class DETR3DHead(nn.Module):
             for _ in range(cfg.num_layers))
         self.reg_branches = nn.ModuleList(
             nn.Sequential(nn.Linear(c, c), nn.ReLU(), nn.Linear(c, CODE_DIM)) for _ in range(cfg.num_layers))
+        self.quality_branches = nn.ModuleList(
+            nn.Sequential(nn.Linear(c, c), nn.ReLU(), nn.Linear(c, 1)) for _ in range(cfg.num_layers)
+        ) if cfg.quality_branch else None
         prior = 0.01  # focal-loss prior: start every query as "probably background"
         for branch in self.cls_branches:
             nn.init.constant_(branch[-1].bias, -torch.log(torch.tensor((1 - prior) / prior)).item())
@@ -169,17 +174,20 @@ class DETR3DHead(nn.Module):
             image_hw: (H, W) [px].
             pad_mask: (B, Q) True for padded slots.
         """
-        logits, codes = [], []
+        logits, codes, quality = [], [], []
         ref_norm = self.normalise(ref_ego).detach()
-        for layer, cls_branch, reg_branch in zip(self.layers, self.cls_branches, self.reg_branches):
+        for i, (layer, cls_branch, reg_branch) in enumerate(zip(self.layers, self.cls_branches, self.reg_branches)):
             ref_ego_l = self.denormalise(ref_norm)
             query = layer(query, self.query_pos(ref_norm), ref_norm, ref_ego_l, features, ego_to_image, image_hw, pad_mask)
             delta = reg_branch(query)
             centre_norm = torch.sigmoid(inverse_sigmoid(ref_norm) + delta[..., :3])
             codes.append(torch.cat([self.denormalise(centre_norm), delta[..., 3:]], dim=-1))
             logits.append(cls_branch(query))
+            if self.quality_branches is not None:
+                quality.append(self.quality_branches[i](query)[..., 0])
             ref_norm = centre_norm.detach()
-        return HeadOutput(torch.stack(logits), torch.stack(codes), query, self.denormalise(ref_norm))
+        return HeadOutput(torch.stack(logits), torch.stack(codes), query, self.denormalise(ref_norm),
+                          torch.stack(quality) if quality else None)
 
 
 def grid_reference_points(num_queries: int, cfg: HeadConfig) -> torch.Tensor:

@@ -6,8 +6,9 @@ its velocity v and is carried into the new ego frame:
     r_t = T_{t <- t-1} [r + (v dt, 0), 1],      T_{t <- t-1} = inv(T_global_ego_t) @ T_global_ego_{t-1}
     v_t = R_{t <- t-1} v
 
-A newborn's v is its regressed velocity; a track's v comes from its own displacement between
-frames (``track_velocity``), which one image cannot give.
+A newborn's v is its regressed velocity; a track's v can come from its own displacement between
+frames (``track_velocity``), which one image cannot give. With ``snap_radius_m`` the propagated
+point then moves to the nearest same-class heatmap proposal within that radius (``snap``).
 
 Its content is updated by temporal attention over its own memory bank (the last S states,
 first in first out) and an FFN (the paper's "query memory bank"):
@@ -42,6 +43,7 @@ class TrackState:
         misses: (B, Qt) int64, consecutive frames scored below miss_score (inference).
         instance: (B, Qt) int64, ground-truth instance the query holds (training; see ``assigned``).
         assigned: (B, Qt) bool, whether ``instance`` is meaningful.
+        label: (B, Qt) int64 class of the query's last box (argmax of its class logits).
         T_global_ego: (B, 4, 4) ego -> global of the frame the state was made in (float64).
         timestamp_s: (B,) float64 time of that frame [s].
         started: (B,) bool, False before the first frame (nothing to propagate).
@@ -58,6 +60,7 @@ class TrackState:
     misses: torch.Tensor
     instance: torch.Tensor
     assigned: torch.Tensor
+    label: torch.Tensor
     T_global_ego: torch.Tensor
     timestamp_s: torch.Tensor
     started: torch.Tensor
@@ -91,7 +94,7 @@ class QueryTracker(nn.Module):
             memory_valid=torch.zeros(b, 0, s, dtype=torch.bool, device=device),
             valid=torch.zeros(b, 0, dtype=torch.bool, device=device), track_id=torch.zeros(b, 0, **long),
             misses=torch.zeros(b, 0, **long), instance=torch.zeros(b, 0, **long),
-            assigned=torch.zeros(b, 0, dtype=torch.bool, device=device),
+            assigned=torch.zeros(b, 0, dtype=torch.bool, device=device), label=torch.zeros(b, 0, **long),
             T_global_ego=torch.eye(4, dtype=torch.float64, device=device).expand(b, 4, 4).clone(),
             timestamp_s=torch.zeros(b, dtype=torch.float64, device=device),
             started=torch.zeros(b, dtype=torch.bool, device=device), next_id=torch.zeros(b, **long),
@@ -106,6 +109,21 @@ class QueryTracker(nn.Module):
         T_new_old = QueryTracker.ego_motion(state, T_global_ego)
         out = torch.einsum("bij,bqj->bqi", T_new_old[:, :3, :3], moved) + T_new_old[:, None, :3, 3]
         return out.to(state.ref_ego.dtype)
+
+    def snap(self, ref: torch.Tensor, state: TrackState, points: torch.Tensor, labels: torch.Tensor,
+             peaks: torch.Tensor) -> torch.Tensor:
+        """(B, Qt, 3) propagated reference points ``ref``, each moved to the nearest proposal
+        ``points`` (B, P, 3) [m] of its track's class (``labels`` (B, P)) within snap_radius_m in
+        the ground plane whose peak probability ``peaks`` (B, P) reaches snap_min_peak; unchanged
+        where there is none (and everywhere with snap_radius_m 0). Proposals may be shared."""
+        if self.cfg.snap_radius_m <= 0 or ref.shape[1] == 0 or points.shape[1] == 0:
+            return ref
+        dist = torch.cdist(ref[..., :2].double(), points[..., :2].double())  # (B, Qt, P)
+        ok = (dist < self.cfg.snap_radius_m) & (state.label.unsqueeze(2) == labels.unsqueeze(1)) \
+            & (peaks >= self.cfg.snap_min_peak).unsqueeze(1)
+        nearest = torch.where(ok, dist, torch.full_like(dist, float("inf"))).argmin(dim=2)  # (B, Qt)
+        target = points.gather(1, nearest.unsqueeze(-1).expand(-1, -1, 3)).to(ref.dtype)
+        return torch.where((ok.any(dim=2) & state.valid).unsqueeze(-1), target.detach(), ref)
 
     @staticmethod
     def ego_motion(state: TrackState, T_global_ego: torch.Tensor) -> torch.Tensor:
@@ -131,11 +149,12 @@ class QueryTracker(nn.Module):
     def carry(self, state: TrackState, query: torch.Tensor, centre_ego: torch.Tensor, velocity: torch.Tensor,
               keep: torch.Tensor, track_id: torch.Tensor, misses: torch.Tensor, instance: torch.Tensor,
               assigned: torch.Tensor, T_global_ego: torch.Tensor, timestamp_s: torch.Tensor,
-              next_id: torch.Tensor) -> TrackState:
+              next_id: torch.Tensor, labels: torch.Tensor | None = None) -> TrackState:
         """The next frame's state from this frame's Q queries, keeping those where ``keep`` (B, Q).
 
         ``query`` (B, Q, C), ``centre_ego`` (B, Q, 3) and ``velocity`` (B, Q, 2) are this frame's
-        outputs, track slots first; the other (B, Q) tensors give each query's bookkeeping. Kept
+        outputs, track slots first; the other (B, Q) tensors give each query's bookkeeping
+        (``labels``, each query's class, is all 0 when not given). Kept
         queries are packed to the front, the slot count is the largest kept count in the batch
         (capped at max_tracks, oldest tracks first).
         """
@@ -163,6 +182,7 @@ class QueryTracker(nn.Module):
             query=new_query, ref_ego=pick(centre_ego).detach(), velocity=pick(velocity).detach(),
             memory=new_memory, memory_valid=new_memory_valid & kept.unsqueeze(2), valid=kept,
             track_id=pick(track_id), misses=pick(misses), instance=pick(instance), assigned=pick(assigned) & kept,
+            label=pick(torch.zeros_like(track_id) if labels is None else labels),
             T_global_ego=T_global_ego.double(), timestamp_s=timestamp_s.double(),
             started=torch.ones(b, dtype=torch.bool, device=query.device), next_id=next_id,
         )

@@ -46,6 +46,8 @@ class FrameOutput:
         agent_centre: (B, Q, 2) and agent_yaw (B, Q): the pose the decoder predicted from.
         image: the image auxiliary head's centre heatmaps, depth and offsets (model/image_aux.py);
             None without it.
+        quality: (L, B, Q) localisation-quality logits per decoder layer (``HeadConfig.quality_branch``);
+            None without the branch.
     """
 
     logits: torch.Tensor
@@ -57,11 +59,20 @@ class FrameOutput:
     agent_centre: torch.Tensor
     agent_yaw: torch.Tensor
     image: ImageAuxOutput | None = None
+    quality: torch.Tensor | None = None
 
     @property
     def scores(self) -> torch.Tensor:
-        """(B, Q) detection score: the highest class probability of the last layer."""
+        """(B, Q) class score: the highest class probability of the last layer (the tracker's rules use it)."""
         return self.logits[-1].sigmoid().amax(dim=-1)
+
+    @property
+    def detection_scores(self) -> torch.Tensor:
+        """(B, Q) score of a reported box: sqrt(class score x predicted quality) with a quality
+        branch (a box likely far from its agent ranks lower), the class score without."""
+        if self.quality is None:
+            return self.scores
+        return (self.scores * self.quality[-1].sigmoid()).sqrt()
 
 
 #: assigner(frame output, frame, state before the frame) -> assignment (the criterion provides it).
@@ -114,8 +125,9 @@ class ViP3D(nn.Module):
             with image_autocast(self.cfg.image_precision, frame.images.device):
                 image = self.image_aux(features[0], rays)
         if self.cfg.head.num_proposals:
-            prop_ref, prop_query = self.proposals(features[0], image, frame.ego_to_image, image_hw)
+            prop_ref, prop_query, prop_peak, prop_label = self.proposals(features[0], image, frame.ego_to_image, image_hw)
             det_ref, det_query = torch.cat([det_ref, prop_ref], 1), torch.cat([det_query, prop_query], 1)
+            track_ref = self.tracker.snap(track_ref, state, prop_ref, prop_label, prop_peak)
         query = torch.cat([state.query, det_query], dim=1)
         ref = torch.cat([track_ref, det_ref], dim=1)
         valid = torch.cat([state.valid, state.valid.new_ones(b, det_ref.shape[1])], dim=1)
@@ -133,17 +145,19 @@ class ViP3D(nn.Module):
         agents = self.agent_map(agents, centre, yaw, map_feat, map_valid)
         ctx = AgentContext(agents, centre, yaw, map_feat, map_valid, frame.map_polylines, frame.map_valid)
         return FrameOutput(head.logits, head.codes, head.query, valid, state.num_slots, self.decoder(ctx), centre, yaw,
-                           image)
+                           image, head.quality)
 
     def proposals(self, finest: torch.Tensor, image: ImageAuxOutput, ego_to_image: torch.Tensor,
-                  image_hw: tuple[int, int]) -> tuple[torch.Tensor, torch.Tensor]:
-        """Reference points (B, P, 3) [m] and content (B, P, C) of the heatmap-proposal queries."""
-        points, _, index = heatmap_proposals(image, ego_to_image, image_hw, self.cfg.head.num_proposals)
+                  image_hw: tuple[int, int]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Reference points (B, P, 3) [m], content (B, P, C), peak probabilities (B, P) and classes
+        (B, P) of the heatmap-proposal queries."""
+        points, peaks, index = heatmap_proposals(image, ego_to_image, image_hw, self.cfg.head.num_proposals)
+        labels = image.heat.transpose(1, 2).flatten(2).argmax(dim=1).gather(1, index)  # (B, P)
         points = points.clamp(self.head.pc_min, self.head.pc_min + self.head.pc_size)  # beyond the range: on its border
         b, n, c = finest.shape[:3]
         cells = finest.permute(0, 1, 3, 4, 2).reshape(b, -1, c)  # (B, N*h*w, C)
         peak_feat = cells.gather(1, index.unsqueeze(-1).expand(-1, -1, c))
-        return points, self.proposal_query + self.proposal_proj(peak_feat)
+        return points, self.proposal_query + self.proposal_proj(peak_feat), peaks, labels
 
     def carry_training(self, state: TrackState, out: FrameOutput, frame: FrameBatch, assignment: TrackAssignment) -> TrackState:
         """Next state in training: keep exactly the queries that hold a ground-truth agent."""
@@ -153,7 +167,8 @@ class ViP3D(nn.Module):
         return self.tracker.carry(
             state, out.query, last[..., :3], last[..., 8:10], keep=assignment.matched & out.valid,
             track_id=zeros, misses=zeros, instance=assignment.instance, assigned=assignment.matched,
-            T_global_ego=frame.T_global_ego, timestamp_s=frame.timestamp_s, next_id=state.next_id)
+            T_global_ego=frame.T_global_ego, timestamp_s=frame.timestamp_s, next_id=state.next_id,
+            labels=out.logits[-1].argmax(dim=-1))
 
     def forward_clip(self, clip: ClipBatch, assigner: Assigner,
                      history: int = 0) -> list[tuple[FrameOutput, TrackAssignment]]:

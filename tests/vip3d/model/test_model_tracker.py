@@ -109,3 +109,39 @@ def test_track_velocity_from_its_displacement_then_blended():
     # weight 0: the regressed velocities, untouched (MUTR3D)
     tr.cfg = replace(tr.cfg, displacement_weight=0.0)
     assert torch.equal(tr.track_velocity(s, centre, regressed, T_new, torch.tensor([100.5], dtype=torch.float64)), regressed)
+
+
+def test_snap_moves_tracks_to_the_nearest_proposal_of_their_class_within_the_radius():
+    from dataclasses import replace
+    from vip3d.config import TrackerConfig
+    from vip3d.model.tracker import QueryTracker
+    tr = QueryTracker(TrackerConfig(snap_radius_m=3.0, snap_min_peak=0.2), 8, 2)
+    s = tr.initial_state(1, torch.device("cpu"))
+    s = replace(s, valid=torch.tensor([[True, True, True, False]]), label=torch.tensor([[0, 1, 0, 0]]))
+    ref = torch.tensor([[[10.0, 0.0, 1.0], [0.0, 5.0, 1.0], [-20.0, 0.0, 1.0], [30.0, 0.0, 1.0]]])
+    points = torch.tensor([[[12.0, 1.0, 0.7],    # vehicle, 2.2 m from track 0: taken
+                            [11.0, -0.5, 0.9],   # vehicle, 1.1 m from track 0 but a weak peak
+                            [0.5, 5.0, 0.9],     # pedestrian 0.5 m from track 1: taken
+                            [-20.5, 0.0, 0.8],   # a pedestrian 0.5 m from track 2, a vehicle: not taken
+                            [30.0, 0.5, 0.8]]])  # near the padded slot 3: ignored
+    labels = torch.tensor([[0, 0, 1, 1, 0]])
+    peaks = torch.tensor([[0.5, 0.1, 0.3, 0.9, 0.9]])
+    out = tr.snap(ref, s, points, labels, peaks)
+    assert torch.equal(out[0, 0], points[0, 0]) and torch.equal(out[0, 1], points[0, 2])
+    assert torch.equal(out[0, 2], ref[0, 2]) and torch.equal(out[0, 3], ref[0, 3])
+    # out of the radius: stays; radius 0 (the default): nothing moves
+    far = tr.snap(ref + torch.tensor([0.0, 10.0, 0.0]), s, points, labels, peaks)
+    assert torch.equal(far, ref + torch.tensor([0.0, 10.0, 0.0]))
+    off = QueryTracker(TrackerConfig(), 8, 2)
+    assert torch.equal(off.snap(ref, s, points, labels, peaks), ref)
+
+
+def test_carry_keeps_each_tracks_class():
+    tr = _tracker()
+    s = tr.initial_state(1, torch.device("cpu"))
+    keep = torch.tensor([[False, True, True]])
+    ids = torch.zeros(1, 3, dtype=torch.long)
+    s = tr.carry(s, torch.randn(1, 3, 8), torch.zeros(1, 3, 3), torch.zeros(1, 3, 2), keep, ids, ids.clone(),
+                 ids.clone(), torch.zeros_like(keep), torch.eye(4)[None], torch.zeros(1), torch.zeros(1, dtype=torch.long),
+                 labels=torch.tensor([[1, 1, 0]]))
+    assert s.label.tolist() == [[1, 0]]
