@@ -218,3 +218,4 @@ def test_quality_branch_trains_and_rescales_the_reported_score():
     with torch.no_grad():
         out = plain.forward_frame(clip.frames[0], plain.tracker.initial_state(1, torch.device("cpu")))
     assert out.quality is None and torch.equal(out.detection_scores, out.scores)
+

@@ -145,3 +145,48 @@ def test_carry_keeps_each_tracks_class():
                  ids.clone(), torch.zeros_like(keep), torch.eye(4)[None], torch.zeros(1), torch.zeros(1, dtype=torch.long),
                  labels=torch.tensor([[1, 1, 0]]))
     assert s.label.tolist() == [[1, 0]]
+
+
+def test_snapping_puts_a_tracks_decoder_reference_on_a_proposal_of_its_class():
+    """With tracker.snap_radius_m the reference point the decoder gets for a track is the nearest
+    heatmap proposal of the track's class (the class the track was carried with)."""
+    from dataclasses import replace
+
+    from vip3d_synthetic import make_clip
+
+    from vip3d.config import CPU_TINY
+    from vip3d.model import build_model
+    from vip3d.model.image_aux import camera_rays
+    cfg = CPU_TINY.model
+    cfg = replace(cfg, tracker=replace(cfg.tracker, snap_radius_m=1000.0, snap_min_peak=0.0))
+    torch.manual_seed(0)
+    model = build_model(cfg).eval()
+    clip = make_clip(0, length=2)
+    seen = []
+    head_forward = model.head.forward
+    model.head.forward = lambda query, ref, *a: seen.append(ref.clone()) or head_forward(query, ref, *a)
+    with torch.no_grad():
+        out = model.forward_frame(clip.frames[0], model.tracker.initial_state(1, torch.device("cpu")))
+        labels = out.logits[-1].argmax(-1)
+        keep = torch.zeros_like(out.valid)
+        keep[0, :3] = True
+        state = model.tracker.carry(model.tracker.initial_state(1, torch.device("cpu")), out.query, out.codes[-1][..., :3],
+                                    out.codes[-1][..., 8:10], keep, torch.arange(keep.shape[1])[None], torch.zeros_like(labels),
+                                    torch.zeros_like(labels), keep, clip.frames[0].T_global_ego, clip.frames[0].timestamp_s,
+                                    torch.tensor([3]), labels=labels)
+        frame = clip.frames[1]
+        propagated = model.tracker.propagate(state, frame.T_global_ego, frame.timestamp_s)
+        model.forward_frame(frame, state)
+        features = model.image_features(frame.images)
+        image = model.image_aux(features[0], camera_rays(frame.ego_to_image, tuple(frame.images.shape[-2:]),
+                                                         tuple(features[0].shape[-2:])))
+        points, _, _, prop_labels = model.proposals(features[0], image, frame.ego_to_image, tuple(frame.images.shape[-2:]))
+    track_ref = seen[-1][0, :state.num_slots]
+    for slot in range(state.num_slots):
+        same = prop_labels[0] == state.label[0, slot]
+        if not same.any():
+            assert torch.allclose(track_ref[slot], propagated[0, slot])
+            continue
+        d = (points[0, same, :2] - propagated[0, slot, :2]).norm(dim=-1)
+        assert torch.allclose(track_ref[slot], points[0, same][d.argmin()], atol=1e-5)
+    assert state.num_slots == 3 and not torch.allclose(track_ref, propagated[0])
