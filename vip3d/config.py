@@ -266,6 +266,9 @@ class ModelConfig:
     image_precision: ImagePrecision = ImagePrecision.FLOAT32
 
     def __post_init__(self):
+        if self.tracker.snap_radius_m > 0 and not self.head.num_proposals:
+            raise ValueError("ModelConfig: tracker.snap_radius_m snaps tracks to heatmap proposals and needs "
+                             "head.num_proposals > 0")
         if self.map.hidden_dim != self.prediction.hidden_dim:
             raise ValueError(f"ModelConfig: map.hidden_dim {self.map.hidden_dim} != prediction.hidden_dim {self.prediction.hidden_dim}")
 
@@ -401,8 +404,12 @@ CPU_SMALL = ViP3DConfig(
         # detection-only steps, with the wider depth targets: vehicle / pedestrian AP at 2 m 0.163 / 0.198;
         # the same head at stride 8 without them 0.110 / 0.188; see model/image_aux.py)
         backbone=BackboneConfig(layers=(1, 1, 1, 1), widths=(32, 64, 128, 256), stem_channels=32, out_stages=(0, 1, 2, 3)),
-        head=HeadConfig(hidden_dim=128, num_layers=3, num_heads=8, ffn_dim=256, num_queries=100, num_proposals=32),
-        tracker=TrackerConfig(max_tracks=100),
+        # the quality branch and snapping, measured in the hour on the small dataset (val): vehicle /
+        # pedestrian AP at 2 m 0.364 / 0.439 (0.332 / 0.395 when the same model's boxes are ranked by
+        # the class score alone); ViP3D's own tracks EPA -0.068 (-0.258 with snapping off at inference)
+        head=HeadConfig(hidden_dim=128, num_layers=3, num_heads=8, ffn_dim=256, num_queries=100, num_proposals=32,
+                        quality_branch=True),
+        tracker=TrackerConfig(max_tracks=100, snap_radius_m=5.0),
         map=MapConfig(hidden_dim=64, subgraph_layers=3, num_heads=4),
         prediction=PredictionConfig(hidden_dim=64, num_modes=6),
         image_precision=ImagePrecision.AUTO,

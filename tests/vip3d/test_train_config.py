@@ -12,6 +12,8 @@ def test_presets_have_the_documented_sizes():
     assert CPU_SMALL.data.image_hw == (112, 400) and CPU_SMALL.data.crop_rows == (0.3, 0.8)
     assert CPU_SMALL.model.head.num_layers == 3
     assert CPU_SMALL.model.head.num_queries == 100 and CPU_SMALL.model.head.grid_init
+    assert CPU_SMALL.model.head.quality_branch and CPU_SMALL.model.tracker.snap_radius_m == 5.0
+    assert not CPU_TINY.model.head.quality_branch and PAPER.model.tracker.snap_radius_m == 0.0
     assert PAPER.model.tracker.birth_score == 0.4 and PAPER.model.tracker.miss_score == 0.35
     assert PAPER.model.tracker.max_misses == 5 and PAPER.model.tracker.memory_bank_size == 4
 
@@ -34,6 +36,9 @@ def test_toml_and_json_override(tmp_path):
     ('{"model": {"head": {"num_layers": "two"}}}', "'model.head.num_layers' must be int"),
     ('{"model": {"tracker": {"miss_score": 0.5}}}', "miss_score <= birth_score"),
     ('{"model": {"map": {"hidden_dim": 48}}}', "map.hidden_dim 48 != prediction.hidden_dim 32"),
+    ('{"model": {"tracker": {"snap_radius_m": 5}, "head": {"num_proposals": 0}}}', "needs head.num_proposals > 0"),
+    ('{"model": {"tracker": {"snap_radius_m": -1}}}', "snap_radius_m >= 0"),
+    ('{"train": {"loss": {"quality_scale_m": 0}}}', "quality_scale_m must be > 0"),
 ])
 def test_bad_config_files_name_the_problem(tmp_path, text, message):
     path = tmp_path / "bad.json"
