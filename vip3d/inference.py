@@ -90,6 +90,7 @@ class StreamingInference:
                                    labels=out.logits[-1].argmax(dim=-1))
         sel = reported[0]
         return FramePrediction(
-            boxes=decode_boxes(codes[0, sel]), scores=out.detection_scores[0, sel], labels=out.logits[-1][0, sel].argmax(-1),
+            boxes=decode_boxes(codes[0, sel]), scores=out.detection_scores[0, sel],
+            labels=out.logits[-1][0, sel].argmax(-1),
             track_ids=track_id[0, sel], trajectories=out.trajectory.trajectories[0, sel],
             traj_scores=out.trajectory.mode_logits[0, sel].softmax(-1), query_features=out.query[0, sel])

@@ -2,7 +2,8 @@
 
 Per frame t:
     image features  = FPN(ResNet(6 images))
-    queries         = [track queries carried from t-1 (propagated), newborn detection queries]
+    queries         = [track queries carried from t-1 (propagated; with tracker.snap_radius_m their
+                       reference points snapped to the image head's proposals), newborn detection queries]
     head            = DETR3D decoder over the queries -> class logits, boxes, agent queries
     prediction      = decoder(AgentMapAttention(Linear(agent queries), VectorNet(map)))
     carry           = the tracker keeps the queries that hold an agent (training: the criterion's
@@ -125,7 +126,8 @@ class ViP3D(nn.Module):
             with image_autocast(self.cfg.image_precision, frame.images.device):
                 image = self.image_aux(features[0], rays)
         if self.cfg.head.num_proposals:
-            prop_ref, prop_query, prop_peak, prop_label = self.proposals(features[0], image, frame.ego_to_image, image_hw)
+            prop_ref, prop_query, prop_peak, prop_label = self.proposals(features[0], image, frame.ego_to_image,
+                                                                         image_hw)
             det_ref, det_query = torch.cat([det_ref, prop_ref], 1), torch.cat([det_query, prop_query], 1)
             track_ref = self.tracker.snap(track_ref, state, prop_ref, prop_label, prop_peak)
         query = torch.cat([state.query, det_query], dim=1)

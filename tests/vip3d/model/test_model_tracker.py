@@ -142,8 +142,8 @@ def test_carry_keeps_each_tracks_class():
     keep = torch.tensor([[False, True, True]])
     ids = torch.zeros(1, 3, dtype=torch.long)
     s = tr.carry(s, torch.randn(1, 3, 8), torch.zeros(1, 3, 3), torch.zeros(1, 3, 2), keep, ids, ids.clone(),
-                 ids.clone(), torch.zeros_like(keep), torch.eye(4)[None], torch.zeros(1), torch.zeros(1, dtype=torch.long),
-                 labels=torch.tensor([[1, 1, 0]]))
+                 ids.clone(), torch.zeros_like(keep), torch.eye(4)[None], torch.zeros(1),
+                 torch.zeros(1, dtype=torch.long), labels=torch.tensor([[1, 1, 0]]))
     assert s.label.tolist() == [[1, 0]]
 
 
@@ -170,17 +170,19 @@ def test_snapping_puts_a_tracks_decoder_reference_on_a_proposal_of_its_class():
         labels = out.logits[-1].argmax(-1)
         keep = torch.zeros_like(out.valid)
         keep[0, :3] = True
-        state = model.tracker.carry(model.tracker.initial_state(1, torch.device("cpu")), out.query, out.codes[-1][..., :3],
-                                    out.codes[-1][..., 8:10], keep, torch.arange(keep.shape[1])[None], torch.zeros_like(labels),
-                                    torch.zeros_like(labels), keep, clip.frames[0].T_global_ego, clip.frames[0].timestamp_s,
-                                    torch.tensor([3]), labels=labels)
+        zeros, first = torch.zeros_like(labels), clip.frames[0]
+        state = model.tracker.carry(model.tracker.initial_state(1, torch.device("cpu")), out.query,
+                                    out.codes[-1][..., :3], out.codes[-1][..., 8:10], keep,
+                                    torch.arange(keep.shape[1])[None], zeros, zeros, keep, first.T_global_ego,
+                                    first.timestamp_s, torch.tensor([3]), labels=labels)
         frame = clip.frames[1]
         propagated = model.tracker.propagate(state, frame.T_global_ego, frame.timestamp_s)
         model.forward_frame(frame, state)
         features = model.image_features(frame.images)
         image = model.image_aux(features[0], camera_rays(frame.ego_to_image, tuple(frame.images.shape[-2:]),
                                                          tuple(features[0].shape[-2:])))
-        points, _, _, prop_labels = model.proposals(features[0], image, frame.ego_to_image, tuple(frame.images.shape[-2:]))
+        points, _, _, prop_labels = model.proposals(features[0], image, frame.ego_to_image,
+                                                    tuple(frame.images.shape[-2:]))
     track_ref = seen[-1][0, :state.num_slots]
     for slot in range(state.num_slots):
         same = prop_labels[0] == state.label[0, slot]
