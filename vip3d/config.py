@@ -173,6 +173,9 @@ class TrackerConfig:
             keeps its identity and memory. Without it a track whose velocity is off (one image
             barely gives velocity) samples the image where its agent was.
         snap_min_peak: the heatmap probability a proposal needs to take a track's reference point.
+        miss_unsnapped: at inference, a track that found no proposal to snap to counts as missed
+            this frame (not reported; killed after max_misses such frames) whatever its score: the
+            image head sees nothing of its class near where it should be.
     """
 
     memory_bank_size: int = 4
@@ -184,6 +187,7 @@ class TrackerConfig:
     displacement_weight: float = 0.0
     snap_radius_m: float = 0.0
     snap_min_peak: float = 0.1
+    miss_unsnapped: bool = False
 
     def __post_init__(self):
         if self.snap_radius_m < 0 or not 0.0 <= self.snap_min_peak <= 1.0:
@@ -406,10 +410,11 @@ CPU_SMALL = ViP3DConfig(
         backbone=BackboneConfig(layers=(1, 1, 1, 1), widths=(32, 64, 128, 256), stem_channels=32, out_stages=(0, 1, 2, 3)),
         # the quality branch and snapping, measured in the hour on the small dataset (val): vehicle /
         # pedestrian AP at 2 m 0.364 / 0.439 (0.332 / 0.395 when the same model's boxes are ranked by
-        # the class score alone); ViP3D's own tracks EPA -0.068 (-0.258 with snapping off at inference)
+        # the class score alone); ViP3D's own tracks EPA +0.046 (-0.068 without miss_unsnapped, -0.258
+        # with snapping off; on the train split +0.057 against -0.013 without miss_unsnapped)
         head=HeadConfig(hidden_dim=128, num_layers=3, num_heads=8, ffn_dim=256, num_queries=100, num_proposals=32,
                         quality_branch=True),
-        tracker=TrackerConfig(max_tracks=100, snap_radius_m=5.0),
+        tracker=TrackerConfig(max_tracks=100, snap_radius_m=5.0, miss_unsnapped=True),
         map=MapConfig(hidden_dim=64, subgraph_layers=3, num_heads=4),
         prediction=PredictionConfig(hidden_dim=64, num_modes=6),
         image_precision=ImagePrecision.AUTO,

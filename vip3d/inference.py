@@ -83,7 +83,7 @@ class StreamingInference:
         scores = out.scores
         codes = out.codes[-1]
         keep, track_id, misses, reported, next_id = tracker.inference_keep(
-            state, scores, out.valid, centres=codes[..., :2], labels=out.logits[-1].argmax(-1))
+            state, scores, out.valid, centres=codes[..., :2], labels=out.logits[-1].argmax(-1), snapped=out.snapped)
         no_gt = torch.zeros_like(track_id)
         self.state = tracker.carry(state, out.query, codes[..., :3], codes[..., 8:10], keep, track_id, misses,
                                    no_gt, torch.zeros_like(keep), frame.T_global_ego, frame.timestamp_s, next_id,

@@ -111,19 +111,21 @@ class QueryTracker(nn.Module):
         return out.to(state.ref_ego.dtype)
 
     def snap(self, ref: torch.Tensor, state: TrackState, points: torch.Tensor, labels: torch.Tensor,
-             peaks: torch.Tensor) -> torch.Tensor:
+             peaks: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(B, Qt, 3) propagated reference points ``ref``, each moved to the nearest proposal
         ``points`` (B, P, 3) [m] of its track's class (``labels`` (B, P)) within snap_radius_m in
         the ground plane whose peak probability ``peaks`` (B, P) reaches snap_min_peak; unchanged
-        where there is none (and everywhere with snap_radius_m 0). Proposals may be shared."""
+        where there is none (and everywhere with snap_radius_m 0). Proposals may be shared.
+        Also returns (B, Qt) bool: which tracks snapped."""
         if self.cfg.snap_radius_m <= 0 or ref.shape[1] == 0 or points.shape[1] == 0:
-            return ref
+            return ref, torch.zeros(ref.shape[:2], dtype=torch.bool, device=ref.device)
         dist = torch.cdist(ref[..., :2].double(), points[..., :2].double())  # (B, Qt, P)
         ok = (dist < self.cfg.snap_radius_m) & (state.label.unsqueeze(2) == labels.unsqueeze(1)) \
             & (peaks >= self.cfg.snap_min_peak).unsqueeze(1)
         nearest = torch.where(ok, dist, torch.full_like(dist, float("inf"))).argmin(dim=2)  # (B, Qt)
         target = points.gather(1, nearest.unsqueeze(-1).expand(-1, -1, 3)).to(ref.dtype)
-        return torch.where((ok.any(dim=2) & state.valid).unsqueeze(-1), target.detach(), ref)
+        snapped = ok.any(dim=2) & state.valid
+        return torch.where(snapped.unsqueeze(-1), target.detach(), ref), snapped
 
     @staticmethod
     def ego_motion(state: TrackState, T_global_ego: torch.Tensor) -> torch.Tensor:
@@ -223,11 +225,13 @@ class QueryTracker(nn.Module):
         return out
 
     def inference_keep(self, state: TrackState, scores: torch.Tensor, query_valid: torch.Tensor,
-                       centres: torch.Tensor | None = None, labels: torch.Tensor | None = None):
+                       centres: torch.Tensor | None = None, labels: torch.Tensor | None = None,
+                       snapped: torch.Tensor | None = None):
         """Birth / miss / kill rules on this frame's scores (B, Q) (track slots first).
 
         With ``centres`` (B, Q, 2) [m] and ``labels`` (B, Q), a newborn candidate is suppressed within
         ``birth_suppress_m`` of a same-class track alive this frame or of a higher-scoring newborn.
+        With ``snapped`` (B, Qt) (``snap``) and ``miss_unsnapped``, a track that did not snap is missed.
 
         Returns keep (B, Q), track_id (B, Q), misses (B, Q), reported (B, Q) and next_id (B,):
         a newborn query with score >= birth_score starts a track with a new id; a track scoring
@@ -242,6 +246,8 @@ class QueryTracker(nn.Module):
         newborn[:, qt:] = scores[:, qt:] >= self.cfg.birth_score
         newborn &= query_valid
         hit = is_track & (scores >= self.cfg.miss_score)
+        if snapped is not None and self.cfg.miss_unsnapped and qt:
+            hit[:, :qt] &= snapped
         if centres is not None and labels is not None and self.cfg.birth_suppress_m > 0:
             newborn = self._suppress_births(newborn, hit, scores, centres, labels)
         misses = torch.zeros(b, q, dtype=torch.long, device=scores.device)

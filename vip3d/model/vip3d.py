@@ -49,6 +49,8 @@ class FrameOutput:
             None without it.
         quality: (L, B, Q) localisation-quality logits per decoder layer (``HeadConfig.quality_branch``);
             None without the branch.
+        snapped: (B, Qt) bool, the track queries whose reference point snapped to a proposal
+            (``TrackerConfig.snap_radius_m``); None without heatmap proposals.
     """
 
     logits: torch.Tensor
@@ -61,6 +63,7 @@ class FrameOutput:
     agent_yaw: torch.Tensor
     image: ImageAuxOutput | None = None
     quality: torch.Tensor | None = None
+    snapped: torch.Tensor | None = None
 
     @property
     def scores(self) -> torch.Tensor:
@@ -120,7 +123,7 @@ class ViP3D(nn.Module):
         track_ref = self.tracker.propagate(state, frame.T_global_ego, frame.timestamp_s)  # (B, Qt, 3)
         det_ref = self.head.denormalise(self.det_ref_norm).expand(b, -1, -1)
         det_query = self.det_query.expand(b, -1, -1)
-        image = None
+        image, snapped = None, None
         if self.image_aux is not None:
             rays = camera_rays(frame.ego_to_image, image_hw, tuple(features[0].shape[-2:]))
             with image_autocast(self.cfg.image_precision, frame.images.device):
@@ -129,7 +132,7 @@ class ViP3D(nn.Module):
             prop_ref, prop_query, prop_peak, prop_label = self.proposals(features[0], image, frame.ego_to_image,
                                                                          image_hw)
             det_ref, det_query = torch.cat([det_ref, prop_ref], 1), torch.cat([det_query, prop_query], 1)
-            track_ref = self.tracker.snap(track_ref, state, prop_ref, prop_label, prop_peak)
+            track_ref, snapped = self.tracker.snap(track_ref, state, prop_ref, prop_label, prop_peak)
         query = torch.cat([state.query, det_query], dim=1)
         ref = torch.cat([track_ref, det_ref], dim=1)
         valid = torch.cat([state.valid, state.valid.new_ones(b, det_ref.shape[1])], dim=1)
@@ -147,7 +150,7 @@ class ViP3D(nn.Module):
         agents = self.agent_map(agents, centre, yaw, map_feat, map_valid)
         ctx = AgentContext(agents, centre, yaw, map_feat, map_valid, frame.map_polylines, frame.map_valid)
         return FrameOutput(head.logits, head.codes, head.query, valid, state.num_slots, self.decoder(ctx), centre, yaw,
-                           image, head.quality)
+                           image, head.quality, snapped)
 
     def proposals(self, finest: torch.Tensor, image: ImageAuxOutput, ego_to_image: torch.Tensor,
                   image_hw: tuple[int, int]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:

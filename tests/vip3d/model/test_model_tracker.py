@@ -126,14 +126,16 @@ def test_snap_moves_tracks_to_the_nearest_proposal_of_their_class_within_the_rad
                             [30.0, 0.5, 0.8]]])  # near the padded slot 3: ignored
     labels = torch.tensor([[0, 0, 1, 1, 0]])
     peaks = torch.tensor([[0.5, 0.1, 0.3, 0.9, 0.9]])
-    out = tr.snap(ref, s, points, labels, peaks)
+    out, snapped = tr.snap(ref, s, points, labels, peaks)
+    assert snapped.tolist() == [[True, True, False, False]]
     assert torch.equal(out[0, 0], points[0, 0]) and torch.equal(out[0, 1], points[0, 2])
     assert torch.equal(out[0, 2], ref[0, 2]) and torch.equal(out[0, 3], ref[0, 3])
     # out of the radius: stays; radius 0 (the default): nothing moves
-    far = tr.snap(ref + torch.tensor([0.0, 10.0, 0.0]), s, points, labels, peaks)
+    far, snapped = tr.snap(ref + torch.tensor([0.0, 10.0, 0.0]), s, points, labels, peaks)
+    assert not snapped.any()
     assert torch.equal(far, ref + torch.tensor([0.0, 10.0, 0.0]))
     off = QueryTracker(TrackerConfig(), 8, 2)
-    assert torch.equal(off.snap(ref, s, points, labels, peaks), ref)
+    assert torch.equal(off.snap(ref, s, points, labels, peaks)[0], ref)
 
 
 def test_carry_keeps_each_tracks_class():
@@ -192,3 +194,27 @@ def test_snapping_puts_a_tracks_decoder_reference_on_a_proposal_of_its_class():
         d = (points[0, same, :2] - propagated[0, slot, :2]).norm(dim=-1)
         assert torch.allclose(track_ref[slot], points[0, same][d.argmin()], atol=1e-5)
     assert state.num_slots == 3 and not torch.allclose(track_ref, propagated[0])
+
+
+def test_a_track_that_did_not_snap_is_missed_with_miss_unsnapped():
+    """miss_unsnapped: a track scoring above miss_score but without a proposal to snap to counts a miss
+    (not reported, killed after max_misses); without the option, or without snap results, the score rules."""
+    from dataclasses import replace
+    for on in (True, False):
+        tr = QueryTracker(TrackerConfig(max_misses=2, snap_radius_m=5.0, miss_unsnapped=on), 8, 2)
+        s = tr.initial_state(1, torch.device("cpu"))
+        s = replace(s, query=torch.zeros(1, 2, 8), valid=torch.ones(1, 2, dtype=torch.bool), track_id=torch.tensor([[4, 5]]),
+                    misses=torch.zeros(1, 2, dtype=torch.long), next_id=torch.tensor([6]))
+        scores = torch.tensor([[0.9, 0.9, 0.1]])  # two tracks well above miss_score, one weak newborn
+        snapped = torch.tensor([[True, False]])
+        keep, ids, misses, reported, _ = tr.inference_keep(s, scores, torch.ones(1, 3, dtype=torch.bool),
+                                                           snapped=snapped)
+        assert reported.tolist() == ([[True, False, False]] if on else [[True, True, False]])
+        assert misses[0, :2].tolist() == ([0, 1] if on else [0, 0]) and keep[0, :2].all()
+        # a second frame without a proposal kills it (max_misses 2)
+        s2 = replace(s, misses=misses[:, :2])
+        keep2, *_ = tr.inference_keep(s2, scores, torch.ones(1, 3, dtype=torch.bool), snapped=snapped)
+        assert keep2[0, :2].tolist() == ([True, False] if on else [True, True])
+        # no snap results (a model without proposals): only the scores decide
+        _, _, _, reported, _ = tr.inference_keep(s, scores, torch.ones(1, 3, dtype=torch.bool))
+        assert reported[0, :2].all()
