@@ -190,6 +190,8 @@ class TrackerConfig:
     miss_unsnapped: bool = False
 
     def __post_init__(self):
+        if self.miss_unsnapped and not self.snap_radius_m > 0:
+            raise ValueError("TrackerConfig.miss_unsnapped needs snap_radius_m > 0 (otherwise no track ever snaps)")
         if self.snap_radius_m < 0 or not 0.0 <= self.snap_min_peak <= 1.0:
             raise ValueError(f"TrackerConfig: need snap_radius_m >= 0 and 0 <= snap_min_peak <= 1, "
                              f"got {self.snap_radius_m}, {self.snap_min_peak}")

@@ -39,6 +39,7 @@ def test_toml_and_json_override(tmp_path):
     ('{"model": {"map": {"hidden_dim": 48}}}', "map.hidden_dim 48 != prediction.hidden_dim 32"),
     ('{"model": {"tracker": {"snap_radius_m": 5}, "head": {"num_proposals": 0}}}', "needs head.num_proposals > 0"),
     ('{"model": {"tracker": {"snap_radius_m": -1}}}', "snap_radius_m >= 0"),
+    ('{"model": {"tracker": {"miss_unsnapped": true}}}', "miss_unsnapped needs snap_radius_m > 0"),
     ('{"train": {"loss": {"quality_scale_m": 0}}}', "quality_scale_m must be > 0"),
 ])
 def test_bad_config_files_name_the_problem(tmp_path, text, message):
