@@ -80,17 +80,15 @@ class StreamingInference:
         frame = frame.to(self.device)
         state, tracker = self.state, self.model.tracker
         out = self.model.forward_frame(frame, state)
-        scores = out.scores
-        codes = out.codes[-1]
+        scores, codes, labels = out.scores, out.codes[-1], out.logits[-1].argmax(dim=-1)
         keep, track_id, misses, reported, next_id = tracker.inference_keep(
-            state, scores, out.valid, centres=codes[..., :2], labels=out.logits[-1].argmax(-1), snapped=out.snapped)
+            state, scores, out.valid, centres=codes[..., :2], labels=labels, snapped=out.snapped)
         no_gt = torch.zeros_like(track_id)
         self.state = tracker.carry(state, out.query, codes[..., :3], codes[..., 8:10], keep, track_id, misses,
                                    no_gt, torch.zeros_like(keep), frame.T_global_ego, frame.timestamp_s, next_id,
-                                   labels=out.logits[-1].argmax(dim=-1))
+                                   labels=labels)
         sel = reported[0]
         return FramePrediction(
-            boxes=decode_boxes(codes[0, sel]), scores=out.detection_scores[0, sel],
-            labels=out.logits[-1][0, sel].argmax(-1),
+            boxes=decode_boxes(codes[0, sel]), scores=out.detection_scores[0, sel], labels=labels[0, sel],
             track_ids=track_id[0, sel], trajectories=out.trajectory.trajectories[0, sel],
             traj_scores=out.trajectory.mode_logits[0, sel].softmax(-1), query_features=out.query[0, sel])
