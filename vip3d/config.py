@@ -344,6 +344,13 @@ class TrainConfig:
             Measured on cpu-small with 3: detection collapsed (vehicle AP at 2 m 0.000 after the hour):
             no supervised frame is then a clip's first, so the newborn queries are almost never
             matched (the agents are held by tracks from the history) and learn not to fire.
+        track_erase: probability that a query holding an agent is dropped before the next frame of
+            a training clip (MOTR's track query erasing), so that the agent is supervised there as a
+            newborn of a detection query while other tracks are alive. Without it a clip's later
+            frames almost never hold a newborn, and the detection queries learn to stay silent
+            whenever tracks exist: of the vehicles within 30 m that the cpu-small model (hour, val)
+            detected at >= 0.4 with no tracks carried, its tracker reported 36%; at 79% of the
+            others its detection queries scored < 0.2 with no track within 5 m.
         loss: loss weights.
     """
 
@@ -359,11 +366,14 @@ class TrainConfig:
     val_clips: int = 8
     num_workers: int = 0
     history_frames: int = 0
+    track_erase: float = 0.0
     loss: LossConfig = field(default_factory=LossConfig)
 
     def __post_init__(self):
         if self.history_frames < 0:
             raise ValueError(f"TrainConfig.history_frames must be >= 0, got {self.history_frames}")
+        if not 0 <= self.track_erase < 1:
+            raise ValueError(f"TrainConfig.track_erase must be in [0, 1), got {self.track_erase}")
         if self.batch_size < 1 or self.max_steps < 1 or self.checkpoint_every < 1:
             raise ValueError("TrainConfig: batch_size, max_steps and checkpoint_every must be >= 1")
         if self.lr <= 0 or self.warmup_steps < 0 or not 0 <= self.min_lr_ratio <= 1:

@@ -194,12 +194,13 @@ class ViP3DCriterion:
             matched += int(a.matched.sum())
         return ClipLoss(total=total, terms=terms, num_matched=matched)
 
-    def __call__(self, model: ViP3D, clip: ClipBatch, history: int = 0) -> ClipLoss:
+    def __call__(self, model: ViP3D, clip: ClipBatch, history: int = 0, erase: float = 0.0) -> ClipLoss:
         """Run ``model`` over ``clip`` with this criterion's assignment and return the loss of its
-        frames after the first ``history`` (those run without gradient and only carry tracks)."""
+        frames after the first ``history`` (those run without gradient and only carry tracks);
+        ``erase`` is the track query erasing probability (ViP3D.forward_clip)."""
         if not 0 <= history < clip.num_frames:
             raise ValueError(f"history {history} must leave at least one of the clip's {clip.num_frames} frames")
-        results = model.forward_clip(clip, self.assign, history=history)
+        results = model.forward_clip(clip, self.assign, history=history, erase=erase)
         return self.clip_loss(results[history:], ClipBatch(clip.frames[history:]))
 
 

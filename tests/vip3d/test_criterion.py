@@ -165,6 +165,58 @@ def test_history_frames_carry_tracks_without_gradient_and_supervise_older_tracks
         crit(model, clip, history=5)
 
 
+def test_track_erasing_makes_the_next_frame_supervise_the_agent_as_a_newborn():
+    """With ``erase`` = p each query holding an agent is dropped before the next frame with
+    probability p (MOTR's track query erasing): that agent is then Hungarian-matched to a detection
+    query as a newborn while the other tracks go on. p = 0 carries every held agent and draws no
+    random number."""
+    torch.manual_seed(0)
+    crit, model = _criterion()
+    clip = make_clip(0, 4)
+
+    def run(erase):
+        log = []
+
+        def recording_assigner(out, frame, state):
+            a = crit.assign(out, frame, state)
+            log.append((state, a))
+            return a
+
+        with torch.no_grad():
+            model.forward_clip(clip, recording_assigner, erase=erase)
+        return log
+
+    def held(state):  # instances the carried track queries hold
+        return {int(i) for i in state.instance[0][state.valid[0] & state.assigned[0]]}
+
+    def born(a):  # instances matched to a detection query this frame, and that query's index
+        return {int(a.instance[0, q]): q for q in torch.nonzero(a.newborn[0]).flatten().tolist()}
+
+    present = [{int(i) for i in f.gt_instance[0][f.gt_valid[0]]} for f in clip.frames]
+    assert present == [{3, 7, 9}, {3, 7, 9}, {3, 7}, {3, 7}]  # pedestrian 9 leaves after frame 1
+    rng = torch.get_rng_state()
+    log = run(0.0)
+    assert torch.equal(rng, torch.get_rng_state())
+    assert held(log[0][0]) == set() and set(born(log[0][1])) == present[0]
+    for t in range(1, 4):
+        assert held(log[t][0]) == present[t - 1] and born(log[t][1]) == {}
+    log = run(0.999999)
+    for t in range(1, 4):
+        assert held(log[t][0]) == set() and set(born(log[t][1])) == present[t]
+    erased = carried = 0
+    for seed in range(6):
+        torch.manual_seed(seed)
+        log = run(0.5)
+        for t in range(1, 4):
+            had = {int(i) for i in log[t - 1][1].instance[0][log[t - 1][1].matched[0]]}
+            state, a = log[t]
+            kept, new = held(state), born(a)
+            assert kept <= had and set(new) == (had - kept) & present[t]  # an erased agent is a newborn again
+            assert all(q >= state.num_slots for q in new.values())  # ... of a detection query
+            erased, carried = erased + len(had - kept), carried + len(kept)
+    assert erased > 0 and carried > 0
+
+
 def test_quality_term_by_hand_on_the_matched_queries_only():
     """BCE of the quality logits of the matched queries towards exp(-centre distance / scale)."""
     from vip3d.criterion import quality_target

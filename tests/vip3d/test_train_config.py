@@ -1,4 +1,6 @@
 """Config: presets, overriding from JSON / TOML, unknown keys named by path, cross-field checks."""
+import re
+
 import pytest
 
 from vip3d.config import CPU_SMALL, CPU_TINY, PAPER, BlockType, PredictionFrame, from_dict, load_config, to_dict
@@ -41,11 +43,12 @@ def test_toml_and_json_override(tmp_path):
     ('{"model": {"tracker": {"snap_radius_m": -1}}}', "snap_radius_m >= 0"),
     ('{"model": {"tracker": {"miss_unsnapped": true}}}', "miss_unsnapped needs snap_radius_m > 0"),
     ('{"train": {"loss": {"quality_scale_m": 0}}}', "quality_scale_m must be > 0"),
+    ('{"train": {"track_erase": 1.0}}', "track_erase must be in [0, 1)"),
 ])
 def test_bad_config_files_name_the_problem(tmp_path, text, message):
     path = tmp_path / "bad.json"
     path.write_text(text)
-    with pytest.raises(UserError, match=message.replace("(", r"\(")) as err:
+    with pytest.raises(UserError, match=re.escape(message)) as err:
         load_config(path, CPU_TINY)
     assert str(err.value).startswith(str(path)) and "\n" not in str(err.value)
 

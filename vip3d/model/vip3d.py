@@ -164,23 +164,30 @@ class ViP3D(nn.Module):
         peak_feat = cells.gather(1, index.unsqueeze(-1).expand(-1, -1, c))
         return points, self.proposal_query + self.proposal_proj(peak_feat), peaks, labels
 
-    def carry_training(self, state: TrackState, out: FrameOutput, frame: FrameBatch, assignment: TrackAssignment) -> TrackState:
-        """Next state in training: keep exactly the queries that hold a ground-truth agent."""
+    def carry_training(self, state: TrackState, out: FrameOutput, frame: FrameBatch, assignment: TrackAssignment,
+                       erase: float = 0.0) -> TrackState:
+        """Next state in training: keep the queries that hold a ground-truth agent, each but with
+        probability ``erase`` (MOTR's track query erasing; draws from torch's global RNG)."""
         b, q = out.valid.shape
         zeros = torch.zeros(b, q, dtype=torch.long, device=out.valid.device)
         last = out.codes[-1]
+        keep = assignment.matched & out.valid
+        if erase > 0:
+            keep = keep & (torch.rand(b, q, device=keep.device) >= erase)
         return self.tracker.carry(
-            state, out.query, last[..., :3], last[..., 8:10], keep=assignment.matched & out.valid,
+            state, out.query, last[..., :3], last[..., 8:10], keep=keep,
             track_id=zeros, misses=zeros, instance=assignment.instance, assigned=assignment.matched,
             T_global_ego=frame.T_global_ego, timestamp_s=frame.timestamp_s, next_id=state.next_id,
             labels=out.logits[-1].argmax(dim=-1))
 
-    def forward_clip(self, clip: ClipBatch, assigner: Assigner,
-                     history: int = 0) -> list[tuple[FrameOutput, TrackAssignment]]:
+    def forward_clip(self, clip: ClipBatch, assigner: Assigner, history: int = 0,
+                     erase: float = 0.0) -> list[tuple[FrameOutput, TrackAssignment]]:
         """Run a training clip frame by frame; the criterion's ``assigner`` decides what is carried.
 
         The first ``history`` frames run without gradient: they only carry track queries (assigned
-        as in any frame) into the frames after them.
+        as in any frame) into the frames after them. With ``erase`` > 0 each query that holds an
+        agent is dropped before the next frame with that probability, so that frame supervises a
+        detection query as the agent's newborn while other tracks are alive (TrainConfig.track_erase).
         """
         state = self.tracker.initial_state(clip.batch_size, clip.frames[0].images.device)
         results = []
@@ -189,7 +196,8 @@ class ViP3D(nn.Module):
             with torch.set_grad_enabled(grad and t >= history):
                 out = self.forward_frame(frame, state)
             assignment = assigner(out, frame, state)
-            state = self.carry_training(state, out, frame, assignment)
+            if t + 1 < len(clip.frames):
+                state = self.carry_training(state, out, frame, assignment, erase)
             results.append((out, assignment))
         return results
 
