@@ -239,8 +239,10 @@ def train(run: TrainRun) -> dict:
         while step < tc.max_steps and not stopped_by_time:
             # items are (clip index, epoch): the epoch picks the clip's flip (ClipDataset)
             batches = [[(i, epoch) for i in b] for b in epoch_batches(len(train_set), tc.batch_size, seed, epoch)]
+            # its own generator: a loader draws its base seed when iterated, and from torch's global RNG
+            # that draw (one more after a resume) would shift the track-erasing draws of later steps
             loader = DataLoader(train_set, batch_sampler=batches[batch_index:], collate_fn=collate_clips,
-                                num_workers=tc.num_workers)
+                                num_workers=tc.num_workers, generator=torch.Generator().manual_seed(seed))
             t_data = time.perf_counter()
             for clip in loader:
                 data_s = time.perf_counter() - t_data
