@@ -113,6 +113,10 @@ class HeadConfig:
             ``LossConfig.quality_scale_m``), as IoU-aware / centerness branches are); a reported
             box then scores sqrt(class probability x quality) (``FrameOutput.detection_scores``).
             The tracker's birth / miss rules keep the class probability.
+        nms_radius_m: inference, the detector's boxes (``vip3d predict --method detections`` and the
+            traditional pipelines' input) pass a class-wise circle NMS of this ground-plane radius
+            [m] (``boxes.circle_nms``; 0: every query's box is reported). ViP3D's own tracks have the
+            tracker's birth rules instead.
     """
 
     hidden_dim: int = 256
@@ -127,6 +131,7 @@ class HeadConfig:
     image_aux: bool = True
     num_proposals: int = 0
     quality_branch: bool = False
+    nms_radius_m: float = 0.0
 
     def __post_init__(self):
         if self.hidden_dim % self.num_heads:
@@ -136,6 +141,8 @@ class HeadConfig:
             raise ValueError(f"HeadConfig.pc_range must be (x0, y0, z0, x1, y1, z1) with x0 < x1 etc, got {self.pc_range}")
         if self.num_layers < 1 or self.num_queries < 1:
             raise ValueError("HeadConfig: num_layers and num_queries must be >= 1")
+        if self.nms_radius_m < 0:
+            raise ValueError(f"HeadConfig.nms_radius_m must be >= 0 m, got {self.nms_radius_m}")
         if self.num_proposals < 0 or (self.num_proposals and not self.image_aux):
             raise ValueError("HeadConfig: num_proposals must be >= 0 and needs image_aux")
 
@@ -424,8 +431,11 @@ CPU_SMALL = ViP3DConfig(
         # pedestrian AP at 2 m 0.364 / 0.439 (0.332 / 0.395 when the same model's boxes are ranked by
         # the class score alone); ViP3D's own tracks EPA +0.046 (-0.068 without miss_unsnapped, -0.258
         # with snapping off; on the train split +0.057 against -0.013 without miss_unsnapped)
+        # circle NMS at 2 m, chosen on the train split (the hour's model: vehicle / pedestrian AP at 2 m
+        # 0.405 / 0.434 without, 0.432 / 0.457 at 1 m, 0.438 / 0.461 at 1.5 m, 0.438 / 0.464 at 2 m,
+        # 0.434 / 0.460 at 2.5 m); on val 0.364 / 0.439 -> 0.390 / 0.447
         head=HeadConfig(hidden_dim=128, num_layers=3, num_heads=8, ffn_dim=256, num_queries=100, num_proposals=32,
-                        quality_branch=True),
+                        quality_branch=True, nms_radius_m=2.0),
         tracker=TrackerConfig(max_tracks=100, snap_radius_m=5.0, miss_unsnapped=True),
         map=MapConfig(hidden_dim=64, subgraph_layers=3, num_heads=4),
         prediction=PredictionConfig(hidden_dim=64, num_modes=6),

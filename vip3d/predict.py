@@ -51,6 +51,10 @@ class PredictRun:
         device: torch device.
         scenes: run only these scene names (None: the whole split).
         progress: show a progress bar.
+        track_scores: (birth, min) detection scores of the traditional pipelines' Kalman /
+            CenterPoint tracker (None: the checkpoint's tracker birth_score and miss_score). Their
+            detections carry ``FrameOutput.detection_scores``, not the class score ViP3D's own rules
+            read, so each pipeline's thresholds are chosen on its own (on the train split).
     """
 
     checkpoint: Path
@@ -62,10 +66,17 @@ class PredictRun:
     device: str = "cpu"
     scenes: tuple[str, ...] | None = None
     progress: bool = True
+    track_scores: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise UserError(f"unknown method {self.method!r}; choose one of {', '.join(METHODS)}")
+        if self.track_scores is not None:
+            if not self.method.startswith("traditional-"):
+                raise UserError(f"--track-scores sets the traditional pipelines' tracker, not method {self.method!r}")
+            birth, low = self.track_scores
+            if not 0 <= low <= birth <= 1:
+                raise UserError(f"--track-scores BIRTH MIN needs 0 <= MIN <= BIRTH <= 1, got {birth} {low}")
         if self.method in NEEDS_PREDICTOR and self.predictor is None:
             raise UserError(f"method {self.method!r} needs --predictor (a trajectory-predictor checkpoint)")
 
@@ -144,15 +155,17 @@ class DetectionPipeline:
         """Nothing is remembered between frames."""
 
     def step(self, frame, T_global_ego: np.ndarray) -> SamplePredictions:
-        """All queries of this frame scoring at least ``min_score``."""
+        """The queries of this frame scoring at least ``min_score`` that HeadConfig.nms_radius_m keeps."""
         import torch
         from vip3d.inference import FramePrediction
-        from vip3d.model.boxes import decode_boxes
+        from vip3d.model.boxes import circle_nms, decode_boxes
 
         frame = frame.to(next(self.model.parameters()).device)
         out = self.model.forward_frame(frame, self.model.tracker.initial_state(1, frame.images.device))
         scores = out.detection_scores[0]
         keep = (scores >= self.min_score) & out.valid[0]
+        keep &= circle_nms(out.codes[-1][0, :, :2], torch.where(keep, scores, -1.0), out.logits[-1][0].argmax(-1),
+                           self.model.cfg.head.nms_radius_m)
         sel = torch.nonzero(keep).squeeze(1)
         pred = FramePrediction(
             boxes=decode_boxes(out.codes[-1][0, sel]), scores=scores[sel],
@@ -169,7 +182,7 @@ def build_pipeline(run: PredictRun, model, cfg, reader) -> Pipeline:
     if run.method == "detections":
         return DetectionPipeline(model)
     from vip3d.baselines.pipelines import build_baseline_pipeline
-    return build_baseline_pipeline(run.method, model, cfg, run.predictor, run.device, reader)
+    return build_baseline_pipeline(run.method, model, cfg, run.predictor, run.device, reader, run.track_scores)
 
 
 def predict(run: PredictRun) -> dict:

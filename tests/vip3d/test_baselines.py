@@ -193,3 +193,27 @@ def test_query_predictor_with_the_wrong_method_is_a_user_error(baseline_setup):
     rc = main(["predict", "--checkpoint", str(ckpt), "--data", str(root), "--out", str(tmp / "x.json"),
                "--method", "trajectories", "--predictor", str(tmp / "queries.pt"), "--no-progress"])
     assert rc == 2
+
+
+def test_track_scores_set_the_traditional_trackers_thresholds(baseline_setup):
+    """--track-scores BIRTH MIN reach the Kalman tracker (default: the checkpoint's birth / miss
+    scores, 0 here: every query born); at 1.0 / 1.0 nothing is ever reported; bad values and
+    other methods are user errors."""
+    from vip3d.cli import main
+    from vip3d.errors import UserError
+    from vip3d.predict import PredictRun
+
+    root, ckpt, tmp, _, _ = baseline_setup
+    args = ["predict", "--checkpoint", str(ckpt), "--data", str(root), "--method", "traditional-kf",
+            "--predictor", str(tmp / "traditional.pt"), "--no-progress"]
+    counts = {}
+    for scores in ([], ["1.0", "1.0"]):
+        out = tmp / f"kf{len(scores)}.json"
+        assert main(args + ["--out", str(out)] + (["--track-scores", *scores] if scores else [])) == 0
+        counts[len(scores)] = sum(len(r) for r in json.loads(out.read_text())["results"].values())
+    assert counts[0] > 0 and counts[2] == 0
+    with pytest.raises(UserError, match="0 <= MIN <= BIRTH <= 1"):
+        PredictRun(ckpt, root, tmp / "x.json", method="traditional-kf", predictor=tmp / "traditional.pt",
+                   track_scores=(0.3, 0.5))
+    with pytest.raises(UserError, match="not method 'vip3d'"):
+        PredictRun(ckpt, root, tmp / "x.json", method="vip3d", track_scores=(0.5, 0.3))

@@ -136,3 +136,15 @@ def test_detections_method_reports_every_query_above_the_floor_frame_by_frame(ti
         a = everything.step(frame, T)
         assert len(a) == cfg.model.head.num_newborn
         np.testing.assert_array_equal(a.translation, everything.step(frame, T).translation)
+    # with HeadConfig.nms_radius_m the reported boxes are those its class-wise circle NMS keeps
+    from dataclasses import replace
+
+    from vip3d.model.boxes import circle_nms
+    T = reader.sample(frames[0].sample_token[0]).T_global_ego
+    full = everything.step(frames[0], T)
+    model.cfg = replace(model.cfg, head=replace(model.cfg.head, nms_radius_m=3.0))
+    kept = everything.step(frames[0], T)
+    expect = circle_nms(torch.from_numpy(full.translation[:, :2]), torch.from_numpy(full.scores),
+                        torch.from_numpy(full.labels), 3.0).numpy()
+    assert 0 < len(kept) < len(full)
+    np.testing.assert_allclose(kept.translation, full.translation[expect], atol=1e-6)

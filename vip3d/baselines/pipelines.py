@@ -30,17 +30,20 @@ def _map_pieces(frame_reader, token: str, data_cfg):
 
 
 def detect(model, frame, T_global_ego: np.ndarray, with_features: bool = False) -> Detections:
-    """Single-frame detections of the ViP3D detector (empty track state), global frame."""
-    from vip3d.model.boxes import decode_boxes
+    """Single-frame detections of the ViP3D detector (empty track state, HeadConfig.nms_radius_m's
+    circle NMS), global frame."""
+    from vip3d.model.boxes import circle_nms, decode_boxes
 
     state = model.tracker.initial_state(1, frame.images.device)
     out = model.forward_frame(frame, state)
-    boxes = decode_boxes(out.codes[-1][0]).double().cpu().numpy()  # (Q, 9) ego
-    scores = out.detection_scores[0].double().cpu().numpy()
-    labels = out.logits[-1][0].argmax(-1).cpu().numpy()
+    labels_q = out.logits[-1][0].argmax(-1)
+    sel = circle_nms(out.codes[-1][0, :, :2], out.detection_scores[0], labels_q, model.cfg.head.nms_radius_m)
+    boxes = decode_boxes(out.codes[-1][0, sel]).double().cpu().numpy()  # (Q', 9) ego
+    scores = out.detection_scores[0, sel].double().cpu().numpy()
+    labels = labels_q[sel].cpu().numpy()
     tr, size, rot, vel, _ = ego_to_global(boxes, np.zeros((len(boxes), 0, 0, 2)), T_global_ego)
     yaw_ego = np.arctan2(T_global_ego[1, 0], T_global_ego[0, 0])
-    feats = out.query[0].detach().cpu().numpy() if with_features else None
+    feats = out.query[0, sel].detach().cpu().numpy() if with_features else None
     return Detections(tr, size, boxes[:, 6] + yaw_ego, vel, labels, scores, feats)
 
 
@@ -146,15 +149,18 @@ class QueryTrackPipeline:
                             ego_yaw=_ego_yaw(T_global_ego))
 
 
-def build_baseline_pipeline(method: str, model, cfg, predictor_path, device: str = "cpu", reader=None):
-    """The pipeline of ``method`` (see vip3d.predict.METHODS)."""
+def build_baseline_pipeline(method: str, model, cfg, predictor_path, device: str = "cpu", reader=None,
+                            track_scores: tuple[float, float] | None = None):
+    """The pipeline of ``method`` (see vip3d.predict.METHODS); ``track_scores`` (birth, min) of the
+    traditional trackers (None: the checkpoint's tracker birth_score and miss_score)."""
     from vip3d.errors import UserError
 
     predictor = load_predictor(predictor_path, device)
     if reader is None:
         raise UserError("baseline pipelines need the dataset reader")
-    tcfg = TrackerConfig(birth_score=cfg.model.tracker.birth_score, min_score=cfg.model.tracker.miss_score,
-                         max_misses=cfg.model.tracker.max_misses, history_frames=predictor.cfg.past_steps)
+    birth, low = track_scores or (cfg.model.tracker.birth_score, cfg.model.tracker.miss_score)
+    tcfg = TrackerConfig(birth_score=birth, min_score=low, max_misses=cfg.model.tracker.max_misses,
+                         history_frames=predictor.cfg.past_steps)
     if method == "traditional-kf":
         return TraditionalPipeline(model, cfg, KalmanTracker(tcfg), predictor, reader)
     if method == "traditional-centerpoint":

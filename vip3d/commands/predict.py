@@ -16,6 +16,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--method", default="vip3d", choices=METHODS, help="pipeline to run (default: vip3d)")
     p.add_argument("--predictor", type=Path, default=None,
                    help="trajectory-predictor checkpoint for the traditional / Table 3 pipelines")
+    p.add_argument("--track-scores", type=float, nargs=2, metavar=("BIRTH", "MIN"), default=None,
+                   help="traditional-* only: detection scores at which the Kalman / CenterPoint tracker starts a "
+                        "track and below which it ignores a detection (default: the checkpoint's tracker "
+                        "birth_score and miss_score)")
     p.add_argument("--device", default="cpu", help="torch device (default: cpu)")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
     p.add_argument("--scenes", nargs="*", default=None, help="only these scene names")
@@ -30,7 +34,8 @@ def run(args: argparse.Namespace) -> int:
     summary = predict(PredictRun(checkpoint=args.checkpoint, data_dir=args.data, out=args.out, split=args.split,
                                  method=args.method, predictor=args.predictor, device=args.device,
                                  scenes=None if args.scenes is None else tuple(args.scenes),
-                                 progress=not args.no_progress))
+                                 progress=not args.no_progress,
+                                 track_scores=None if args.track_scores is None else tuple(args.track_scores)))
     print(f"wrote {summary['out']}: {summary['samples']} samples of {summary['scenes']} scenes in "
           f"{summary['seconds']:.1f} s ({summary['seconds_per_frame'] * 1000:.0f} ms per frame)")
     return 0

@@ -30,3 +30,23 @@ def decode_boxes(codes: torch.Tensor) -> torch.Tensor:
 def code_yaw(codes: torch.Tensor) -> torch.Tensor:
     """(..., 10) codes -> (...,) yaw [rad]."""
     return torch.atan2(codes[..., 6], codes[..., 7])
+
+
+def circle_nms(centres_xy: torch.Tensor, scores: torch.Tensor, labels: torch.Tensor, radius_m: float) -> torch.Tensor:
+    """(N,) bool: the boxes kept by class-wise circle NMS (CenterPoint's) on the ground plane.
+
+    In order of falling score (ties: lower index first) a box is kept unless a kept box of its
+    class lies within ``radius_m`` of its centre. ``centres_xy`` (N, 2) [m], ``scores`` (N,),
+    ``labels`` (N,). ``radius_m`` <= 0 keeps every box.
+    """
+    n = scores.shape[0]
+    keep = torch.zeros(n, dtype=torch.bool, device=scores.device)
+    if radius_m <= 0 or n == 0:
+        return keep | True
+    near = (torch.cdist(centres_xy.double(), centres_xy.double()) < radius_m) & (labels[:, None] == labels[None, :])
+    suppressed = torch.zeros_like(keep)
+    for i in torch.sort(scores, descending=True, stable=True).indices.tolist():
+        if not suppressed[i]:
+            keep[i] = True
+            suppressed |= near[i]
+    return keep
