@@ -447,8 +447,11 @@ CPU_SMALL = ViP3DConfig(
     # after the hour, against 0.294 / 0.338 at 200x112 in float32 (5456 steps of 0.64 s) and 0.291 / 0.361
     # for this band in float32 (2700 steps of 1.18 s)
     data=replace(CPU_SMALL_DATA, augment=True, image_hw=(112, 400), crop_rows=(0.3, 0.8)),
-    # 4200 steps is about an hour at ~0.85 s per step, so the cosine ends with the hour
-    train=TrainConfig(warmup_steps=200, max_steps=4200, checkpoint_every=200, val_every=500, val_clips=8),
+    # 4200 steps is about an hour at ~0.85 s per step, so the cosine ends with the hour. Track erasing
+    # 0.2, measured in the hour (3500 steps: the machine ran 1.0 s per step that day): ViP3D's EPA
+    # +0.046 -> +0.071 on val, +0.057 -> +0.096 on the train split (pedestrians +0.123 -> +0.174)
+    train=TrainConfig(warmup_steps=200, max_steps=4200, checkpoint_every=200, val_every=500, val_clips=8,
+                      track_erase=0.2),
 )
 
 PAPER = ViP3DConfig(

@@ -16,6 +16,8 @@ def test_presets_have_the_documented_sizes():
     assert CPU_SMALL.model.head.num_queries == 100 and CPU_SMALL.model.head.grid_init
     assert CPU_SMALL.model.head.quality_branch and CPU_SMALL.model.tracker.snap_radius_m == 5.0
     assert CPU_SMALL.model.tracker.miss_unsnapped and not PAPER.model.tracker.miss_unsnapped
+    assert CPU_SMALL.model.head.nms_radius_m == 2.0 and PAPER.model.head.nms_radius_m == 0.0
+    assert CPU_SMALL.train.track_erase == 0.2 and PAPER.train.track_erase == 0.0 == CPU_TINY.train.track_erase
     assert not CPU_TINY.model.head.quality_branch and PAPER.model.tracker.snap_radius_m == 0.0
     assert PAPER.model.tracker.birth_score == 0.4 and PAPER.model.tracker.miss_score == 0.35
     assert PAPER.model.tracker.max_misses == 5 and PAPER.model.tracker.memory_bank_size == 4
