@@ -40,9 +40,9 @@ def circle_nms(centres_xy: torch.Tensor, scores: torch.Tensor, labels: torch.Ten
     ``labels`` (N,). ``radius_m`` <= 0 keeps every box.
     """
     n = scores.shape[0]
-    keep = torch.zeros(n, dtype=torch.bool, device=scores.device)
     if radius_m <= 0 or n == 0:
-        return keep | True
+        return torch.ones(n, dtype=torch.bool, device=scores.device)
+    keep = torch.zeros(n, dtype=torch.bool, device=scores.device)
     near = (torch.cdist(centres_xy.double(), centres_xy.double()) < radius_m) & (labels[:, None] == labels[None, :])
     suppressed = torch.zeros_like(keep)
     for i in torch.sort(scores, descending=True, stable=True).indices.tolist():
