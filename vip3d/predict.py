@@ -162,14 +162,13 @@ class DetectionPipeline:
 
         frame = frame.to(next(self.model.parameters()).device)
         out = self.model.forward_frame(frame, self.model.tracker.initial_state(1, frame.images.device))
-        scores = out.detection_scores[0]
+        scores, labels = out.detection_scores[0], out.logits[-1][0].argmax(-1)
         keep = (scores >= self.min_score) & out.valid[0]
-        keep &= circle_nms(out.codes[-1][0, :, :2], torch.where(keep, scores, -1.0), out.logits[-1][0].argmax(-1),
+        keep &= circle_nms(out.codes[-1][0, :, :2], torch.where(keep, scores, -1.0), labels,
                            self.model.cfg.head.nms_radius_m)
         sel = torch.nonzero(keep).squeeze(1)
         pred = FramePrediction(
-            boxes=decode_boxes(out.codes[-1][0, sel]), scores=scores[sel],
-            labels=out.logits[-1][0, sel].argmax(-1), track_ids=sel,
+            boxes=decode_boxes(out.codes[-1][0, sel]), scores=scores[sel], labels=labels[sel], track_ids=sel,
             trajectories=out.trajectory.trajectories[0, sel],
             traj_scores=out.trajectory.mode_logits[0, sel].softmax(-1), query_features=out.query[0, sel])
         return frame_prediction_to_global(pred, T_global_ego)
