@@ -183,6 +183,20 @@ class TrackerConfig:
         miss_unsnapped: at inference, a track that found no proposal to snap to counts as missed
             this frame (not reported; killed after max_misses such frames) whatever its score: the
             image head sees nothing of its class near where it should be.
+        birth_pass: where a frame's newborn tracks come from at inference. "joint" (the paper's):
+            the detection queries decoded together with the track queries. "separate": the same
+            frame's detection queries decoded a second time without track queries (as on a scene's
+            first frame; the image features are shared), then the birth rules and
+            ``birth_suppress_m`` against the live tracks; the joint pass still updates the tracks.
+            Why: an hour on a CPU teaches the joint decoder's detection queries to stay silent once
+            tracks exist (training clips are 3 frames, so a newborn after the first is rare), and the
+            tracker then reported under half of the agents its own detector found alone. The
+            separate pass does not see the tracks, so its candidates are suppressed near every live
+            track, a missed one too.
+        merge_radius_m: at inference, a track alive this frame within this distance [m] of an older
+            same-class track alive this frame is killed, the older keeps the agent (0: off). Two
+            track queries on one agent do not suppress each other reliably (each was trained alone on
+            its agent); with birth_pass "separate" 62% of the reported boxes had another within 3 m.
     """
 
     memory_bank_size: int = 4
@@ -195,8 +209,12 @@ class TrackerConfig:
     snap_radius_m: float = 0.0
     snap_min_peak: float = 0.1
     miss_unsnapped: bool = False
+    birth_pass: str = "joint"
+    merge_radius_m: float = 0.0
 
     def __post_init__(self):
+        if self.birth_pass not in ("joint", "separate"):
+            raise ValueError(f"TrackerConfig.birth_pass must be 'joint' or 'separate', got {self.birth_pass!r}")
         if self.miss_unsnapped and not self.snap_radius_m > 0:
             raise ValueError("TrackerConfig.miss_unsnapped needs snap_radius_m > 0 (otherwise no track ever snaps)")
         if self.snap_radius_m < 0 or not 0.0 <= self.snap_min_peak <= 1.0:
@@ -204,8 +222,9 @@ class TrackerConfig:
                              f"got {self.snap_radius_m}, {self.snap_min_peak}")
         if not 0.0 <= self.displacement_weight <= 1.0:
             raise ValueError(f"TrackerConfig.displacement_weight must be in [0, 1], got {self.displacement_weight}")
-        if self.birth_suppress_m < 0:
-            raise ValueError(f"TrackerConfig.birth_suppress_m must be >= 0, got {self.birth_suppress_m}")
+        if self.birth_suppress_m < 0 or self.merge_radius_m < 0:
+            raise ValueError(f"TrackerConfig: birth_suppress_m and merge_radius_m must be >= 0, "
+                             f"got {self.birth_suppress_m}, {self.merge_radius_m}")
         if not 0.0 <= self.miss_score <= self.birth_score <= 1.0:
             raise ValueError(f"TrackerConfig: need 0 <= miss_score <= birth_score <= 1, got {self.miss_score}, {self.birth_score}")
         if self.memory_bank_size < 1 or self.max_misses < 1 or self.max_tracks < 1:
@@ -358,6 +377,13 @@ class TrainConfig:
             whenever tracks exist: of the vehicles within 30 m that the cpu-small model (hour, val)
             detected at >= 0.4 with no tracks carried, its tracker reported 36%; at 79% of the
             others its detection queries scored < 0.2 with no track within 5 m.
+        track_insert: for each query holding an agent, the probability that the nearest detection
+            query holding none is carried too, as a false-positive track the next frame supervises
+            as empty (MOTR's false-positive track insertion; MOTR uses 0.3). Without it a carried
+            query always holds an agent in training, and the track queries learn to keep a high
+            score whatever they see: of the cpu-small model's (hour, train split) reported vehicle
+            tracks 10+ keyframes old, 16% were more than 5 m from any vehicle (the Kalman filter's
+            on the same detector: 2%).
         loss: loss weights.
     """
 
@@ -374,6 +400,7 @@ class TrainConfig:
     num_workers: int = 0
     history_frames: int = 0
     track_erase: float = 0.0
+    track_insert: float = 0.0
     loss: LossConfig = field(default_factory=LossConfig)
 
     def __post_init__(self):
@@ -381,6 +408,8 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.history_frames must be >= 0, got {self.history_frames}")
         if not 0 <= self.track_erase < 1:
             raise ValueError(f"TrainConfig.track_erase must be in [0, 1), got {self.track_erase}")
+        if not 0 <= self.track_insert <= 1:
+            raise ValueError(f"TrainConfig.track_insert must be in [0, 1], got {self.track_insert}")
         if self.batch_size < 1 or self.max_steps < 1 or self.checkpoint_every < 1:
             raise ValueError("TrainConfig: batch_size, max_steps and checkpoint_every must be >= 1")
         if self.lr <= 0 or self.warmup_steps < 0 or not 0 <= self.min_lr_ratio <= 1:

@@ -3,6 +3,8 @@
 Assignment at frame t (paper Sec. 3.1.2, MOTR):
   * a track query that held agent a at t-1 keeps a while a is annotated at t;
   * a track query whose agent disappeared is supervised as empty (background) and freed;
+  * a track query that held no agent (a false-positive track inserted in training) is supervised
+    as empty and dropped;
   * agents that appear at t (held by no track query) are Hungarian-matched to the newborn
     detection queries only.
 
@@ -194,13 +196,15 @@ class ViP3DCriterion:
             matched += int(a.matched.sum())
         return ClipLoss(total=total, terms=terms, num_matched=matched)
 
-    def __call__(self, model: ViP3D, clip: ClipBatch, history: int = 0, erase: float = 0.0) -> ClipLoss:
+    def __call__(self, model: ViP3D, clip: ClipBatch, history: int = 0, erase: float = 0.0,
+                 insert: float = 0.0) -> ClipLoss:
         """Run ``model`` over ``clip`` with this criterion's assignment and return the loss of its
         frames after the first ``history`` (those run without gradient and only carry tracks);
-        ``erase`` is the track query erasing probability (ViP3D.forward_clip)."""
+        ``erase`` and ``insert`` are the track query erasing and false-positive insertion
+        probabilities (ViP3D.forward_clip)."""
         if not 0 <= history < clip.num_frames:
             raise ValueError(f"history {history} must leave at least one of the clip's {clip.num_frames} frames")
-        results = model.forward_clip(clip, self.assign, history=history, erase=erase)
+        results = model.forward_clip(clip, self.assign, history=history, erase=erase, insert=insert)
         return self.clip_loss(results[history:], ClipBatch(clip.frames[history:]))
 
 

@@ -7,7 +7,8 @@
 
 Tracks follow the TrackerConfig rules: a newborn query scoring >= birth_score starts a track with a
 new id, a track scoring < miss_score is missed (not reported) and killed after max_misses
-consecutive misses. A frame whose scene name differs from the previous frame's starts a new scene
+consecutive misses. With ``TrackerConfig.birth_pass`` "separate" the newborn candidates come
+from a second decoder pass of the detection queries alone (``with_newborns``). A frame whose scene name differs from the previous frame's starts a new scene
 (the state is reset), so forgetting ``reset`` cannot leak tracks across scenes.
 """
 from __future__ import annotations
@@ -19,6 +20,7 @@ import torch
 from vip3d.config import ViP3DConfig
 from vip3d.data.batch import FrameBatch
 from vip3d.model import ViP3D
+from vip3d.model.vip3d import with_newborns
 from vip3d.model.boxes import decode_boxes
 from vip3d.model.tracker import TrackState
 from vip3d.train import load_checkpoint
@@ -79,7 +81,10 @@ class StreamingInference:
         self.scene = frame.scene_name[0]
         frame = frame.to(self.device)
         state, tracker = self.state, self.model.tracker
-        out = self.model.forward_frame(frame, state)
+        enc = self.model.encode(frame)
+        out = self.model.decode(frame, state, enc)
+        if tracker.cfg.birth_pass == "separate" and state.num_slots:
+            out = with_newborns(out, self.model.decode(frame, tracker.initial_state(1, self.device), enc))
         scores, codes, labels = out.scores, out.codes[-1], out.logits[-1].argmax(dim=-1)
         keep, track_id, misses, reported, next_id = tracker.inference_keep(
             state, scores, out.valid, centres=codes[..., :2], labels=labels, snapped=out.snapped)

@@ -249,7 +249,7 @@ def train(run: TrainRun) -> dict:
                 check_finite_inputs(clip)
                 clip = clip.to(run.device)
 
-                loss = criterion(model, clip, tc.history_frames, tc.track_erase)
+                loss = criterion(model, clip, tc.history_frames, tc.track_erase, tc.track_insert)
                 if not torch.isfinite(loss.total):
                     bad = [k for k, v in loss.terms.items() if not math.isfinite(v)] or ["total"]
                     raise NonFiniteError(f"non-finite loss term '{bad[0]}' at step {step + 1} "

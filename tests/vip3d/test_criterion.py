@@ -14,7 +14,7 @@ from vip3d_synthetic import make_clip, make_frame  # noqa: E402
 
 from vip3d.config import CPU_TINY, LossConfig  # noqa: E402
 from vip3d.criterion import build_criterion  # noqa: E402
-from vip3d.model import FrameOutput, build_model  # noqa: E402
+from vip3d.model import FrameOutput, ViP3D, build_model  # noqa: E402
 from vip3d.model.boxes import encode_boxes  # noqa: E402
 from vip3d.model.decoders import TrajectoryOutput  # noqa: E402
 
@@ -215,6 +215,56 @@ def test_track_erasing_makes_the_next_frame_supervise_the_agent_as_a_newborn():
             assert all(q >= state.num_slots for q in new.values())  # ... of a detection query
             erased, carried = erased + len(had - kept), carried + len(kept)
     assert erased > 0 and carried > 0
+
+
+def test_false_positive_tracks_are_carried_unassigned_supervised_empty_and_dropped():
+    """With ``insert`` = p, for each query holding an agent the nearest detection query holding none
+    is carried too with probability p (MOTR's false-positive track insertion): the next frame has
+    it as a track slot holding no agent, supervises it as empty (not matched), and does not carry it."""
+    torch.manual_seed(0)
+    crit, model = _criterion()
+    clip = make_clip(0, 4)
+    log = []
+
+    def recording_assigner(out, frame, state):
+        a = crit.assign(out, frame, state)
+        log.append((out, state, a))
+        return a
+
+    with torch.no_grad():
+        model.forward_clip(clip, recording_assigner, insert=1.0)
+    for t in range(1, 4):
+        prev_out, _, prev_a = log[t - 1]
+        out, state, a = log[t]
+        holders = prev_a.matched[0] & prev_out.valid[0]
+        real = state.valid[0] & state.assigned[0]
+        fake = state.valid[0] & ~state.assigned[0]
+        assert int(real.sum()) == int(holders.sum()) and int(fake.sum()) == int(holders.sum())  # one per holder
+        assert not a.matched[0, :state.num_slots][fake].any()  # supervised as empty
+        present = {int(i) for i in clip.frames[t].gt_instance[0][clip.frames[t].gt_valid[0]]}
+        for k in torch.nonzero(real).flatten().tolist():  # real tracks keep their agent while it is present
+            assert bool(a.matched[0, k]) == (int(state.instance[0, k]) in present)
+        assert state.num_slots == 2 * int(holders.sum())  # last frame's fakes were not carried again
+    # each fake is the free detection query nearest its holder (each taken once)
+    out, _, a = log[0]
+    holders = torch.nonzero(a.matched[0]).flatten().tolist()
+    fake = ViP3D.false_positive_tracks(out, a.matched & out.valid, 1.0)[0]
+    centres = out.codes[-1][0, :, :2]
+    taken = set()
+    for j in holders:
+        d = (centres - centres[j]).norm(dim=-1)
+        free = [k for k in range(out.num_track_slots, d.shape[0]) if k not in holders and k not in taken]
+        k = min(free, key=lambda k: float(d[k]))
+        assert fake[k]
+        taken.add(k)
+    assert int(fake.sum()) == len(holders) and not fake[holders].any()
+    # p = 0 inserts nothing and draws no random number
+    rng = torch.get_rng_state()
+    log.clear()
+    with torch.no_grad():
+        model.forward_clip(clip, recording_assigner)
+    assert torch.equal(rng, torch.get_rng_state())
+    assert all(not (s.valid[0] & ~s.assigned[0]).any() for _, s, _ in log)
 
 
 def test_quality_term_by_hand_on_the_matched_queries_only():

@@ -15,14 +15,16 @@ from vip3d_synthetic import make_frame  # noqa: E402
 from vip3d.config import CPU_TINY  # noqa: E402
 from vip3d.inference import StreamingInference  # noqa: E402
 from vip3d.model import build_model  # noqa: E402
+from vip3d.model.boxes import decode_boxes  # noqa: E402
+from vip3d.model.vip3d import with_newborns  # noqa: E402
 
 
-def _stream(bias: float):
+def _stream(bias: float, birth_pass: str = "joint"):
     """An untrained cpu-tiny model whose every query scores sigmoid(bias); the newborn-suppression
     rule is off (every newborn of this model sits on its grid point, on top of the last frame's tracks)."""
     torch.manual_seed(0)
     cfg = CPU_TINY.model
-    model = build_model(replace(cfg, tracker=replace(cfg.tracker, birth_suppress_m=0.0)))
+    model = build_model(replace(cfg, tracker=replace(cfg.tracker, birth_suppress_m=0.0, birth_pass=birth_pass)))
     for branch in model.head.cls_branches:
         torch.nn.init.zeros_(branch[-1].weight)  # scores = sigmoid(bias) for every query
         torch.nn.init.constant_(branch[-1].bias, bias)
@@ -71,3 +73,34 @@ def test_new_scene_resets_and_batch_must_be_one():
     from vip3d.data.batch import FrameBatch
     with pytest.raises(ValueError, match="B = 1"):
         stream.step(FrameBatch.cat([make_frame(0), make_frame(0)]))
+
+
+def test_separate_birth_pass_takes_newborns_from_the_frame_decoded_without_tracks():
+    model, stream = _stream(5.0, birth_pass="separate")  # every query is born or kept
+    qd = CPU_TINY.model.head.num_newborn
+    p0 = stream.step(make_frame(0))  # no tracks yet: one pass, as with "joint"
+    state = stream.state
+    frame = make_frame(1)
+    with torch.no_grad():
+        enc = model.encode(frame)
+        joint = model.decode(frame, state, enc)
+        alone = model.decode(frame, model.tracker.initial_state(1, torch.device("cpu")), enc)
+    p1 = stream.step(frame)
+    assert p1.track_ids.tolist() == list(range(2 * qd))
+    # tracks: the joint pass's track queries; newborns: the detection queries decoded alone
+    assert torch.allclose(p1.boxes[:qd], decode_boxes(joint.codes[-1][0, :qd]))
+    assert torch.allclose(p1.boxes[qd:], decode_boxes(alone.codes[-1][0]))
+    assert torch.allclose(p1.trajectories[qd:], alone.trajectory.trajectories[0])
+    assert torch.allclose(p1.query_features[:qd], joint.query[0, :qd])
+    assert torch.allclose(p1.query_features[qd:], alone.query[0])
+    # which differ from the joint pass's newborns (those attended to the tracks; this untrained
+    # model's boxes sit on the reference points either way, its query features do not)
+    assert not torch.allclose(p1.query_features[qd:], joint.query[0, qd:], atol=1e-3)
+    assert len(p0) == qd
+    with pytest.raises(ValueError, match="without track queries"):
+        with_newborns(joint, joint)
+
+
+def test_birth_pass_is_checked():
+    with pytest.raises(ValueError, match="birth_pass"):
+        replace(CPU_TINY.model.tracker, birth_pass="both")

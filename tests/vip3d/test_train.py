@@ -24,7 +24,8 @@ from vip3d.train import TrainRun, load_checkpoint, train  # noqa: E402
 REPO = Path(__file__).resolve().parents[2]
 FAST = {"data": {"image_hw": [56, 100], "max_agents": 8, "max_polylines": 8},
         # track erasing draws from torch's RNG in every step: the resume test checks it is restored
-        "train": {"checkpoint_every": 2, "warmup_steps": 2, "val_every": 3, "val_clips": 1, "track_erase": 0.3}}
+        "train": {"checkpoint_every": 2, "warmup_steps": 2, "val_every": 3, "val_clips": 1, "track_erase": 0.3,
+                  "track_insert": 0.3}}
 
 
 @pytest.fixture(scope="module")

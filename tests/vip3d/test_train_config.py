@@ -46,6 +46,9 @@ def test_toml_and_json_override(tmp_path):
     ('{"model": {"tracker": {"miss_unsnapped": true}}}', "miss_unsnapped needs snap_radius_m > 0"),
     ('{"train": {"loss": {"quality_scale_m": 0}}}', "quality_scale_m must be > 0"),
     ('{"train": {"track_erase": 1.0}}', "track_erase must be in [0, 1)"),
+    ('{"train": {"track_insert": -0.1}}', "track_insert must be in [0, 1]"),
+    ('{"model": {"tracker": {"birth_pass": "twice"}}}', "birth_pass must be 'joint' or 'separate'"),
+    ('{"model": {"tracker": {"merge_radius_m": -1}}}', "merge_radius_m must be >= 0"),
 ])
 def test_bad_config_files_name_the_problem(tmp_path, text, message):
     path = tmp_path / "bad.json"

@@ -209,12 +209,12 @@ class QueryTracker(nn.Module):
         v = torch.where(state.valid.unsqueeze(-1), v, velocity[:, :qt].double())
         return torch.cat([v.to(velocity.dtype), velocity[:, qt:]], dim=1)
 
-    def _suppress_births(self, newborn, hit, scores, centres, labels):
-        """``newborn`` (B, Q) without the candidates within birth_suppress_m of a same-class live
-        track (``hit``) or of a better-scoring candidate kept before them."""
+    def _suppress_births(self, newborn, live, scores, centres, labels):
+        """``newborn`` (B, Q) without the candidates within birth_suppress_m of a same-class track
+        of ``live`` or of a better-scoring candidate kept before them."""
         out = torch.zeros_like(newborn)
         for b in range(newborn.shape[0]):
-            taken = torch.nonzero(hit[b]).flatten().tolist()  # live tracks, then the births kept so far
+            taken = torch.nonzero(live[b]).flatten().tolist()  # live tracks, then the births kept so far
             for q in sorted(torch.nonzero(newborn[b]).flatten().tolist(), key=lambda i: -float(scores[b, i])):
                 idx = torch.tensor(taken, dtype=torch.long)
                 near = ((centres[b, idx] - centres[b, q]).norm(dim=-1) < self.cfg.birth_suppress_m) \
@@ -224,13 +224,31 @@ class QueryTracker(nn.Module):
                     taken.append(q)
         return out
 
+    def _merge_duplicates(self, hit: torch.Tensor, centres: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
+        """(B, Q) the tracks among ``hit`` within merge_radius_m of an older same-class track of
+        ``hit`` that is not itself merged (track slots are in birth order, oldest first)."""
+        merged = torch.zeros_like(hit)
+        for b in range(hit.shape[0]):
+            kept: list[int] = []
+            for q in torch.nonzero(hit[b]).flatten().tolist():
+                idx = torch.tensor(kept, dtype=torch.long)
+                near = ((centres[b, idx] - centres[b, q]).norm(dim=-1) < self.cfg.merge_radius_m) \
+                    & (labels[b, idx] == labels[b, q])
+                if bool(near.any()):
+                    merged[b, q] = True
+                else:
+                    kept.append(q)
+        return merged
+
     def inference_keep(self, state: TrackState, scores: torch.Tensor, query_valid: torch.Tensor,
                        centres: torch.Tensor | None = None, labels: torch.Tensor | None = None,
                        snapped: torch.Tensor | None = None):
         """Birth / miss / kill rules on this frame's scores (B, Q) (track slots first).
 
         With ``centres`` (B, Q, 2) [m] and ``labels`` (B, Q), a newborn candidate is suppressed within
-        ``birth_suppress_m`` of a same-class track alive this frame or of a higher-scoring newborn.
+        ``birth_suppress_m`` of a same-class track alive this frame (with birth_pass "separate", of
+        any live track, a missed one too) or of a higher-scoring newborn, and a track within
+        ``merge_radius_m`` of an older same-class track alive this frame is killed.
         With ``snapped`` (B, Qt) (``snap``) and ``miss_unsnapped``, a track that did not snap is missed.
 
         Returns keep (B, Q), track_id (B, Q), misses (B, Q), reported (B, Q) and next_id (B,):
@@ -248,11 +266,17 @@ class QueryTracker(nn.Module):
         hit = is_track & (scores >= self.cfg.miss_score)
         if snapped is not None and self.cfg.miss_unsnapped and qt:
             hit[:, :qt] &= snapped
-        if centres is not None and labels is not None and self.cfg.birth_suppress_m > 0:
-            newborn = self._suppress_births(newborn, hit, scores, centres, labels)
+        located = centres is not None and labels is not None
+        merged = torch.zeros_like(hit)
+        if located and self.cfg.merge_radius_m > 0 and qt:
+            merged = self._merge_duplicates(hit, centres, labels)
+            hit &= ~merged
+        if located and self.cfg.birth_suppress_m > 0:
+            live = is_track & ~merged if self.cfg.birth_pass == "separate" else hit
+            newborn = self._suppress_births(newborn, live, scores, centres, labels)
         misses = torch.zeros(b, q, dtype=torch.long, device=scores.device)
         misses[:, :qt] = torch.where(hit[:, :qt], 0, state.misses + 1)
-        alive = is_track & (misses < self.cfg.max_misses)
+        alive = is_track & (misses < self.cfg.max_misses) & ~merged
         # new ids in query order: next_id, next_id + 1, ...
         rank = torch.cumsum(newborn.long(), dim=1) - 1
         track_id = torch.zeros(b, q, dtype=torch.long, device=scores.device)

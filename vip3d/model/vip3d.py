@@ -14,7 +14,7 @@ The tracker state is the only thing carried between frames: there is no other me
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 
 import torch
 from torch import nn
@@ -79,6 +79,49 @@ class FrameOutput:
         return (self.scores * self.quality[-1].sigmoid()).sqrt()
 
 
+@dataclass
+class FrameEncoding:
+    """One frame's images encoded for the decoder (``ViP3D.encode``).
+
+    Attributes:
+        features: FPN levels, each (B, N, C, h, w).
+        image_hw: (H, W) of the input images [px].
+        det_query: (B, Qd, C) and det_ref (B, Qd, 3) [m]: the detection queries (learned, then the
+            heatmap proposals') and their reference points.
+        image: the image auxiliary head's output; None without it.
+        proposals: heatmap proposals (reference points (B, P, 3), content (B, P, C), peaks (B, P),
+            classes (B, P)); None without them.
+    """
+
+    features: list[torch.Tensor]
+    image_hw: tuple[int, int]
+    det_query: torch.Tensor
+    det_ref: torch.Tensor
+    image: ImageAuxOutput | None = None
+    proposals: tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor] | None = None
+
+
+def with_newborns(out: FrameOutput, alone: FrameOutput) -> FrameOutput:
+    """``out``'s track queries followed by the detection queries of ``alone``, the same frame
+    decoded without tracks (``TrackerConfig.birth_pass`` "separate"): what the tracker's rules
+    then read. The image head's output and the snapping are ``out``'s."""
+    if alone.num_track_slots:
+        raise ValueError("with_newborns: the separate pass must be decoded without track queries")
+    qt = out.num_track_slots
+
+    def join(a: torch.Tensor, b: torch.Tensor, dim: int) -> torch.Tensor:
+        return torch.cat([a.narrow(dim, 0, qt), b], dim=dim)
+
+    traj = out.trajectory
+    joined = {f.name: join(getattr(traj, f.name), getattr(alone.trajectory, f.name), 1)
+              for f in fields(traj) if isinstance(getattr(traj, f.name), torch.Tensor)}
+    return FrameOutput(
+        join(out.logits, alone.logits, 2), join(out.codes, alone.codes, 2), join(out.query, alone.query, 1),
+        join(out.valid, alone.valid, 1), qt, replace(traj, **joined), join(out.agent_centre, alone.agent_centre, 1),
+        join(out.agent_yaw, alone.agent_yaw, 1), out.image,
+        None if out.quality is None else join(out.quality, alone.quality, 2), out.snapped)
+
+
 #: assigner(frame output, frame, state before the frame) -> assignment (the criterion provides it).
 Assigner = Callable[[FrameOutput, FrameBatch, TrackState], TrackAssignment]
 
@@ -117,21 +160,34 @@ class ViP3D(nn.Module):
 
     def forward_frame(self, frame: FrameBatch, state: TrackState) -> FrameOutput:
         """Detect, track and predict on one frame given the tracks carried from the previous one."""
+        return self.decode(frame, state, self.encode(frame))
+
+    def encode(self, frame: FrameBatch) -> FrameEncoding:
+        """What a frame's queries decode from: image features, the image head, its proposals."""
         b = frame.batch_size
         features = self.image_features(frame.images)
         image_hw = tuple(frame.images.shape[-2:])
-        track_ref = self.tracker.propagate(state, frame.T_global_ego, frame.timestamp_s)  # (B, Qt, 3)
         det_ref = self.head.denormalise(self.det_ref_norm).expand(b, -1, -1)
         det_query = self.det_query.expand(b, -1, -1)
-        image, snapped = None, None
+        image, proposals = None, None
         if self.image_aux is not None:
             rays = camera_rays(frame.ego_to_image, image_hw, tuple(features[0].shape[-2:]))
             with image_autocast(self.cfg.image_precision, frame.images.device):
                 image = self.image_aux(features[0], rays)
         if self.cfg.head.num_proposals:
-            prop_ref, prop_query, prop_peak, prop_label = self.proposals(features[0], image, frame.ego_to_image,
-                                                                         image_hw)
-            det_ref, det_query = torch.cat([det_ref, prop_ref], 1), torch.cat([det_query, prop_query], 1)
+            proposals = self.proposals(features[0], image, frame.ego_to_image, image_hw)
+            det_ref, det_query = torch.cat([det_ref, proposals[0]], 1), torch.cat([det_query, proposals[1]], 1)
+        return FrameEncoding(features, image_hw, det_query, det_ref, image, proposals)
+
+    def decode(self, frame: FrameBatch, state: TrackState, enc: FrameEncoding) -> FrameOutput:
+        """The decoder, the tracker's propagation and the prediction over [track queries of
+        ``state``, detection queries of ``enc``] (``encode`` of the same frame)."""
+        b = frame.batch_size
+        features, image_hw, det_query, det_ref, image = enc.features, enc.image_hw, enc.det_query, enc.det_ref, enc.image
+        track_ref = self.tracker.propagate(state, frame.T_global_ego, frame.timestamp_s)  # (B, Qt, 3)
+        snapped = None
+        if enc.proposals is not None:
+            prop_ref, _, prop_peak, prop_label = enc.proposals
             track_ref, snapped = self.tracker.snap(track_ref, state, prop_ref, prop_label, prop_peak)
         query = torch.cat([state.query, det_query], dim=1)
         ref = torch.cat([track_ref, det_ref], dim=1)
@@ -165,29 +221,53 @@ class ViP3D(nn.Module):
         return points, self.proposal_query + self.proposal_proj(peak_feat), peaks, labels
 
     def carry_training(self, state: TrackState, out: FrameOutput, frame: FrameBatch, assignment: TrackAssignment,
-                       erase: float = 0.0) -> TrackState:
+                       erase: float = 0.0, insert: float = 0.0) -> TrackState:
         """Next state in training: keep the queries that hold a ground-truth agent, each but with
-        probability ``erase`` (MOTR's track query erasing; draws from torch's global RNG)."""
+        probability ``erase`` (MOTR's track query erasing), plus, for each query that holds one,
+        with probability ``insert`` the nearest detection query that holds none, as a false-positive
+        track that the next frame supervises as empty (MOTR's false-positive track insertion).
+        Both draw from torch's global RNG."""
         b, q = out.valid.shape
         zeros = torch.zeros(b, q, dtype=torch.long, device=out.valid.device)
         last = out.codes[-1]
-        keep = assignment.matched & out.valid
+        holders = assignment.matched & out.valid
+        keep = holders
         if erase > 0:
             keep = keep & (torch.rand(b, q, device=keep.device) >= erase)
+        if insert > 0:
+            keep = keep | self.false_positive_tracks(out, holders, insert)
         return self.tracker.carry(
             state, out.query, last[..., :3], last[..., 8:10], keep=keep,
             track_id=zeros, misses=zeros, instance=assignment.instance, assigned=assignment.matched,
             T_global_ego=frame.T_global_ego, timestamp_s=frame.timestamp_s, next_id=state.next_id,
             labels=out.logits[-1].argmax(dim=-1))
 
-    def forward_clip(self, clip: ClipBatch, assigner: Assigner, history: int = 0,
-                     erase: float = 0.0) -> list[tuple[FrameOutput, TrackAssignment]]:
+    @staticmethod
+    def false_positive_tracks(out: FrameOutput, holders: torch.Tensor, p: float) -> torch.Tensor:
+        """(B, Q) bool: for each query of ``holders`` (B, Q) picked with probability ``p``, the
+        detection query holding no agent whose box centre is nearest its own (each taken once)."""
+        b, q = holders.shape
+        pick = holders & (torch.rand(b, q, device=holders.device) < p)
+        free = ~holders & out.valid
+        free[:, :out.num_track_slots] = False  # detection queries only
+        centres = out.codes[-1][..., :2].detach()
+        fake = torch.zeros_like(holders)
+        for i, j in torch.nonzero(pick).tolist():
+            dist = (centres[i] - centres[i, j]).norm(dim=-1).masked_fill(~free[i] | fake[i], float("inf"))
+            k = int(dist.argmin())
+            if torch.isfinite(dist[k]):
+                fake[i, k] = True
+        return fake
+
+    def forward_clip(self, clip: ClipBatch, assigner: Assigner, history: int = 0, erase: float = 0.0,
+                     insert: float = 0.0) -> list[tuple[FrameOutput, TrackAssignment]]:
         """Run a training clip frame by frame; the criterion's ``assigner`` decides what is carried.
 
         The first ``history`` frames run without gradient: they only carry track queries (assigned
         as in any frame) into the frames after them. With ``erase`` > 0 each query that holds an
         agent is dropped before the next frame with that probability, so that frame supervises a
-        detection query as the agent's newborn while other tracks are alive (TrainConfig.track_erase).
+        detection query as the agent's newborn while other tracks are alive (TrainConfig.track_erase);
+        with ``insert`` > 0 false-positive tracks join them (TrainConfig.track_insert, ``carry_training``).
         """
         state = self.tracker.initial_state(clip.batch_size, clip.frames[0].images.device)
         results = []
@@ -197,7 +277,7 @@ class ViP3D(nn.Module):
                 out = self.forward_frame(frame, state)
             assignment = assigner(out, frame, state)
             if t + 1 < len(clip.frames):
-                state = self.carry_training(state, out, frame, assignment, erase)
+                state = self.carry_training(state, out, frame, assignment, erase, insert)
             results.append((out, assignment))
         return results
 

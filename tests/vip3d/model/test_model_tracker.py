@@ -77,6 +77,56 @@ def test_births_are_suppressed_near_live_tracks_and_better_newborns():
     assert keep.all()
 
 
+def _four_tracks(tr):
+    s = tr.initial_state(1, torch.device("cpu"))
+    s.query = torch.zeros(1, 4, 8)
+    s.valid = torch.ones(1, 4, dtype=torch.bool)
+    s.misses = torch.zeros(1, 4, dtype=torch.long)
+    s.track_id = torch.tensor([[3, 5, 8, 9]])  # slots in birth order, oldest first
+    s.next_id = torch.tensor([10])
+    return s
+
+
+def test_duplicate_tracks_merge_into_the_oldest():
+    from dataclasses import replace
+    tr = QueryTracker(replace(_tracker().cfg, merge_radius_m=2.0), 8, 2)
+    s = _four_tracks(tr)
+    # tracks 3 and 5 on one vehicle (1 m apart), 8 a pedestrian on top of them (other class), 9 is
+    # 1.5 m from 5 but 2.5 m from 3: 5 is merged into 3, so 9 has no surviving track within 2 m
+    scores = torch.tensor([[0.9, 0.95, 0.9, 0.9]])
+    centres = torch.tensor([[[0.0, 0.0], [1.0, 0.0], [0.5, 0.0], [2.5, 0.0]]])
+    labels = torch.tensor([[0, 0, 1, 0]])
+    keep, ids, _, reported, _ = tr.inference_keep(s, scores, torch.ones(1, 4, dtype=torch.bool),
+                                                  centres=centres, labels=labels)
+    assert keep.tolist() == [[True, False, True, True]] and reported.tolist() == keep.tolist()
+    # a missed older track merges nothing: 5 stays (missed tracks are not reported, not merged into)
+    scores = torch.tensor([[0.1, 0.95, 0.9, 0.9]])
+    keep, _, misses, reported, _ = tr.inference_keep(s, scores, torch.ones(1, 4, dtype=torch.bool),
+                                                     centres=centres, labels=labels)
+    assert keep.tolist() == [[True, True, True, False]]  # 9 within 2 m of 5 now
+    assert reported.tolist() == [[False, True, True, False]] and misses[0, 0].item() == 1
+    # off by default
+    keep, *_ = _tracker().inference_keep(s, torch.full((1, 4), 0.9), torch.ones(1, 4, dtype=torch.bool),
+                                         centres=centres, labels=labels)
+    assert keep.all()
+
+
+def test_separate_births_are_suppressed_near_missed_tracks_too():
+    from dataclasses import replace
+    base = replace(_tracker().cfg, birth_suppress_m=1.5)
+    s = _four_tracks(QueryTracker(base, 8, 2))
+    # track 3 is missed (0.1); a newborn (slot 4) sits on it
+    scores = torch.tensor([[0.1, 0.9, 0.9, 0.9, 0.8]])
+    centres = torch.tensor([[[0.0, 0.0], [10.0, 0.0], [20.0, 0.0], [30.0, 0.0], [0.5, 0.0]]])
+    labels = torch.zeros(1, 5, dtype=torch.long)
+    valid = torch.ones(1, 5, dtype=torch.bool)
+    joint, *_ = QueryTracker(base, 8, 2).inference_keep(s, scores, valid, centres=centres, labels=labels)
+    separate, *_ = QueryTracker(replace(base, birth_pass="separate"), 8, 2).inference_keep(
+        s, scores, valid, centres=centres, labels=labels)
+    assert joint[0, 4] and not separate[0, 4]
+    assert joint[0, :4].all() and separate[0, :4].all()  # the missed track lives on in both
+
+
 def test_track_velocity_from_its_displacement_then_blended():
     from dataclasses import replace
     tr = QueryTracker(TrackerConfig(displacement_weight=0.5), 8, 2)
