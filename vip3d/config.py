@@ -197,6 +197,11 @@ class TrackerConfig:
             same-class track alive this frame is killed, the older keeps the agent (0: off). Two
             track queries on one agent do not suppress each other reliably (each was trained alone on
             its agent); with birth_pass "separate" 62% of the reported boxes had another within 3 m.
+        rule_score: the score the birth / miss rules read at inference. "class": the highest class
+            probability. "detection": the score of the reported box (``FrameOutput.detection_scores``,
+            sqrt(class x predicted quality) with HeadConfig.quality_branch, the class score without).
+            A track query keeps a high class score where its agent is gone (in training a carried
+            query almost always holds one); its predicted quality drops there.
     """
 
     memory_bank_size: int = 4
@@ -211,8 +216,11 @@ class TrackerConfig:
     miss_unsnapped: bool = False
     birth_pass: str = "joint"
     merge_radius_m: float = 0.0
+    rule_score: str = "class"
 
     def __post_init__(self):
+        if self.rule_score not in ("class", "detection"):
+            raise ValueError(f"TrackerConfig.rule_score must be 'class' or 'detection', got {self.rule_score!r}")
         if self.birth_pass not in ("joint", "separate"):
             raise ValueError(f"TrackerConfig.birth_pass must be 'joint' or 'separate', got {self.birth_pass!r}")
         if self.miss_unsnapped and not self.snap_radius_m > 0:

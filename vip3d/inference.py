@@ -5,11 +5,12 @@
     stream.reset()                      # at the start of every scene
     pred = stream.step(frame)           # FrameBatch with B = 1 -> FramePrediction
 
-Tracks follow the TrackerConfig rules: a newborn query scoring >= birth_score starts a track with a
-new id, a track scoring < miss_score is missed (not reported) and killed after max_misses
-consecutive misses. With ``TrackerConfig.birth_pass`` "separate" the newborn candidates come
-from a second decoder pass of the detection queries alone (``with_newborns``). A frame whose scene name differs from the previous frame's starts a new scene
-(the state is reset), so forgetting ``reset`` cannot leak tracks across scenes.
+Tracks follow the TrackerConfig rules, on the score ``rule_score`` names: a newborn query scoring
+>= birth_score starts a track with a new id, a track scoring < miss_score is missed (not reported)
+and killed after max_misses consecutive misses. With ``birth_pass`` "separate" the newborn
+candidates come from a second decoder pass of the detection queries alone (``with_newborns``).
+A frame whose scene name differs from the previous frame's starts a new scene (the state is
+reset), so forgetting ``reset`` cannot leak tracks across scenes.
 """
 from __future__ import annotations
 
@@ -85,7 +86,8 @@ class StreamingInference:
         out = self.model.decode(frame, state, enc)
         if tracker.cfg.birth_pass == "separate" and state.num_slots:
             out = with_newborns(out, self.model.decode(frame, tracker.initial_state(1, self.device), enc))
-        scores, codes, labels = out.scores, out.codes[-1], out.logits[-1].argmax(dim=-1)
+        scores = out.detection_scores if tracker.cfg.rule_score == "detection" else out.scores
+        codes, labels = out.codes[-1], out.logits[-1].argmax(dim=-1)
         keep, track_id, misses, reported, next_id = tracker.inference_keep(
             state, scores, out.valid, centres=codes[..., :2], labels=labels, snapped=out.snapped)
         no_gt = torch.zeros_like(track_id)

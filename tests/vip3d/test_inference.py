@@ -104,3 +104,25 @@ def test_separate_birth_pass_takes_newborns_from_the_frame_decoded_without_track
 def test_birth_pass_is_checked():
     with pytest.raises(ValueError, match="birth_pass"):
         replace(CPU_TINY.model.tracker, birth_pass="both")
+
+
+def test_rules_read_the_detection_score_when_asked():
+    """Every query's class score is 0.993 and its predicted quality 0.007: on the class score every
+    newborn is born, on sqrt(class x quality) = 0.08 none is."""
+    born = {}
+    for rule in ("class", "detection"):
+        torch.manual_seed(0)
+        cfg = CPU_TINY.model
+        cfg = replace(cfg, head=replace(cfg.head, quality_branch=True),
+                      tracker=replace(cfg.tracker, birth_suppress_m=0.0, rule_score=rule))
+        model = build_model(cfg)
+        _set_bias(model, 5.0)
+        for branch in model.head.cls_branches:
+            torch.nn.init.zeros_(branch[-1].weight)
+        for branch in model.head.quality_branches:
+            torch.nn.init.zeros_(branch[-1].weight)
+            torch.nn.init.constant_(branch[-1].bias, -5.0)
+        pred = StreamingInference(model, replace(CPU_TINY, model=cfg)).step(make_frame(0))
+        born[rule] = len(pred)
+        assert torch.allclose(pred.scores, torch.full((len(pred),), (0.9933 * 0.0067) ** 0.5), atol=1e-3)
+    assert born == {"class": CPU_TINY.model.head.num_newborn, "detection": 0}
