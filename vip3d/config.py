@@ -473,7 +473,15 @@ CPU_SMALL = ViP3DConfig(
         # 0.434 / 0.460 at 2.5 m); on val 0.364 / 0.439 -> 0.390 / 0.447
         head=HeadConfig(hidden_dim=128, num_layers=3, num_heads=8, ffn_dim=256, num_queries=100, num_proposals=32,
                         quality_branch=True, nms_radius_m=2.0),
-        tracker=TrackerConfig(max_tracks=100, snap_radius_m=5.0, miss_unsnapped=True),
+        # births from the separate detector pass, the rules on the reported box's score, duplicate
+        # tracks merged; chosen on the train split (the hour's model with track erasing, EPA mean):
+        # the joint pass on class scores +0.096; separate, class scores, birth 0.6 / miss 0.35 +0.109
+        # (0.4: -0.36, 62% of the boxes had another within 3 m before merge_radius_m); joint on
+        # detection scores +0.139; separate on detection scores, birth / miss 0.4 / 0.3 +0.158,
+        # 0.45 / 0.35 +0.170, 0.5 / 0.4 +0.168, 0.6 / 0.5 +0.112 (the Kalman filter: +0.161)
+        tracker=TrackerConfig(max_tracks=100, snap_radius_m=5.0, miss_unsnapped=True, birth_pass="separate",
+                              rule_score="detection", birth_score=0.45, miss_score=0.35, birth_suppress_m=2.5,
+                              merge_radius_m=2.5),
         map=MapConfig(hidden_dim=64, subgraph_layers=3, num_heads=4),
         prediction=PredictionConfig(hidden_dim=64, num_modes=6),
         image_precision=ImagePrecision.AUTO,

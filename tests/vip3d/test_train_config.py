@@ -18,6 +18,12 @@ def test_presets_have_the_documented_sizes():
     assert CPU_SMALL.model.tracker.miss_unsnapped and not PAPER.model.tracker.miss_unsnapped
     assert CPU_SMALL.model.head.nms_radius_m == 2.0 and PAPER.model.head.nms_radius_m == 0.0
     assert CPU_SMALL.train.track_erase == 0.2 and PAPER.train.track_erase == 0.0 == CPU_TINY.train.track_erase
+    assert CPU_SMALL.train.track_insert == PAPER.train.track_insert == 0.0
+    tracker = CPU_SMALL.model.tracker
+    assert (tracker.birth_pass, tracker.rule_score, tracker.birth_score, tracker.miss_score) == \
+        ("separate", "detection", 0.45, 0.35)
+    assert tracker.merge_radius_m == tracker.birth_suppress_m == 2.5
+    assert (PAPER.model.tracker.birth_pass, PAPER.model.tracker.rule_score) == ("joint", "class")
     assert not CPU_TINY.model.head.quality_branch and PAPER.model.tracker.snap_radius_m == 0.0
     assert PAPER.model.tracker.birth_score == 0.4 and PAPER.model.tracker.miss_score == 0.35
     assert PAPER.model.tracker.max_misses == 5 and PAPER.model.tracker.memory_bank_size == 4
