@@ -26,6 +26,7 @@ import torch
 from torch import nn
 
 from vip3d.config import TrackerConfig
+from vip3d.model.boxes import circle_nms
 
 
 @dataclass
@@ -226,18 +227,14 @@ class QueryTracker(nn.Module):
 
     def _merge_duplicates(self, hit: torch.Tensor, centres: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
         """(B, Q) the tracks among ``hit`` within merge_radius_m of an older same-class track of
-        ``hit`` that is not itself merged (track slots are in birth order, oldest first)."""
+        ``hit`` that is not itself merged: circle NMS ranked by age (track slots are in birth
+        order, oldest first)."""
         merged = torch.zeros_like(hit)
         for b in range(hit.shape[0]):
-            kept: list[int] = []
-            for q in torch.nonzero(hit[b]).flatten().tolist():
-                idx = torch.tensor(kept, dtype=torch.long)
-                near = ((centres[b, idx] - centres[b, q]).norm(dim=-1) < self.cfg.merge_radius_m) \
-                    & (labels[b, idx] == labels[b, q])
-                if bool(near.any()):
-                    merged[b, q] = True
-                else:
-                    kept.append(q)
+            idx = torch.nonzero(hit[b]).flatten()
+            age_rank = -idx.to(centres.dtype)  # older slots rank higher
+            kept = circle_nms(centres[b, idx], age_rank, labels[b, idx], self.cfg.merge_radius_m)
+            merged[b, idx[~kept]] = True
         return merged
 
     def inference_keep(self, state: TrackState, scores: torch.Tensor, query_valid: torch.Tensor,
