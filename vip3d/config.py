@@ -601,6 +601,14 @@ def to_dict(cfg) -> dict:
 
 
 def from_dict(values: dict) -> ViP3DConfig:
-    """The ViP3DConfig ``to_dict`` wrote (a full dict, applied on the preset it names)."""
-    base = PRESETS.get(values.get("name", ""), CPU_SMALL)
+    """The ViP3DConfig ``to_dict`` wrote (a checkpoint's), applied on the dataclass defaults.
+
+    A field the dict lacks was added after it was written: it takes its dataclass default, which by
+    this project's rule is the behaviour from before the field existed (new features default off),
+    so an old checkpoint keeps running as it was trained and evaluated. Not the preset's value: a
+    preset turns new features on (cpu-small's ``tracker.birth_pass`` "separate"), which would change
+    an old checkpoint's results, or its architecture (``head.quality_branch``: weights it lacks).
+    """
+    base = ViP3DConfig(name=str(values.get("name", "")), model=ModelConfig(), data=DataConfig(),
+                       train=TrainConfig())
     return override(base, values)

@@ -68,3 +68,21 @@ def test_bad_config_files_name_the_problem(tmp_path, text, message):
 def test_round_trip_through_dict():
     for preset in (CPU_TINY, CPU_SMALL, PAPER):
         assert from_dict(to_dict(preset)) == preset
+
+
+def test_a_checkpoint_config_from_before_a_field_keeps_the_old_behaviour():
+    # cpu-small turns on fields that were added later (the separate birth pass, detection-score rules,
+    # merging, the quality branch); a checkpoint written before them must not pick them up
+    old = to_dict(CPU_SMALL)
+    for key in ("birth_pass", "rule_score", "merge_radius_m"):
+        del old["model"]["tracker"][key]
+    del old["model"]["head"]["quality_branch"]
+    del old["train"]["track_insert"]
+    cfg = from_dict(old)
+    tracker = cfg.model.tracker
+    assert (tracker.birth_pass, tracker.rule_score, tracker.merge_radius_m) == ("joint", "class", 0.0)
+    assert cfg.model.head.quality_branch is False and cfg.train.track_insert == 0.0
+    # every field the checkpoint does hold keeps its value
+    assert tracker.birth_score == CPU_SMALL.model.tracker.birth_score == 0.45
+    assert tracker.snap_radius_m == 5.0 and cfg.data == CPU_SMALL.data and cfg.name == "cpu-small"
+    assert cfg.model.backbone == CPU_SMALL.model.backbone and cfg.train.track_erase == 0.2

@@ -84,8 +84,9 @@ def test_config_file_sets_the_precision_and_rejects_an_unknown_one(tmp_path):
     bad.write_text('{"model": {"image_precision": "float16"}}')
     with pytest.raises(UserError, match="image_precision"):
         load_config(bad, CPU_SMALL)
-    # a checkpoint's config from before the option takes its preset's value; to_dict keeps the option
-    old = to_dict(replace(CPU_SMALL, model=replace(CPU_SMALL.model, image_precision=ImagePrecision.FLOAT32)))
-    assert from_dict(old).model.image_precision is ImagePrecision.FLOAT32
+    # to_dict keeps the option; a checkpoint's config from before it runs as it did then (float32),
+    # not with the preset's AUTO
+    old = to_dict(replace(CPU_SMALL, model=replace(CPU_SMALL.model, image_precision=ImagePrecision.BFLOAT16)))
+    assert from_dict(old).model.image_precision is ImagePrecision.BFLOAT16
     del old["model"]["image_precision"]
-    assert from_dict(old).model.image_precision is ImagePrecision.AUTO
+    assert from_dict(old).model.image_precision is ImagePrecision.FLOAT32
