@@ -133,8 +133,11 @@ class Grid:
         self.log_lines.append(msg)
 
     # --------------------------------------------------------------------------------- caching
-    def cell(self, kind: str, name: str, spec: dict, fn) -> dict:
-        """Run ``fn(cell_dir) -> dict`` once per spec; returns {"status", "dir", ...outputs}."""
+    def cell(self, kind: str, name: str, spec: dict, fn, needs: tuple[dict | None, ...] = ()) -> dict:
+        """Run ``fn(cell_dir) -> dict`` once per spec; returns {"status", "dir", ...outputs}.
+
+        ``needs``: the finished cells whose artifacts ``fn`` reads (their files must be here).
+        """
         h = _hash(spec)
         cell_dir = self.opts.out / "cells" / f"{kind}-{name}-{h}"
         done = cell_dir / "done.json"
@@ -145,6 +148,14 @@ class Grid:
             return result
         if self.opts.only is not None and not any(s in key for s in self.opts.only):
             result = {"status": "not-run", "dir": str(cell_dir), "reason": "filtered out by --only"}
+            self.cells[key] = result
+            return result
+        missing = [p for p in _artifacts(needs) if not Path(p).is_file()]
+        if missing:  # a finished cell's record came with the checkout, its files did not
+            result = {"status": "failed", "dir": str(cell_dir),
+                      "reason": f"needs {missing[0]}, which a finished cell wrote but is not here (remove "
+                                f"that cell's directory to recompute it, with every cell that used it)"}
+            self.log(f"[experiments] {key} failed: {result['reason']}")
             self.cells[key] = result
             return result
         cell_dir.mkdir(parents=True, exist_ok=True)
@@ -234,7 +245,7 @@ class Grid:
             save_predictor(cell_dir / "predictor.pt", net, info)
             return {"predictor": str(cell_dir / "predictor.pt"), **info}
 
-        return self.cell("predictor", f"{kind}-{data}-s{seed}", spec, run)
+        return self.cell("predictor", f"{kind}-{data}-s{seed}", spec, run, needs=(model,))
 
     def evaluate(self, method: str, model: dict, predictor: dict | None, data: str, seed: int, label: str) -> dict:
         """Predict + eval (all agents, and ambiguous-only when the dataset has cues)."""
@@ -265,7 +276,7 @@ class Grid:
             write_json_atomic(cell_dir / "metrics.json", _json_safe(out))
             return _json_safe(out)
 
-        return self.cell("eval", f"{label}-{data}-s{seed}", spec, run)
+        return self.cell("eval", f"{label}-{data}-s{seed}", spec, run, needs=(model, predictor))
 
     # --------------------------------------------------------------------------------- the grid
     def run(self) -> dict:
@@ -311,6 +322,12 @@ class Grid:
         tables = format_tables(summary, report)
         (self.opts.out / "tables.md").write_text(tables)
         return report
+
+
+def _artifacts(cells: tuple[dict | None, ...]) -> list[str]:
+    """The files finished ``cells`` wrote for later cells (checkpoint, predictor)."""
+    return [c[k] for c in cells if c is not None and c.get("status") == "done"
+            for k in ("checkpoint", "predictor") if c.get(k)]
 
 
 def _json_safe(obj):

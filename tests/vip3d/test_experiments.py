@@ -61,3 +61,16 @@ def test_tiny_grid_runs_and_resumes(tmp_path, capsys):
     third = capsys.readouterr().out
     assert "[experiments] model/allocentric-regression-cues-s0 ..." in third
     assert "[experiments] eval/vip3d-cues-s0" not in third  # its evaluations depend on the same cell directory
+    # a later checkout holds the finished cells' records but not their files: a cell still to run that
+    # needs a missing checkpoint fails naming it, the finished cells keep their results
+    import shutil
+    s1 = report["cells"]["model/allocentric-regression-cues-s1"]
+    Path(s1["checkpoint"]).unlink()
+    shutil.rmtree(report["cells"]["eval/vip3d-cues-s1"]["dir"])
+    assert main(args) == 0
+    capsys.readouterr()
+    later = json.loads((out / "experiments.json").read_text())
+    cell = later["cells"]["eval/vip3d-cues-s1"]
+    assert cell["status"] == "failed" and s1["checkpoint"] in cell["reason"]
+    assert later["rows"]["vip3d"]["n"] == 1 and later["rows"]["traditional-kf"]["n"] == 2
+    assert later["cells"]["model/allocentric-regression-cues-s1"]["status"] == "done"
