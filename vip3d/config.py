@@ -202,6 +202,11 @@ class TrackerConfig:
             sqrt(class x predicted quality) with HeadConfig.quality_branch, the class score without).
             A track query keeps a high class score where its agent is gone (in training a carried
             query almost always holds one); its predicted quality drops there.
+        reid_radius_m: at inference, a newborn within this distance [m] of a same-class track missed
+            this frame takes over that track's id, and the missed track is killed (nearest first,
+            newborns in score order, each track once; 0: off). Without it an agent whose track
+            missed a frame and whose box came back further than ``birth_suppress_m`` away got a new
+            id (with birth_pass "separate", vehicle ID switches on val went from 7 to 74).
     """
 
     memory_bank_size: int = 4
@@ -217,6 +222,7 @@ class TrackerConfig:
     birth_pass: str = "joint"
     merge_radius_m: float = 0.0
     rule_score: str = "class"
+    reid_radius_m: float = 0.0
 
     def __post_init__(self):
         if self.rule_score not in ("class", "detection"):
@@ -230,9 +236,9 @@ class TrackerConfig:
                              f"got {self.snap_radius_m}, {self.snap_min_peak}")
         if not 0.0 <= self.displacement_weight <= 1.0:
             raise ValueError(f"TrackerConfig.displacement_weight must be in [0, 1], got {self.displacement_weight}")
-        if self.birth_suppress_m < 0 or self.merge_radius_m < 0:
-            raise ValueError(f"TrackerConfig: birth_suppress_m and merge_radius_m must be >= 0, "
-                             f"got {self.birth_suppress_m}, {self.merge_radius_m}")
+        for name in ("birth_suppress_m", "merge_radius_m", "reid_radius_m"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"TrackerConfig.{name} must be >= 0, got {getattr(self, name)}")
         if not 0.0 <= self.miss_score <= self.birth_score <= 1.0:
             raise ValueError(f"TrackerConfig: need 0 <= miss_score <= birth_score <= 1, got {self.miss_score}, {self.birth_score}")
         if self.memory_bank_size < 1 or self.max_misses < 1 or self.max_tracks < 1:

@@ -55,6 +55,7 @@ def test_toml_and_json_override(tmp_path):
     ('{"train": {"track_insert": -0.1}}', "track_insert must be in [0, 1]"),
     ('{"model": {"tracker": {"birth_pass": "twice"}}}', "birth_pass must be 'joint' or 'separate'"),
     ('{"model": {"tracker": {"merge_radius_m": -1}}}', "merge_radius_m must be >= 0"),
+    ('{"model": {"tracker": {"reid_radius_m": -0.5}}}', "reid_radius_m must be >= 0"),
     ('{"model": {"tracker": {"rule_score": "quality"}}}', "rule_score must be 'class' or 'detection'"),
 ])
 def test_bad_config_files_name_the_problem(tmp_path, text, message):

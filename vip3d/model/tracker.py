@@ -237,6 +237,23 @@ class QueryTracker(nn.Module):
             merged[b, idx[~kept]] = True
         return merged
 
+    def _reidentify(self, newborn, lost, scores, centres, labels) -> torch.Tensor:
+        """(B, Q) int64: for each newborn of ``newborn``, the slot of the nearest same-class track of
+        ``lost`` within reid_radius_m that no better-scoring newborn took (-1: none)."""
+        out = torch.full(newborn.shape, -1, dtype=torch.long, device=newborn.device)
+        for b in range(newborn.shape[0]):
+            free = torch.nonzero(lost[b]).flatten()
+            for q in sorted(torch.nonzero(newborn[b]).flatten().tolist(), key=lambda i: -float(scores[b, i])):
+                if not len(free):
+                    break
+                dist = (centres[b, free] - centres[b, q]).norm(dim=-1)
+                dist[labels[b, free] != labels[b, q]] = float("inf")
+                nearest = int(dist.argmin())
+                if float(dist[nearest]) < self.cfg.reid_radius_m:
+                    out[b, q] = free[nearest]
+                    free = torch.cat([free[:nearest], free[nearest + 1:]])
+        return out
+
     def inference_keep(self, state: TrackState, scores: torch.Tensor, query_valid: torch.Tensor,
                        centres: torch.Tensor | None = None, labels: torch.Tensor | None = None,
                        snapped: torch.Tensor | None = None):
@@ -245,7 +262,9 @@ class QueryTracker(nn.Module):
         With ``centres`` (B, Q, 2) [m] and ``labels`` (B, Q), a newborn candidate is suppressed within
         ``birth_suppress_m`` of a same-class track alive this frame (with birth_pass "separate", of
         any live track, a missed one too) or of a higher-scoring newborn, and a track within
-        ``merge_radius_m`` of an older same-class track alive this frame is killed.
+        ``merge_radius_m`` of an older same-class track alive this frame is killed, and a newborn
+        within ``reid_radius_m`` of a same-class track missed this frame takes over its id (the
+        missed track is killed).
         With ``snapped`` (B, Qt) (``snap``) and ``miss_unsnapped``, a track that did not snap is missed.
 
         Returns keep (B, Q), track_id (B, Q), misses (B, Q), reported (B, Q) and next_id (B,):
@@ -274,12 +293,19 @@ class QueryTracker(nn.Module):
         misses = torch.zeros(b, q, dtype=torch.long, device=scores.device)
         misses[:, :qt] = torch.where(hit[:, :qt], 0, state.misses + 1)
         alive = is_track & (misses < self.cfg.max_misses) & ~merged
-        # new ids in query order: next_id, next_id + 1, ...
-        rank = torch.cumsum(newborn.long(), dim=1) - 1
         track_id = torch.zeros(b, q, dtype=torch.long, device=scores.device)
         track_id[:, :qt] = state.track_id
-        track_id = torch.where(newborn, state.next_id[:, None] + rank, track_id)
-        next_id = state.next_id + newborn.sum(dim=1)
+        reid = torch.full((b, q), -1, dtype=torch.long, device=scores.device)
+        if located and self.cfg.reid_radius_m > 0 and qt:
+            reid = self._reidentify(newborn, is_track & ~hit & ~merged, scores, centres, labels)
+            taken = reid[reid >= 0]
+            alive[torch.nonzero(reid >= 0)[:, 0], taken] = False
+            track_id = torch.where(reid >= 0, torch.gather(track_id, 1, reid.clamp_min(0)), track_id)
+        fresh = newborn & (reid < 0)
+        # new ids in query order: next_id, next_id + 1, ...
+        rank = torch.cumsum(fresh.long(), dim=1) - 1
+        track_id = torch.where(fresh, state.next_id[:, None] + rank, track_id)
+        next_id = state.next_id + fresh.sum(dim=1)
         return alive | newborn, track_id, misses, hit | newborn, next_id
 
 

@@ -268,3 +268,33 @@ def test_a_track_that_did_not_snap_is_missed_with_miss_unsnapped():
         # no snap results (a model without proposals): only the scores decide
         _, _, _, reported, _ = tr.inference_keep(s, scores, torch.ones(1, 3, dtype=torch.bool))
         assert reported[0, :2].all()
+
+
+def test_a_newborn_near_a_missed_track_takes_over_its_id():
+    from dataclasses import replace
+    cfg = replace(_tracker().cfg, birth_suppress_m=1.5, birth_pass="separate", reid_radius_m=4.0)
+    tr = QueryTracker(cfg, 8, 2)
+    s = _four_tracks(tr)  # ids 3, 5, 8, 9 at slots 0-3
+    # tracks 3, 5 and 8 (a pedestrian) missed (0.1), 9 hit. Newborns (slots 4-7): 4 (0.8) 2 m from 3
+    # -> takes 3; 5 (0.7) 2.5 m from 3 (taken) and 6.0 m from 5 -> new id; 6 (0.9) a vehicle 3 m
+    # from pedestrian 8 -> new id; 7 6 m from hit track 9 -> new id (ids in query order)
+    scores = torch.tensor([[0.1, 0.1, 0.1, 0.9, 0.8, 0.7, 0.9, 0.6]])
+    centres = torch.tensor([[[0.0, 0.0], [5.5, 0.0], [20.0, 0.0], [40.0, 0.0],
+                             [2.0, 0.0], [0.0, 2.5], [23.0, 0.0], [46.0, 0.0]]])
+    labels = torch.tensor([[0, 0, 1, 0, 0, 0, 0, 0]])
+    valid = torch.ones(1, 8, dtype=torch.bool)
+    keep, ids, misses, reported, next_id = tr.inference_keep(s, scores, valid, centres=centres, labels=labels)
+    assert ids[0, 4].item() == 3 and ids[0, 5:].tolist() == [10, 11, 12] and next_id.item() == 13
+    # track 3 handed its id on and is killed; 5 and 8 (missed, not taken) live on; 9 is hit
+    assert keep.tolist() == [[False, True, True, True, True, True, True, True]]
+    assert reported.tolist() == [[False, False, False, True, True, True, True, True]]
+    assert misses[0, :4].tolist() == [1, 1, 1, 0]
+    # newborn 5 moved to 3.5 m from 3 and 2.0 m from 5: 4 still takes 3 (better score, 2 m), 5 takes 5
+    centres[0, 5] = torch.tensor([3.5, 0.0])
+    keep, ids, _, _, next_id = tr.inference_keep(s, scores, valid, centres=centres, labels=labels)
+    assert ids[0, 4:].tolist() == [3, 5, 10, 11] and next_id.item() == 12
+    assert keep[0, :4].tolist() == [False, False, True, True]
+    # off (0): every newborn gets a new id and the missed tracks live on
+    off = QueryTracker(replace(cfg, reid_radius_m=0.0), 8, 2)
+    keep, ids, *_ = off.inference_keep(s, scores, valid, centres=centres, labels=labels)
+    assert keep.all() and ids[0, 4:].tolist() == [10, 11, 12, 13]
