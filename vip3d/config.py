@@ -606,6 +606,29 @@ def to_dict(cfg) -> dict:
     return out
 
 
+def _defaults(name: str) -> ViP3DConfig:
+    """Every field at its dataclass default (what ``from_dict`` applies a dict on)."""
+    return ViP3DConfig(name=name, model=ModelConfig(), data=DataConfig(), train=TrainConfig())
+
+
+def changed_fields(cfg: ViP3DConfig) -> dict:
+    """The nested dict of ``cfg``'s fields that differ from their dataclass defaults (and the name):
+    ``from_dict(changed_fields(cfg)) == cfg``. Unlike ``to_dict`` it does not change when a field
+    is added at its default (the old behaviour), so it identifies a configuration across versions
+    (vip3d.experiments hashes it)."""
+    def diff(full: dict, base: dict) -> dict:
+        out = {}
+        for key, value in full.items():
+            if isinstance(value, dict):
+                sub = diff(value, base[key])
+                if sub:
+                    out[key] = sub
+            elif value != base[key]:
+                out[key] = value
+        return out
+    return {"name": cfg.name, **diff(to_dict(cfg), to_dict(_defaults(cfg.name)))}
+
+
 def from_dict(values: dict) -> ViP3DConfig:
     """The ViP3DConfig ``to_dict`` wrote (a checkpoint's), applied on the dataclass defaults.
 
@@ -615,6 +638,4 @@ def from_dict(values: dict) -> ViP3DConfig:
     preset turns new features on (cpu-small's ``tracker.birth_pass`` "separate"), which would change
     an old checkpoint's results, or its architecture (``head.quality_branch``: weights it lacks).
     """
-    base = ViP3DConfig(name=str(values.get("name", "")), model=ModelConfig(), data=DataConfig(),
-                       train=TrainConfig())
-    return override(base, values)
+    return override(_defaults(str(values.get("name", ""))), values)

@@ -190,7 +190,7 @@ class Grid:
 
     def train_model(self, variant: str, data: str, seed: int) -> dict:
         """A trained ViP3D checkpoint (cell "model")."""
-        from vip3d.config import to_dict
+        from vip3d.config import changed_fields
         opts = self.opts
         try:
             cfg = self.model_cfg(variant)
@@ -198,7 +198,9 @@ class Grid:
             result = {"status": "failed", "reason": str(err)}
             self.cells[f"model/{variant}-{data}-s{seed}"] = result
             return result
-        spec = {"config": to_dict(cfg), "max_steps": self.preset.max_steps, "max_minutes": opts.max_minutes,
+        # the fields off their defaults: a field added later (at its default, the old behaviour) does
+        # not change the hash, so finished cells are found again by later versions
+        spec = {"config": changed_fields(cfg), "max_steps": self.preset.max_steps, "max_minutes": opts.max_minutes,
                 "data": self.fingerprints[data], "seed": seed}
 
         def run(cell_dir: Path) -> dict:

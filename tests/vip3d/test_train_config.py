@@ -1,9 +1,11 @@
 """Config: presets, overriding from JSON / TOML, unknown keys named by path, cross-field checks."""
 import re
+from dataclasses import replace
 
 import pytest
 
-from vip3d.config import CPU_SMALL, CPU_TINY, PAPER, BlockType, PredictionFrame, from_dict, load_config, to_dict
+from vip3d.config import (CPU_SMALL, CPU_TINY, PAPER, BlockType, PredictionFrame, TrainConfig, changed_fields,
+                          from_dict, load_config, to_dict)
 from vip3d.errors import UserError
 
 
@@ -69,6 +71,16 @@ def test_bad_config_files_name_the_problem(tmp_path, text, message):
 def test_round_trip_through_dict():
     for preset in (CPU_TINY, CPU_SMALL, PAPER):
         assert from_dict(to_dict(preset)) == preset
+        assert from_dict(changed_fields(preset)) == preset
+
+
+def test_changed_fields_are_those_off_their_defaults():
+    cfg = replace(CPU_TINY, train=replace(CPU_TINY.train, lr=1e-3))
+    changed = changed_fields(cfg)
+    assert changed["train"]["lr"] == 1e-3 and changed["name"] == "cpu-tiny"
+    assert "history_frames" not in changed["train"]  # at its default (0) in cpu-tiny
+    assert "reid_radius_m" not in changed["model"]["tracker"]
+    assert changed_fields(replace(cfg, train=replace(cfg.train, lr=TrainConfig().lr)))["train"].get("lr") is None
 
 
 def test_a_checkpoint_config_from_before_a_field_keeps_the_old_behaviour():
