@@ -80,7 +80,9 @@ class GridOptions:
         with cues hidden (None: no cue ablation). out: results folder. seeds: training seeds.
         max_minutes: wall-clock limit of each ViP3D training [min] (None: train max_steps).
         eval_future_steps: prediction horizon evaluated (12 = 6 s). only: run only cells whose name
-        contains one of these strings (None: all). progress: progress bars.
+        contains one of these strings (None: all). progress: progress bars. threads: torch CPU
+        threads of every cell (not part of a cell's identity: it changes how many steps a
+        ``max_minutes`` training gets, which its done.json records).
     """
 
     preset: str
@@ -92,6 +94,7 @@ class GridOptions:
     eval_future_steps: int = 12
     only: tuple[str, ...] | None = None
     progress: bool = True
+    threads: int = 1
 
 
 def _hash(obj) -> str:
@@ -409,5 +412,5 @@ def format_tables(summary: dict, report: dict) -> str:
 def run_experiments(opts: GridOptions) -> dict:
     """Run (or resume) the grid of ``opts`` and write its tables."""
     import torch
-    torch.set_num_threads(1)  # the testbed's cores are shared
+    torch.set_num_threads(opts.threads)
     return Grid(opts).run()

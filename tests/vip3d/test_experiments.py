@@ -74,3 +74,13 @@ def test_tiny_grid_runs_and_resumes(tmp_path, capsys):
     assert cell["status"] == "failed" and s1["checkpoint"] in cell["reason"]
     assert later["rows"]["vip3d"]["n"] == 1 and later["rows"]["traditional-kf"]["n"] == 2
     assert later["cells"]["model/allocentric-regression-cues-s1"]["status"] == "done"
+
+
+def test_bad_thread_count_is_a_user_error(tmp_path, capsys):
+    from vip3d.cli import main
+
+    data = make_fake_nuscenes(tmp_path / "cues")
+    assert main(["experiments", "--preset", "cpu-tiny", "--data", str(data), "--out", str(tmp_path / "r"),
+                 "--threads", "0"]) == 2
+    assert "--threads must be >= 1, got 0" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()

@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from vip3d.errors import UserError
 from vip3d.experiments import PRESETS, GridOptions, run_experiments
 
 
@@ -21,17 +22,21 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--predictors-only", action="store_true",
                    help="only train the traditional pipeline's trajectory predictors (on GT trajectories of the "
                         "train split); same as --only predictor/gt-")
+    p.add_argument("--threads", type=int, default=1,
+                   help="CPU threads of torch in every cell (default 1; 2 only on an otherwise idle 2-core machine)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
 def run(args: argparse.Namespace) -> int:
     """Run or resume the grid; print where the tables are."""
+    if args.threads < 1:
+        raise UserError(f"--threads must be >= 1, got {args.threads}")
     report = run_experiments(GridOptions(preset=args.preset, data=args.data, out=args.out,
                                          data_hidden=args.data_hidden, seeds=tuple(args.seeds),
                                          max_minutes=args.max_minutes, eval_future_steps=args.eval_future_steps,
                                          only=("predictor/gt-",) if args.predictors_only
                                          else None if args.only is None else tuple(args.only),
-                                         progress=not args.no_progress))
+                                         progress=not args.no_progress, threads=args.threads))
     failed = sum(1 for c in report["cells"].values() if c.get("status") == "failed")
     print(f"wrote {args.out / 'tables.md'} and {args.out / 'experiments.json'} "
           f"({len(report['cells'])} cells, {failed} failed)")
