@@ -237,10 +237,12 @@ class QueryTracker(nn.Module):
             merged[b, idx[~kept]] = True
         return merged
 
-    def _reidentify(self, newborn, lost, scores, centres, labels) -> torch.Tensor:
-        """(B, Q) int64: for each newborn of ``newborn``, the slot of the nearest same-class track of
-        ``lost`` within reid_radius_m that no better-scoring newborn took (-1: none)."""
-        out = torch.full(newborn.shape, -1, dtype=torch.long, device=newborn.device)
+    def _reidentify(self, newborn, lost, scores, centres, labels) -> tuple[torch.Tensor, torch.Tensor]:
+        """For each newborn of ``newborn`` (B, Q), the nearest same-class track of ``lost`` within
+        reid_radius_m that no better-scoring newborn took: (B, Q) bool whether it found one and
+        (B, Q) int64 that track's slot (0 where it found none)."""
+        found = torch.zeros_like(newborn)
+        slot = torch.zeros(newborn.shape, dtype=torch.long, device=newborn.device)
         for b in range(newborn.shape[0]):
             free = torch.nonzero(lost[b]).flatten()
             for q in sorted(torch.nonzero(newborn[b]).flatten().tolist(), key=lambda i: -float(scores[b, i])):
@@ -250,9 +252,9 @@ class QueryTracker(nn.Module):
                 dist[labels[b, free] != labels[b, q]] = float("inf")
                 nearest = int(dist.argmin())
                 if float(dist[nearest]) < self.cfg.reid_radius_m:
-                    out[b, q] = free[nearest]
+                    found[b, q], slot[b, q] = True, free[nearest]
                     free = torch.cat([free[:nearest], free[nearest + 1:]])
-        return out
+        return found, slot
 
     def inference_keep(self, state: TrackState, scores: torch.Tensor, query_valid: torch.Tensor,
                        centres: torch.Tensor | None = None, labels: torch.Tensor | None = None,
@@ -295,13 +297,12 @@ class QueryTracker(nn.Module):
         alive = is_track & (misses < self.cfg.max_misses) & ~merged
         track_id = torch.zeros(b, q, dtype=torch.long, device=scores.device)
         track_id[:, :qt] = state.track_id
-        reid = torch.full((b, q), -1, dtype=torch.long, device=scores.device)
+        reid = torch.zeros_like(newborn)
         if located and self.cfg.reid_radius_m > 0 and qt:
-            reid = self._reidentify(newborn, is_track & ~hit & ~merged, scores, centres, labels)
-            taken = reid[reid >= 0]
-            alive[torch.nonzero(reid >= 0)[:, 0], taken] = False
-            track_id = torch.where(reid >= 0, torch.gather(track_id, 1, reid.clamp_min(0)), track_id)
-        fresh = newborn & (reid < 0)
+            reid, slot = self._reidentify(newborn, is_track & ~hit & ~merged, scores, centres, labels)
+            alive[torch.nonzero(reid)[:, 0], slot[reid]] = False  # the missed track handed its id on
+            track_id = torch.where(reid, torch.gather(track_id, 1, slot), track_id)
+        fresh = newborn & ~reid
         # new ids in query order: next_id, next_id + 1, ...
         rank = torch.cumsum(fresh.long(), dim=1) - 1
         track_id = torch.where(fresh, state.next_id[:, None] + rank, track_id)
