@@ -6,8 +6,9 @@
 # an interrupted generation or training picks up where it stopped. `rm -r runs/demo` starts afresh.
 # Sizes (environment variables): DEMO_SCENES (16), DEMO_PRESET (cpu-small), DEMO_MINUTES (7, the
 # training time cap), DEMO_STEPS (600, the schedule length: warm-up is a tenth of it, so that a short
-# run still reaches the peak learning rate and decays), DEMO_WORKERS (2), DEMO_SEED (0), DEMO_OUT
-# (runs/demo).
+# run still reaches the peak learning rate and decays), DEMO_WORKERS (2), DEMO_THREADS (2, torch
+# threads of training and prediction: the demo expects the machine to itself), DEMO_SEED (0),
+# DEMO_OUT (runs/demo).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export PYOPENGL_PLATFORM=${PYOPENGL_PLATFORM:-osmesa}
@@ -19,6 +20,7 @@ PRESET=${DEMO_PRESET:-cpu-small}
 MINUTES=${DEMO_MINUTES:-7}
 STEPS=${DEMO_STEPS:-600}
 WORKERS=${DEMO_WORKERS:-2}
+THREADS=${DEMO_THREADS:-2}
 SEED=${DEMO_SEED:-0}
 DATA=$OUT/data
 RUN=$OUT/train
@@ -57,13 +59,13 @@ if ! done_already train; then
   echo "{\"train\": {\"warmup_steps\": $(( STEPS / 10 )), \"val_every\": 0}," \
     "\"model\": {\"tracker\": {\"birth_score\": 0.25, \"miss_score\": 0.2}}}" > "$OUT/train_overrides.json"
   vip3d train --data "$DATA" --preset "$PRESET" --config "$OUT/train_overrides.json" --out "$RUN" \
-    --seed "$SEED" --max-steps "$STEPS" --max-minutes "$MINUTES" "${resume[@]}"
+    --seed "$SEED" --max-steps "$STEPS" --max-minutes "$MINUTES" --threads "$THREADS" "${resume[@]}"
   finished train
 fi
 
 echo "[demo] 3/5 predict online over the val scenes -> $RESULTS"
 if ! done_already predict; then
-  vip3d predict --data "$DATA" --checkpoint "$RUN/checkpoint.pt" --split val --out "$RESULTS" --threads 2
+  vip3d predict --data "$DATA" --checkpoint "$RUN/checkpoint.pt" --split val --out "$RESULTS" --threads "$THREADS"
   finished predict
 fi
 
