@@ -19,6 +19,7 @@ pedestrian, "mean ± std over seeds (n)":
   Table 3  decoders: goal-based and heatmap, traditional (CenterPoint) vs ViP3D
   Table 4  egocentric vs allocentric, traditional (CenterPoint) vs ViP3D
   Cues     cues shown vs hidden, all vs ambiguous agents, traditional (CenterPoint) vs ViP3D
+  Outcomes the issue's expected outcomes as EPA differences paired within a seed (expected_outcomes)
 Outputs: <out>/tables.md and <out>/experiments.json (every cell's metrics behind the tables), and one
 directory per cell under <out>/cells/.
 """
@@ -286,10 +287,10 @@ class Grid:
     # --------------------------------------------------------------------------------- the grid
     def run(self) -> dict:
         """Every cell of every seed, then the tables."""
-        rows: dict[str, list[dict]] = {}
+        rows: dict[str, dict[int, dict]] = {}  # row -> seed -> eval cell
 
-        def add(row: str, result: dict) -> None:
-            rows.setdefault(row, []).append(result)
+        def add(row: str, result: dict) -> None:  # under the loop's current seed
+            rows.setdefault(row, {})[seed] = result
 
         for seed in self.opts.seeds:
             for data in self.datasets:
@@ -317,11 +318,11 @@ class Grid:
                 add("vip3d-egocentric", self.evaluate("vip3d", ego, None, data, seed, "vip3d-egocentric"))
                 add("traditional-egocentric", self.evaluate("traditional-centerpoint", base, pred, data, seed,
                                                             "traditional-centerpoint-egocentric"))
-        summary = {name: summarise(results) for name, results in rows.items()}
+        summary = {name: summarise(list(results.values())) for name, results in rows.items()}
         report = {"preset": self.opts.preset, "seeds": list(self.opts.seeds),
                   "datasets": {t: str(r) for t, r in self.datasets.items()},
                   "max_minutes": self.opts.max_minutes, "eval_future_steps": self.opts.eval_future_steps,
-                  "rows": summary, "cells": self.cells}
+                  "rows": summary, "outcomes": expected_outcomes(rows), "cells": self.cells}
         self.opts.out.mkdir(parents=True, exist_ok=True)
         write_json_atomic(self.opts.out / "experiments.json", _json_safe(report))
         tables = format_tables(summary, report)
@@ -360,6 +361,81 @@ def summarise(results: list[dict]) -> dict:
                            "std": float(np.std(v, ddof=1)) if len(v) > 1 else (0.0 if v else None), "n": len(v)}
                        for m, v in vals.items()}
     return out
+
+
+TRADITIONAL = (("traditional-kf", "Kalman filter"), ("traditional-centerpoint", "CenterPoint"))
+
+
+def _epa(result: dict | None, subset: str) -> float | None:
+    if result is None or result.get("status") != "done" or subset not in result:
+        return None
+    return result[subset]["mean"].get("EPA")
+
+
+def _gaps(rows: dict[str, dict[int, dict]], a: str, b: str, subset: str) -> dict[int, float]:
+    """Per seed: EPA of row ``a`` minus row ``b`` on ``subset`` (the seeds where both finished)."""
+    out = {}
+    for seed, result in rows.get(a, {}).items():
+        x, y = _epa(result, subset), _epa(rows.get(b, {}).get(seed), subset)
+        if x is not None and y is not None:
+            out[seed] = x - y
+    return out
+
+
+def _minus(a: dict[int, float], b: dict[int, float]) -> dict[int, float]:
+    return {seed: a[seed] - b[seed] for seed in a if seed in b}
+
+
+def _std(values) -> float:
+    return float(np.std(values, ddof=1)) if len(values) > 1 else 0.0
+
+
+def expected_outcomes(rows: dict[str, dict[int, dict]]) -> list[dict]:
+    """The issue's three expected outcomes, as EPA differences paired within each seed.
+
+    Within a seed both pipelines run the seed's detector, so the difference of the two EPAs is what
+    the trajectory side (and tracking) changes. Per traditional pipeline:
+      1. ViP3D - traditional on all agents
+      2. that gap on ambiguous agents minus on all agents (a larger gap where cues matter)
+      3. that gap with cues shown minus with cues hidden, on all and on ambiguous agents (it shrinks)
+    An outcome holds when its mean over seeds is positive and above its spread: the sample std over
+    seeds of the difference (outcome 1: also of either pipeline's EPA); with fewer than two seeds
+    it cannot be told.
+    """
+    out = []
+    for trad, name in TRADITIONAL:
+        shown_all, shown_amb = (_gaps(rows, "vip3d", trad, s) for s in ("all", "ambiguous"))
+        hidden_all, hidden_amb = (_gaps(rows, "vip3d@hidden", f"{trad}@hidden", s) for s in ("all", "ambiguous"))
+        epa_spread = [_std([_epa(rows.get(r, {}).get(seed), "all") for seed in shown_all]) for r in ("vip3d", trad)]
+        for outcome, values, extra in (
+                ("1. ViP3D - traditional, all agents", shown_all, epa_spread),
+                ("2. gap on ambiguous agents - gap on all", _minus(shown_amb, shown_all), []),
+                ("3. gap with cues shown - hidden, all agents", _minus(shown_all, hidden_all), []),
+                ("3. gap with cues shown - hidden, ambiguous agents", _minus(shown_amb, hidden_amb), [])):
+            v = [values[s] for s in sorted(values)]
+            mean = float(np.mean(v)) if v else None
+            spread = max([_std(v), *extra]) if v else None
+            holds = None if len(v) < 2 else bool(mean > 0 and mean > spread)
+            out.append({"outcome": outcome, "traditional": name, "per_seed": {s: values[s] for s in sorted(values)},
+                        "mean": mean, "std": _std(v) if v else None, "spread": spread, "holds": holds})
+    return out
+
+
+def _outcomes_table(outcomes: list[dict]) -> str:
+    lines = ["### Expected outcomes: EPA differences paired within a seed", "",
+             "Both pipelines of a seed run that seed's detector. Holds: the mean over seeds is positive and "
+             "above the spread (the std over seeds of the difference; for outcome 1 also of either pipeline's "
+             "EPA); it cannot be told from fewer than two seeds.", "",
+             "| outcome | traditional | per seed | mean ± std | spread | holds |", "|---|---|---|---:|---:|---|"]
+    for o in outcomes:
+        seeds = ", ".join(f"s{s} {v:+.3f}" for s, v in o["per_seed"].items()) or "–"
+        if o["mean"] is None:
+            stats, spread = "–", "–"
+        else:
+            stats, spread = f"{o['mean']:+.3f} ± {o['std']:.3f}", f"{o['spread']:.3f}"
+        holds = {None: "cannot tell", True: "yes", False: "no"}[o["holds"]]
+        lines.append(f"| {o['outcome']} | {o['traditional']} | {seeds} | {stats} | {spread} | {holds} |")
+    return "\n".join(lines) + "\n"
 
 
 def _cell(summary: dict | None, metric: str, subset: str = "all") -> str:
@@ -406,7 +482,10 @@ def format_tables(summary: dict, report: dict) -> str:
     amb = _table("Cue ablation: agents whose intent is ambiguous from motion", cue_rows, summary, subset="ambiguous")
     failed = sorted({f"- {k}: {v.get('reason')}" for k, v in report["cells"].items() if v.get("status") == "failed"})
     tail = ("\n### Cells that did not finish\n\n" + "\n".join(failed) + "\n") if failed else ""
-    return head + "\n".join([t1, t2, t3, t4, cues, amb]) + tail
+    parts = [t1, t2, t3, t4, cues, amb]
+    if report.get("outcomes"):
+        parts.append(_outcomes_table(report["outcomes"]))
+    return head + "\n".join(parts) + tail
 
 
 def run_experiments(opts: GridOptions) -> dict:

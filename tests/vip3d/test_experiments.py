@@ -8,7 +8,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent))
 from fake_nuscenes import make_fake_nuscenes  # noqa: E402
 
-from vip3d.experiments import summarise  # noqa: E402
+from vip3d.experiments import _outcomes_table, expected_outcomes, summarise  # noqa: E402
 
 
 def test_summarise_mean_and_std_over_seeds():
@@ -20,6 +20,43 @@ def test_summarise_mean_and_std_over_seeds():
     assert s["all"]["EPA"]["mean"] == pytest.approx(0.2)
     assert s["all"]["EPA"]["std"] == pytest.approx(0.1414213562)  # sample std of 0.1, 0.3
     assert s["ambiguous"]["EPA"]["mean"] is None
+
+
+def test_expected_outcomes_are_paired_within_seeds():
+    def cell(all_epa, amb_epa=None):
+        out = {"status": "done", "all": {"mean": {"EPA": all_epa}}}
+        if amb_epa is not None:
+            out["ambiguous"] = {"mean": {"EPA": amb_epa}}
+        return out
+    rows = {  # row -> seed -> eval cell
+        "vip3d": {0: cell(0.20, 0.30), 1: cell(0.22, 0.30), 2: cell(0.24, 0.30)},
+        "traditional-kf": {0: cell(0.10, 0.10), 1: cell(0.11, 0.12), 2: cell(0.12, 0.14)},
+        "vip3d@hidden": {0: cell(0.15, 0.30), 1: cell(0.15, 0.30), 2: cell(0.15)},
+        "traditional-kf@hidden": {0: cell(0.10, 0.30), 1: cell(0.10, 0.10), 2: {"status": "failed"}},
+    }
+    got = {(o["traditional"], o["outcome"]): o for o in expected_outcomes(rows)}
+    gap = got["Kalman filter", "1. ViP3D - traditional, all agents"]
+    assert gap["per_seed"] == pytest.approx({0: 0.10, 1: 0.11, 2: 0.12})
+    assert gap["mean"] == pytest.approx(0.11) and gap["std"] == pytest.approx(0.01)
+    assert gap["spread"] == pytest.approx(0.02)  # ViP3D's EPA varies more over seeds than the gap does
+    assert gap["holds"] is True
+    amb = got["Kalman filter", "2. gap on ambiguous agents - gap on all"]  # gaps 0.20, 0.18, 0.16 minus the above
+    assert amb["per_seed"] == pytest.approx({0: 0.10, 1: 0.07, 2: 0.04})
+    assert amb["std"] == pytest.approx(0.03) and amb["holds"] is True
+    # seed 2's hidden traditional cell failed: only seeds 0 and 1 pair up; hidden gaps 0.05, 0.05
+    hid = got["Kalman filter", "3. gap with cues shown - hidden, all agents"]
+    assert hid["per_seed"] == pytest.approx({0: 0.05, 1: 0.06}) and hid["holds"] is True
+    hid_amb = got["Kalman filter", "3. gap with cues shown - hidden, ambiguous agents"]
+    assert hid_amb["per_seed"] == pytest.approx({0: 0.20, 1: -0.02})
+    assert hid_amb["std"] == pytest.approx(0.1555635) and hid_amb["holds"] is False  # mean 0.09 < its spread
+    none = got["CenterPoint", "1. ViP3D - traditional, all agents"]
+    assert none["per_seed"] == {} and none["mean"] is None and none["holds"] is None
+    one = expected_outcomes({"vip3d": {0: cell(0.3)}, "traditional-kf": {0: cell(0.1)}})[0]
+    assert one["mean"] == pytest.approx(0.2) and one["holds"] is None  # one seed cannot tell
+    table = _outcomes_table(expected_outcomes(rows))
+    assert ("| 1. ViP3D - traditional, all agents | Kalman filter | s0 +0.100, s1 +0.110, s2 +0.120 | "
+            "+0.110 ± 0.010 | 0.020 | yes |") in table
+    assert "| 1. ViP3D - traditional, all agents | CenterPoint | – | – | – | cannot tell |" in table
 
 
 def test_tiny_grid_runs_and_resumes(tmp_path, capsys):
@@ -42,9 +79,14 @@ def test_tiny_grid_runs_and_resumes(tmp_path, capsys):
     assert cell["all"]["per_class"]["vehicle"]["counts"]["num_gt"] == 10
     assert cell["ambiguous"]["meta"]["subset"] == "ambiguous"
     tables = (out / "tables.md").read_text()
-    for title in ("Table 1", "Table 2", "Table 3", "Table 4", "Cue ablation: all agents", "ambiguous from motion"):
+    for title in ("Table 1", "Table 2", "Table 3", "Table 4", "Cue ablation: all agents", "ambiguous from motion",
+                  "Expected outcomes"):
         assert title in tables
     assert "(2) |" in tables  # mean ± std (2 seeds)
+    gap = report["outcomes"][0]
+    assert set(gap["per_seed"]) == {"0", "1"}  # the tiny grid's two seeds, paired
+    epa = [report["cells"][f"eval/{r}-cues-s0"]["all"]["mean"]["EPA"] for r in ("vip3d", "traditional-kf")]
+    assert gap["per_seed"]["0"] == pytest.approx(epa[0] - epa[1])
     assert "[experiments] model/allocentric-regression-cues-s0 ..." in first
     # a rerun finds every finished cell and recomputes nothing (cells that failed are tried again)
     assert main(args) == 0
