@@ -15,8 +15,10 @@ Then per class (vehicle, pedestrian):
     dropped first (mAP and AMOTA sweep the score themselves and see every box).
 The "mean" column averages the classes that have GT (counts such as IDS are summed).
 
-``ambiguous_only`` scores prediction only on GT agents whose cue record says their intent was not yet
-readable from motion at that keyframe; matching still sees every agent (see ``vip3d.metrics.epa``).
+``subset`` (SimScenes datasets) scores prediction only on some GT agents; matching still sees every
+agent (see ``vip3d.metrics.epa``): "ambiguous", those whose cue record says their intent was not yet
+readable from motion at that keyframe; "cued", those of them that show a cue of it then (a turn
+signal, a pedestrian's head yaw: ``GTAgent.cued``), the agents a model that reads cues can do better on.
 """
 from __future__ import annotations
 
@@ -34,6 +36,9 @@ from vip3d.metrics.tracking import (TrackingFrame, average_track_scores, interpo
                                     tracking_metrics)
 
 
+SUBSETS = ("all", "ambiguous", "cued")
+
+
 @dataclass(frozen=True)
 class EvalConfig:
     """What is evaluated and how.
@@ -44,7 +49,8 @@ class EvalConfig:
         drop_gt_without_points: drop GT boxes with num_lidar_pts + num_radar_pts == 0 (devkit rule).
         min_pred_score: predictions below this detection score are left out of EPA/minADE/..
         epa: EPA thresholds and false-positive penalty.
-        ambiguous_only: score prediction only on agents whose intent was ambiguous from motion.
+        subset: GT agents prediction is scored on, one of SUBSETS: "all"; "ambiguous" (intent not
+            readable from motion); "cued" (ambiguous, and a cue of the intent shows).
     """
 
     future_steps: int = 12
@@ -52,9 +58,11 @@ class EvalConfig:
     drop_gt_without_points: bool = True
     min_pred_score: float = 0.0
     epa: EPAConfig = field(default_factory=EPAConfig)
-    ambiguous_only: bool = False
+    subset: str = "all"
 
     def __post_init__(self) -> None:
+        if self.subset not in SUBSETS:
+            raise ValueError(f"EvalConfig.subset must be one of {', '.join(SUBSETS)}, got {self.subset!r}")
         if self.future_steps < 1:
             raise ValueError(f"EvalConfig.future_steps must be >= 1, got {self.future_steps}")
         if tuple(c for c, _ in self.class_range_m) != CLASS_NAMES:
@@ -90,8 +98,8 @@ def evaluate(results: ResultsFile, gt, split: str = "val", config: EvalConfig = 
              progress: bool = False) -> dict:
     """All metrics of ``results`` on ``split`` of the dataset behind ``gt`` (a vip3d.data.GroundTruth)."""
     cfg, t_total = config, time.perf_counter()
-    if cfg.ambiguous_only and not gt.has_cues:
-        raise UserError(f"{gt.reader.meta_dir}: --ambiguous-only needs simscenes_cues.json (a SimScenes dataset)")
+    if cfg.subset != "all" and not gt.has_cues:
+        raise UserError(f"{gt.reader.meta_dir}: --subset {cfg.subset} needs simscenes_cues.json (a SimScenes dataset)")
     scenes = [gt.reader.scene(n) for n in _split_scenes(gt, split)]
     tokens = [t for sc in scenes for t in sc.sample_tokens]
     missing = [t for t in tokens if t not in results.samples]
@@ -164,7 +172,7 @@ def evaluate(results: ResultsFile, gt, split: str = "val", config: EvalConfig = 
     return {
         "meta": {"results_meta": results.meta, "split": split, "num_scenes": len(scenes),
                  "num_samples": len(tokens), "num_samples_prediction": num_pred_samples,
-                 "subset": "ambiguous" if cfg.ambiguous_only else "all",
+                 "subset": cfg.subset,
                  "config": {"future_steps": cfg.future_steps, "class_range_m": dict(cfg.class_range_m),
                             "drop_gt_without_points": cfg.drop_gt_without_points,
                             "min_pred_score": cfg.min_pred_score, "epa": asdict(cfg.epa)}},
@@ -189,8 +197,8 @@ def _epa_sample(p, agents, gt_xy, cfg: EvalConfig, token: str) -> EPACounts:
     fut = np.array([a.future_xy[:t] for a in agents], dtype=np.float64).reshape(-1, t, 2)
     valid = np.array([a.future_valid[:t] for a in agents], dtype=bool).reshape(-1, t)
     selected = None
-    if cfg.ambiguous_only:
-        selected = np.array([bool(a.ambiguous) for a in agents], dtype=bool)
+    if cfg.subset != "all":
+        selected = np.array([bool(getattr(a, cfg.subset)) for a in agents], dtype=bool)  # GTAgent.ambiguous | .cued
     return epa_frame(p.translation[:, :2], trajs, gt_xy, fut, valid, cfg.epa, selected)
 
 

@@ -10,7 +10,8 @@ of everything that defines it, so a finished cell is found again and never recom
               split (traditional pipeline; regression / goal / heatmap decoders, allocentric / egocentric)
               and on ViP3D's own tracks of the train split (Table 2: trajectories, trajectories + queries)
   evals       `vip3d predict` + `vip3d eval` of each pipeline on val: all agents and, when the dataset
-              has cue records, agents whose intent was ambiguous from motion
+              has cue records, agents whose intent was ambiguous from motion and those of them showing a
+              cue (a finished cell from before a subset existed gets it from its results file, if here)
 
 Tables (numbered in the order of the seed's source, vip3d.tex), each metric averaged over vehicle and
 pedestrian, "mean ± std over seeds (n)":
@@ -18,7 +19,8 @@ pedestrian, "mean ± std over seeds (n)":
   Table 2  prediction inputs: agent trajectories / trajectories + agent queries / ViP3D (queries)
   Table 3  decoders: goal-based and heatmap, traditional (CenterPoint) vs ViP3D
   Table 4  egocentric vs allocentric, traditional (CenterPoint) vs ViP3D
-  Cues     cues shown vs hidden, all vs ambiguous agents, traditional (CenterPoint) vs ViP3D
+  Cues     cues shown vs hidden, on all / ambiguous / cued agents (vip3d.evaluate.SUBSETS), traditional
+           (CenterPoint) vs ViP3D
   Outcomes the issue's expected outcomes as EPA differences paired within a seed (expected_outcomes)
 Outputs: <out>/tables.md and <out>/experiments.json (every cell's metrics behind the tables), and one
 directory per cell under <out>/cells/.
@@ -36,6 +38,7 @@ import numpy as np
 
 from vip3d.baselines.predictor import PredictorConfig, PredictorTrainConfig
 from vip3d.errors import UserError
+from vip3d.evaluate import SUBSETS
 from vip3d.metrics.results_file import write_json_atomic
 
 METRICS = ("minADE", "minFDE", "MR", "EPA")
@@ -254,7 +257,7 @@ class Grid:
         return self.cell("predictor", f"{kind}-{data}-s{seed}", spec, run, needs=(model,))
 
     def evaluate(self, method: str, model: dict, predictor: dict | None, data: str, seed: int, label: str) -> dict:
-        """Predict + eval (all agents, and ambiguous-only when the dataset has cues)."""
+        """Predict + eval on val: all agents and, when the dataset has cues, the cue subsets."""
         for dep in (model, predictor):
             if dep is not None and dep.get("status") == "not-run":
                 return {"status": "not-run", "reason": dep.get("reason")}
@@ -262,27 +265,45 @@ class Grid:
                 return {"status": "failed", "reason": f"a dependency did not finish: {dep.get('reason')}"}
         spec = {"method": method, "model": model["dir"], "predictor": None if predictor is None else predictor["dir"],
                 "data": self.fingerprints[data], "future_steps": self.opts.eval_future_steps}
+        subsets = self.subsets(data)
 
         def run(cell_dir: Path) -> dict:
-            from vip3d.data.ground_truth import GroundTruth
-            from vip3d.evaluate import EvalConfig, evaluate
-            from vip3d.metrics.results_file import load_results
             from vip3d.predict import PredictRun, predict
             results = cell_dir / "results.json"
             summary = predict(PredictRun(Path(model["checkpoint"]), self.datasets[data], results, "val", method,
                                          None if predictor is None else Path(predictor["predictor"]),
                                          progress=self.opts.progress))
-            gt = GroundTruth(self.datasets[data], future_steps=self.opts.eval_future_steps)
-            res = load_results(results)
-            out = {"predict": summary,
-                   "all": evaluate(res, gt, "val", EvalConfig(future_steps=self.opts.eval_future_steps))}
-            if gt.has_cues:
-                out["ambiguous"] = evaluate(res, gt, "val", EvalConfig(future_steps=self.opts.eval_future_steps,
-                                                                     ambiguous_only=True))
-            write_json_atomic(cell_dir / "metrics.json", _json_safe(out))
-            return _json_safe(out)
+            out = _json_safe({"predict": summary, **self.subset_metrics(results, data, subsets)})
+            write_json_atomic(cell_dir / "metrics.json", out)
+            return out
 
-        return self.cell("eval", f"{label}-{data}-s{seed}", spec, run, needs=(model, predictor))
+        name = f"{label}-{data}-s{seed}"
+        result = self.cell("eval", name, spec, run, needs=(model, predictor))
+        missing = [s for s in subsets if s not in result]
+        results = Path(result.get("dir", "")) / "results.json"
+        if result.get("status") == "done" and missing and results.is_file():
+            # finished before these subsets existed: scoring its results file again takes a second
+            result = {**result, **_json_safe(self.subset_metrics(results, data, missing))}
+            write_json_atomic(results.parent / "done.json", result)
+            write_json_atomic(results.parent / "metrics.json", {k: result[k] for k in ("predict", *subsets)})
+            self.cells[f"eval/{name}"] = result
+        return result
+
+    def subsets(self, data: str) -> tuple[str, ...]:
+        """The vip3d.evaluate subsets a dataset can be scored on (the cue subsets need its cue records)."""
+        from vip3d.data.tables import find_version_dir
+        has_cues = (find_version_dir(self.datasets[data], None) / "simscenes_cues.json").is_file()
+        return SUBSETS if has_cues else ("all",)
+
+    def subset_metrics(self, results: Path, data: str, subsets: tuple[str, ...] | list[str]) -> dict:
+        """{subset: `vip3d eval` metrics} of a results file on the val split of dataset ``data``."""
+        from vip3d.data.ground_truth import GroundTruth
+        from vip3d.evaluate import EvalConfig, evaluate
+        from vip3d.metrics.results_file import load_results
+        gt = GroundTruth(self.datasets[data], future_steps=self.opts.eval_future_steps)
+        res = load_results(results)
+        return {s: evaluate(res, gt, "val", EvalConfig(future_steps=self.opts.eval_future_steps, subset=s))
+                for s in subsets}
 
     # --------------------------------------------------------------------------------- the grid
     def run(self) -> dict:
@@ -354,7 +375,7 @@ def summarise(results: list[dict]) -> dict:
     out = {"n": 0, "failed": [r.get("reason") for r in results if r.get("status") == "failed"]}
     done = [r for r in results if r.get("status") == "done"]
     out["n"] = len(done)
-    for subset in ("all", "ambiguous"):
+    for subset in SUBSETS:
         vals = {m: [r[subset]["mean"][m] for r in done if subset in r and r[subset]["mean"].get(m) is not None]
                 for m in (*METRICS, "AMOTA", "mAP")}
         out[subset] = {m: {"mean": float(np.mean(v)) if v else None,
@@ -396,22 +417,25 @@ def expected_outcomes(rows: dict[str, dict[int, dict]]) -> list[dict]:
     Within a seed both pipelines run the seed's detector, so the difference of the two EPAs is what
     the trajectory side (and tracking) changes. Per traditional pipeline:
       1. ViP3D - traditional on all agents
-      2. that gap on ambiguous agents minus on all agents (a larger gap where cues matter)
-      3. that gap with cues shown minus with cues hidden, on all and on ambiguous agents (it shrinks)
+      2. that gap on ambiguous (and on cued) agents minus on all agents (a larger gap where cues matter)
+      3. that gap with cues shown minus with cues hidden, on all, ambiguous and cued agents (it shrinks)
     An outcome holds when its mean over seeds is positive and above its spread: the sample std over
     seeds of the difference (outcome 1: also of either pipeline's EPA); with fewer than two seeds
     it cannot be told.
     """
     out = []
     for trad, name in TRADITIONAL:
-        shown_all, shown_amb = (_gaps(rows, "vip3d", trad, s) for s in ("all", "ambiguous"))
-        hidden_all, hidden_amb = (_gaps(rows, "vip3d@hidden", f"{trad}@hidden", s) for s in ("all", "ambiguous"))
-        epa_spread = [_std([_epa(rows.get(r, {}).get(seed), "all") for seed in shown_all]) for r in ("vip3d", trad)]
+        shown = {s: _gaps(rows, "vip3d", trad, s) for s in SUBSETS}
+        hidden = {s: _gaps(rows, "vip3d@hidden", f"{trad}@hidden", s) for s in SUBSETS}
+        epa_spread = [_std([_epa(rows.get(r, {}).get(seed), "all") for seed in shown["all"]]) for r in ("vip3d", trad)]
         for outcome, values, extra in (
-                ("1. ViP3D - traditional, all agents", shown_all, epa_spread),
-                ("2. gap on ambiguous agents - gap on all", _minus(shown_amb, shown_all), []),
-                ("3. gap with cues shown - hidden, all agents", _minus(shown_all, hidden_all), []),
-                ("3. gap with cues shown - hidden, ambiguous agents", _minus(shown_amb, hidden_amb), [])):
+                ("1. ViP3D - traditional, all agents", shown["all"], epa_spread),
+                ("2. gap on ambiguous agents - gap on all", _minus(shown["ambiguous"], shown["all"]), []),
+                ("2. gap on cued agents - gap on all", _minus(shown["cued"], shown["all"]), []),
+                ("3. gap with cues shown - hidden, all agents", _minus(shown["all"], hidden["all"]), []),
+                ("3. gap with cues shown - hidden, ambiguous agents",
+                 _minus(shown["ambiguous"], hidden["ambiguous"]), []),
+                ("3. gap with cues shown - hidden, cued agents", _minus(shown["cued"], hidden["cued"]), [])):
             v = [values[s] for s in sorted(values)]
             mean = float(np.mean(v)) if v else None
             spread = max([_std(v), *extra]) if v else None
@@ -480,9 +504,11 @@ def format_tables(summary: dict, report: dict) -> str:
                 ("cues hidden: traditional", "traditional-centerpoint@hidden"), ("cues hidden: ViP3D", "vip3d@hidden")]
     cues = _table("Cue ablation: all agents", cue_rows, summary)
     amb = _table("Cue ablation: agents whose intent is ambiguous from motion", cue_rows, summary, subset="ambiguous")
+    cued = _table("Cue ablation: ambiguous agents that show a cue (turn signal on, pedestrian head yaw)", cue_rows,
+                  summary, subset="cued")
     failed = sorted({f"- {k}: {v.get('reason')}" for k, v in report["cells"].items() if v.get("status") == "failed"})
     tail = ("\n### Cells that did not finish\n\n" + "\n".join(failed) + "\n") if failed else ""
-    parts = [t1, t2, t3, t4, cues, amb]
+    parts = [t1, t2, t3, t4, cues, amb, cued]
     if report.get("outcomes"):
         parts.append(_outcomes_table(report["outcomes"]))
     return head + "\n".join(parts) + tail

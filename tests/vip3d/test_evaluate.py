@@ -88,12 +88,38 @@ def test_false_positives_and_misses(gt):
     assert v["mAP"] == pytest.approx(1.0)  # boxes untouched
 
 
-def test_ambiguous_only(gt):
-    m = evaluate(results_from_gt(gt, extra_fp=True), gt, "val", EvalConfig(future_steps=T, ambiguous_only=True))
+def test_ambiguous_subset(gt):
+    m = evaluate(results_from_gt(gt, extra_fp=True), gt, "val", EvalConfig(future_steps=T, subset="ambiguous"))
     v = m["per_class"]["vehicle"]["counts"]
     assert (v["num_gt"], v["num_gt_all"], v["num_hit"], v["num_fp"]) == (5, 10, 5, 4)
     assert m["per_class"]["vehicle"]["EPA"] == pytest.approx(1 - 0.5 * 4 / 10)
     assert m["meta"]["subset"] == "ambiguous"
+
+
+def test_cued_subset(gt):
+    # ambiguous at samples 0 and 1; of those, car_ahead shows its left signal and the pedestrian its
+    # head yaw: 2 cued vehicles (both car_ahead), 2 cued pedestrians
+    cued = [a.instance_token for tok in gt.sample_tokens("val") for a in gt.agents(tok) if a.cued]
+    assert len(cued) == 4
+    assert sum(t.endswith("car_ahead") for t in cued) == 2 and sum(t.endswith("ped") for t in cued) == 2
+    # car_ahead's final position 3 m off: on cued vehicles no hit, where 3 of the 5 ambiguous ones hit
+    res = results_from_gt(gt, final_offset=3.0, extra_fp=True)
+    m = evaluate(res, gt, "val", EvalConfig(future_steps=T, subset="cued"))
+    v = m["per_class"]["vehicle"]
+    assert (v["counts"]["num_gt"], v["counts"]["num_gt_all"], v["counts"]["num_hit"]) == (2, 10, 0)
+    assert v["EPA"] == pytest.approx(0 / 2 - 0.5 * 4 / 10)
+    assert (v["minFDE"], v["MR"]) == (pytest.approx(3.0), 1.0)
+    assert m["per_class"]["pedestrian"]["EPA"] == 1.0 and m["meta"]["subset"] == "cued"
+    amb = evaluate(res, gt, "val", EvalConfig(future_steps=T, subset="ambiguous"))["per_class"]["vehicle"]
+    assert amb["EPA"] == pytest.approx(3 / 5 - 0.5 * 4 / 10) and amb["MR"] == pytest.approx(2 / 5)
+
+
+def test_subsets_need_cue_records(tmp_path):
+    with pytest.raises(ValueError, match="subset must be one of all, ambiguous, cued, got 'signalled'"):
+        EvalConfig(subset="signalled")
+    plain = GroundTruth(make_fake_nuscenes(tmp_path / "nocues", cues=False), future_steps=T)
+    with pytest.raises(UserError, match="--subset cued needs simscenes_cues.json"):
+        evaluate(results_from_gt(plain), plain, "val", EvalConfig(future_steps=T, subset="cued"))
 
 
 def test_identity_switch(gt):

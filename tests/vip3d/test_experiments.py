@@ -49,6 +49,7 @@ def test_expected_outcomes_are_paired_within_seeds():
     hid_amb = got["Kalman filter", "3. gap with cues shown - hidden, ambiguous agents"]
     assert hid_amb["per_seed"] == pytest.approx({0: 0.20, 1: -0.02})
     assert hid_amb["std"] == pytest.approx(0.1555635) and hid_amb["holds"] is False  # mean 0.09 < its spread
+    assert got["Kalman filter", "2. gap on cued agents - gap on all"]["holds"] is None  # no cell has that subset
     none = got["CenterPoint", "1. ViP3D - traditional, all agents"]
     assert none["per_seed"] == {} and none["mean"] is None and none["holds"] is None
     one = expected_outcomes({"vip3d": {0: cell(0.3)}, "traditional-kf": {0: cell(0.1)}})[0]
@@ -80,7 +81,7 @@ def test_tiny_grid_runs_and_resumes(tmp_path, capsys):
     assert cell["ambiguous"]["meta"]["subset"] == "ambiguous"
     tables = (out / "tables.md").read_text()
     for title in ("Table 1", "Table 2", "Table 3", "Table 4", "Cue ablation: all agents", "ambiguous from motion",
-                  "Expected outcomes"):
+                  "ambiguous agents that show a cue", "Expected outcomes"):
         assert title in tables
     assert "(2) |" in tables  # mean ± std (2 seeds)
     gap = report["outcomes"][0]
@@ -96,6 +97,18 @@ def test_tiny_grid_runs_and_resumes(tmp_path, capsys):
     failed = {k for k, c in report["cells"].items() if c["status"] == "failed"}
     assert rerun <= failed
     assert "eval/vip3d-cues-s0" not in rerun and "model/allocentric-regression-cues-s0" not in rerun
+    # a cell finished before the cued subset existed gets it from its results file, without predicting again
+    done = Path(cell["dir"]) / "done.json"
+    record = json.loads(done.read_text())
+    cued = record.pop("cued")
+    assert cued["meta"]["subset"] == "cued"
+    done.write_text(json.dumps(record))
+    assert main(args) == 0
+    assert "[experiments] eval/vip3d-cues-s0 ..." not in capsys.readouterr().out
+    def scores(metrics):  # without the evaluation's timings
+        return {k: v for k, v in metrics.items() if k != "time_s"}
+    assert scores(json.loads(done.read_text())["cued"]) == scores(cued)
+    assert scores(json.loads((Path(cell["dir"]) / "metrics.json").read_text())["cued"]) == scores(cued)
     # a cell whose done marker is gone is resumed from its checkpoint
     model_dir = Path(report["cells"]["model/allocentric-regression-cues-s0"]["dir"])
     (model_dir / "done.json").unlink()

@@ -6,7 +6,7 @@ import math
 from pathlib import Path
 
 from vip3d.errors import UserError
-from vip3d.evaluate import EvalConfig, evaluate_files, format_markdown
+from vip3d.evaluate import SUBSETS, EvalConfig, evaluate_files, format_markdown
 from vip3d.metrics.epa import EPAConfig
 from vip3d.metrics.results_file import write_json_atomic
 
@@ -16,8 +16,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--results", required=True, type=Path, help="results JSON written by `vip3d predict`")
     p.add_argument("--data", required=True, type=Path, help="dataset root (nuScenes v1.0 layout)")
     p.add_argument("--split", default="val", help="split to evaluate (default: val)")
-    p.add_argument("--ambiguous-only", action="store_true",
-                   help="score prediction only on agents whose intent was ambiguous from motion (SimScenes cues)")
+    p.add_argument("--subset", choices=SUBSETS, default="all",
+                   help="score prediction only on these GT agents (SimScenes cues): ambiguous = intent not "
+                        "readable from motion; cued = ambiguous and showing a cue of it (default: all)")
     p.add_argument("--out", type=Path, default=None,
                    help="metrics JSON to write (a .md table is written beside it)")
     p.add_argument("--future-steps", type=int, default=12, help="future keyframes scored (default 12 = 6 s)")
@@ -48,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
             raise UserError(f"--max-range must be > 0 m, got {args.max_range}")
         ranges = tuple((name, min(r, args.max_range)) for name, r in ranges)
     cfg = EvalConfig(future_steps=args.future_steps, min_pred_score=args.min_score, class_range_m=ranges,
-                     epa=EPAConfig(fp_penalty=args.fp_penalty), ambiguous_only=args.ambiguous_only)
+                     epa=EPAConfig(fp_penalty=args.fp_penalty), subset=args.subset)
     metrics = evaluate_files(args.results, args.data, args.split, cfg, progress=not args.no_progress)
     table = format_markdown(metrics)
     print(table, end="")

@@ -46,6 +46,19 @@ class GTAgent:
         """SimScenes: the intent is not yet readable from motion at this sample (None if unknown)."""
         return None if self.cue is None else bool(self.cue["ambiguous"])
 
+    @property
+    def cued(self) -> bool | None:
+        """SimScenes: ambiguous from motion, and a cue of its intent shows at this sample (a turn
+        signal switched on, lit or not at this instant; a pedestrian's head yaw). None if unknown.
+
+        The cue records describe the simulated agent, so a dataset rendered with --hide-cues selects
+        the same agents: there the cue is in the record, not in the images.
+        """
+        if self.cue is None:
+            return None
+        signal = (self.cue.get("turn_signal") or "off") != "off"
+        return bool(self.cue["ambiguous"]) and (signal or self.cue.get("head_yaw") is not None)
+
 
 class GroundTruth:
     """``gt.agents(sample_token)``: the labelled agents of a sample with their global futures."""
