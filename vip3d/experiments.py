@@ -370,14 +370,38 @@ def _json_safe(obj):
     return obj
 
 
+DECOMPOSITION = tuple(f"{c} {part}" for c in ("vehicle", "pedestrian")
+                      for part in ("EPA", "match", "hit", "FP penalty"))
+
+
+def epa_decomposition(metrics: dict) -> dict:
+    """Per class, EPA = match x hit - FP penalty, from the counts of one `vip3d eval` output.
+
+    match: matched GT agents with a full future / GT agents with a full future (detection and
+    tracking); hit: of those, the share whose best mode ends within the hit threshold (1 - MR: the
+    trajectories); FP penalty: alpha x unmatched predictions / all GT agents. None where undefined.
+    """
+    alpha = metrics["meta"]["config"]["epa"]["fp_penalty"]
+    out = {}
+    for c, x in metrics["per_class"].items():
+        k = x["counts"]
+        out[f"{c} EPA"] = x["EPA"]
+        out[f"{c} match"] = k["fde_count"] / k["num_gt"] if k["num_gt"] else None
+        out[f"{c} hit"] = k["num_hit"] / k["fde_count"] if k["fde_count"] else None
+        out[f"{c} FP penalty"] = alpha * k["num_fp"] / k["num_gt_all"] if k["num_gt_all"] else None
+    return out
+
+
 def summarise(results: list[dict]) -> dict:
-    """Mean and std over seeds of each metric (class-averaged), for all and ambiguous agents."""
+    """Mean and std over seeds of each metric (class-averaged) and of the EPA decomposition, per subset."""
     out = {"n": 0, "failed": [r.get("reason") for r in results if r.get("status") == "failed"]}
     done = [r for r in results if r.get("status") == "done"]
     out["n"] = len(done)
     for subset in SUBSETS:
-        vals = {m: [r[subset]["mean"][m] for r in done if subset in r and r[subset]["mean"].get(m) is not None]
-                for m in (*METRICS, "AMOTA", "mAP")}
+        scored = [r[subset] for r in done if subset in r]
+        vals = {m: [x["mean"][m] for x in scored if x["mean"].get(m) is not None] for m in (*METRICS, "AMOTA", "mAP")}
+        parts = [epa_decomposition(x) for x in scored if "per_class" in x]
+        vals.update({m: [d[m] for d in parts if d.get(m) is not None] for m in DECOMPOSITION})
         out[subset] = {m: {"mean": float(np.mean(v)) if v else None,
                            "std": float(np.std(v, ddof=1)) if len(v) > 1 else (0.0 if v else None), "n": len(v)}
                        for m, v in vals.items()}
@@ -419,28 +443,30 @@ def expected_outcomes(rows: dict[str, dict[int, dict]]) -> list[dict]:
       1. ViP3D - traditional on all agents
       2. that gap on ambiguous (and on cued) agents minus on all agents (a larger gap where cues matter)
       3. that gap with cues shown minus with cues hidden, on all, ambiguous and cued agents (it shrinks)
-    An outcome holds when its mean over seeds is positive and above its spread: the sample std over
-    seeds of the difference (outcome 1: also of either pipeline's EPA); with fewer than two seeds
-    it cannot be told.
+    An outcome holds when its mean over seeds is positive and above the seed-to-seed spread: the
+    largest sample std over the paired seeds of the difference itself and of every EPA that enters
+    it (so a gap must beat what one training to the next changes); fewer than two seeds cannot tell.
     """
     out = []
     for trad, name in TRADITIONAL:
-        shown = {s: _gaps(rows, "vip3d", trad, s) for s in SUBSETS}
-        hidden = {s: _gaps(rows, "vip3d@hidden", f"{trad}@hidden", s) for s in SUBSETS}
-        epa_spread = [_std([_epa(rows.get(r, {}).get(seed), "all") for seed in shown["all"]]) for r in ("vip3d", trad)]
-        for outcome, values, extra in (
-                ("1. ViP3D - traditional, all agents", shown["all"], epa_spread),
-                ("2. gap on ambiguous agents - gap on all", _minus(shown["ambiguous"], shown["all"]), []),
-                ("2. gap on cued agents - gap on all", _minus(shown["cued"], shown["all"]), []),
-                ("3. gap with cues shown - hidden, all agents", _minus(shown["all"], hidden["all"]), []),
-                ("3. gap with cues shown - hidden, ambiguous agents",
-                 _minus(shown["ambiguous"], hidden["ambiguous"]), []),
-                ("3. gap with cues shown - hidden, cued agents", _minus(shown["cued"], hidden["cued"]), [])):
-            v = [values[s] for s in sorted(values)]
+        gaps = {(sfx, s): _gaps(rows, f"vip3d{sfx}", f"{trad}{sfx}", s) for sfx in ("", "@hidden") for s in SUBSETS}
+        shown_all = ("", "all")
+        for outcome, a, b in (
+                ("1. ViP3D - traditional, all agents", shown_all, None),
+                ("2. gap on ambiguous agents - gap on all", ("", "ambiguous"), shown_all),
+                ("2. gap on cued agents - gap on all", ("", "cued"), shown_all),
+                ("3. gap with cues shown - hidden, all agents", shown_all, ("@hidden", "all")),
+                ("3. gap with cues shown - hidden, ambiguous agents", ("", "ambiguous"), ("@hidden", "ambiguous")),
+                ("3. gap with cues shown - hidden, cued agents", ("", "cued"), ("@hidden", "cued"))):
+            values = gaps[a] if b is None else _minus(gaps[a], gaps[b])
+            seeds = sorted(values)
+            v = [values[s] for s in seeds]
+            epas = [[_epa(rows[f"{r}{sfx}"][seed], subset) for seed in seeds]
+                    for sfx, subset in (a,) + (() if b is None else (b,)) for r in ("vip3d", trad)] if v else []
             mean = float(np.mean(v)) if v else None
-            spread = max([_std(v), *extra]) if v else None
+            spread = max(_std(x) for x in [v, *epas]) if v else None
             holds = None if len(v) < 2 else bool(mean > 0 and mean > spread)
-            out.append({"outcome": outcome, "traditional": name, "per_seed": {s: values[s] for s in sorted(values)},
+            out.append({"outcome": outcome, "traditional": name, "per_seed": {s: values[s] for s in seeds},
                         "mean": mean, "std": _std(v) if v else None, "spread": spread, "holds": holds})
     return out
 
@@ -448,8 +474,8 @@ def expected_outcomes(rows: dict[str, dict[int, dict]]) -> list[dict]:
 def _outcomes_table(outcomes: list[dict]) -> str:
     lines = ["### Expected outcomes: EPA differences paired within a seed", "",
              "Both pipelines of a seed run that seed's detector. Holds: the mean over seeds is positive and "
-             "above the spread (the std over seeds of the difference; for outcome 1 also of either pipeline's "
-             "EPA); it cannot be told from fewer than two seeds.", "",
+             "above the seed-to-seed spread (the largest std over the seeds of the difference and of each EPA "
+             "in it); it cannot be told from fewer than two seeds.", "",
              "| outcome | traditional | per seed | mean ± std | spread | holds |", "|---|---|---|---:|---:|---|"]
     for o in outcomes:
         seeds = ", ".join(f"s{s} {v:+.3f}" for s, v in o["per_seed"].items()) or "–"
@@ -468,7 +494,7 @@ def _cell(summary: dict | None, metric: str, subset: str = "all") -> str:
     s = summary[subset][metric]
     if s["mean"] is None:
         return "–"
-    digits = 3 if metric in ("MR", "EPA", "AMOTA", "mAP") else 2
+    digits = 2 if metric in ("minADE", "minFDE") else 3
     return f"{s['mean']:.{digits}f} ± {s['std']:.{digits}f} ({s['n']})"
 
 
@@ -500,6 +526,13 @@ def format_tables(summary: dict, report: dict) -> str:
     t4 = _table("Table 4: view of trajectory prediction",
                 [("Egocentric: traditional", "traditional-egocentric"), ("Egocentric: ViP3D", "vip3d-egocentric"),
                  ("Allocentric: traditional", "traditional-centerpoint"), ("Allocentric: ViP3D", "vip3d")], summary)
+    where = _table("Where EPA comes from: EPA = match x hit - FP penalty, per class (Table 1's pipelines, all agents)",
+                   [("Traditional (Kalman filter)", "traditional-kf"),
+                    ("Traditional (CenterPoint)", "traditional-centerpoint"), ("ViP3D", "vip3d")],
+                   summary, DECOMPOSITION)
+    where += ("\nmatch: matched agents / GT agents with a full future (detection and tracking); hit: of those, "
+              "the share whose best mode ends within 2 m (1 - MR: the trajectories); FP penalty: alpha x unmatched "
+              "predictions / GT agents.\n")
     cue_rows = [("cues shown: traditional", "traditional-centerpoint"), ("cues shown: ViP3D", "vip3d"),
                 ("cues hidden: traditional", "traditional-centerpoint@hidden"), ("cues hidden: ViP3D", "vip3d@hidden")]
     cues = _table("Cue ablation: all agents", cue_rows, summary)
@@ -508,7 +541,7 @@ def format_tables(summary: dict, report: dict) -> str:
                   summary, subset="cued")
     failed = sorted({f"- {k}: {v.get('reason')}" for k, v in report["cells"].items() if v.get("status") == "failed"})
     tail = ("\n### Cells that did not finish\n\n" + "\n".join(failed) + "\n") if failed else ""
-    parts = [t1, t2, t3, t4, cues, amb, cued]
+    parts = [t1 + "\n" + where, t2, t3, t4, cues, amb, cued]
     if report.get("outcomes"):
         parts.append(_outcomes_table(report["outcomes"]))
     return head + "\n".join(parts) + tail

@@ -8,7 +8,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent))
 from fake_nuscenes import make_fake_nuscenes  # noqa: E402
 
-from vip3d.experiments import _outcomes_table, expected_outcomes, summarise  # noqa: E402
+from vip3d.experiments import _outcomes_table, epa_decomposition, expected_outcomes, summarise  # noqa: E402
 
 
 def test_summarise_mean_and_std_over_seeds():
@@ -20,6 +20,20 @@ def test_summarise_mean_and_std_over_seeds():
     assert s["all"]["EPA"]["mean"] == pytest.approx(0.2)
     assert s["all"]["EPA"]["std"] == pytest.approx(0.1414213562)  # sample std of 0.1, 0.3
     assert s["ambiguous"]["EPA"]["mean"] is None
+
+
+def test_epa_decomposition_multiplies_back_to_epa():
+    # vehicles: 20 GT with a full future (25 in all), 10 of them matched, 4 of those hit, 5 false positives
+    counts = {"num_gt": 20, "num_gt_all": 25, "num_hit": 4, "num_fp": 5, "fde_count": 10}
+    metrics = {"meta": {"config": {"epa": {"fp_penalty": 0.5}}},
+               "per_class": {"vehicle": {"EPA": 4 / 20 - 0.5 * 5 / 25, "counts": counts},
+                             "pedestrian": {"EPA": None, "counts": {**counts, "num_gt": 0, "fde_count": 0}}}}
+    d = epa_decomposition(metrics)
+    assert (d["vehicle match"], d["vehicle hit"], d["vehicle FP penalty"]) == pytest.approx((0.5, 0.4, 0.1))
+    assert d["vehicle match"] * d["vehicle hit"] - d["vehicle FP penalty"] == pytest.approx(d["vehicle EPA"])
+    assert d["pedestrian match"] is None and d["pedestrian hit"] is None  # no GT with a full future
+    s = summarise([{"status": "done", "all": {"mean": {"EPA": 0.1}, **metrics}}])
+    assert s["all"]["vehicle hit"]["mean"] == pytest.approx(0.4) and s["all"]["pedestrian hit"]["n"] == 0
 
 
 def test_expected_outcomes_are_paired_within_seeds():
@@ -42,10 +56,11 @@ def test_expected_outcomes_are_paired_within_seeds():
     assert gap["holds"] is True
     amb = got["Kalman filter", "2. gap on ambiguous agents - gap on all"]  # gaps 0.20, 0.18, 0.16 minus the above
     assert amb["per_seed"] == pytest.approx({0: 0.10, 1: 0.07, 2: 0.04})
-    assert amb["std"] == pytest.approx(0.03) and amb["holds"] is True
+    assert amb["std"] == pytest.approx(0.03) and amb["spread"] == pytest.approx(0.03) and amb["holds"] is True
     # seed 2's hidden traditional cell failed: only seeds 0 and 1 pair up; hidden gaps 0.05, 0.05
     hid = got["Kalman filter", "3. gap with cues shown - hidden, all agents"]
     assert hid["per_seed"] == pytest.approx({0: 0.05, 1: 0.06}) and hid["holds"] is True
+    assert hid["spread"] == pytest.approx(2 ** 0.5 / 100)  # the std of ViP3D's EPA over seeds 0, 1 (0.20, 0.22)
     hid_amb = got["Kalman filter", "3. gap with cues shown - hidden, ambiguous agents"]
     assert hid_amb["per_seed"] == pytest.approx({0: 0.20, 1: -0.02})
     assert hid_amb["std"] == pytest.approx(0.1555635) and hid_amb["holds"] is False  # mean 0.09 < its spread
@@ -81,7 +96,7 @@ def test_tiny_grid_runs_and_resumes(tmp_path, capsys):
     assert cell["ambiguous"]["meta"]["subset"] == "ambiguous"
     tables = (out / "tables.md").read_text()
     for title in ("Table 1", "Table 2", "Table 3", "Table 4", "Cue ablation: all agents", "ambiguous from motion",
-                  "ambiguous agents that show a cue", "Expected outcomes"):
+                  "ambiguous agents that show a cue", "Expected outcomes", "Where EPA comes from"):
         assert title in tables
     assert "(2) |" in tables  # mean ± std (2 seeds)
     gap = report["outcomes"][0]
