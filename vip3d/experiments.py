@@ -157,11 +157,13 @@ class Grid:
             result = {"status": "not-run", "dir": str(cell_dir), "reason": "filtered out by --only"}
             self.cells[key] = result
             return result
-        missing = [p for p in _artifacts(needs) if not Path(p).is_file()]
+        missing = [(c, p) for c, p in _artifacts(needs) if not Path(p).is_file()]
         if missing:  # a finished cell's record came with the checkout, its files did not
+            lost, path = missing[0]
+            stale = " ".join(str(d) for d in [Path(lost["dir"]), *users_of(self.opts.out / "cells", lost["dir"])])
             result = {"status": "failed", "dir": str(cell_dir),
-                      "reason": f"needs {missing[0]}, which a finished cell wrote but is not here (remove "
-                                f"that cell's directory to recompute it, with every cell that used it)"}
+                      "reason": f"needs {path}, which a finished cell wrote but is not here; to recompute "
+                                f"that cell and every cell that used it: rm -r {stale}"}
             self.log(f"[experiments] {key} failed: {result['reason']}")
             self.cells[key] = result
             return result
@@ -351,10 +353,29 @@ class Grid:
         return report
 
 
-def _artifacts(cells: tuple[dict | None, ...]) -> list[str]:
-    """The files finished ``cells`` wrote for later cells (checkpoint, predictor)."""
-    return [c[k] for c in cells if c is not None and c.get("status") == "done"
+def _artifacts(cells: tuple[dict | None, ...]) -> list[tuple[dict, str]]:
+    """(cell, file) of the files finished ``cells`` wrote for later cells (checkpoint, predictor)."""
+    return [(c, c[k]) for c in cells if c is not None and c.get("status") == "done"
             for k in ("checkpoint", "predictor") if c.get(k)]
+
+
+def users_of(cells_root: Path, cell_dir: str) -> list[Path]:
+    """The cell directories under ``cells_root`` whose spec names ``cell_dir``, or names a cell that
+    does (the cells computed from its files), sorted."""
+    specs = {}
+    for record in Path(cells_root).glob("*/cell.json"):
+        try:
+            specs[record.parent] = json.dumps(json.loads(record.read_text())["spec"])
+        except (OSError, ValueError, KeyError):
+            continue  # a half-written or foreign record names no dependency
+    used, frontier = set(), [str(cell_dir)]
+    while frontier:
+        name = json.dumps(frontier.pop())[1:-1]  # as the path appears inside a JSON string
+        for d, spec in specs.items():
+            if d not in used and name in spec:
+                used.add(d)
+                frontier.append(str(d))
+    return sorted(used)
 
 
 def _json_safe(obj):

@@ -144,6 +144,27 @@ def test_tiny_grid_runs_and_resumes(tmp_path, capsys):
     assert cell["status"] == "failed" and s1["checkpoint"] in cell["reason"]
     assert later["rows"]["vip3d"]["n"] == 1 and later["rows"]["traditional-kf"]["n"] == 2
     assert later["cells"]["model/allocentric-regression-cues-s1"]["status"] == "done"
+    # the reason lists that cell and every cell computed from it, seed 1's and no other
+    stale = cell["reason"].split("rm -r ")[1].split()
+    cells = report["cells"]
+    # seed 1's cells on the cues data that read that model: the traditional pipelines on its detector (Tables 1,
+    # 3, 4) and Table 2 on its tracks; not the GT-trained predictors, nor the other models and their evaluations
+    s1_cells = {k: c["dir"] for k, c in cells.items() if k.endswith("-cues-s1") and Path(c.get("dir", "")).is_dir()}
+    reads = {"eval/traditional", "predictor/tracks", "eval/trajectories"}
+    used = {d for k, d in s1_cells.items() if any(k.startswith(r) for r in reads)}
+    used.add(s1_cells["model/allocentric-regression-cues-s1"])
+    assert s1_cells["eval/traditional-kf-cues-s1"] in used and set(stale) == used
+    assert not any("-s0-" in d or "hidden" in d for d in stale) and all(Path(d).is_dir() for d in stale)
+    # doing what it says recomputes them, and the rows have both seeds again
+    for d in stale:
+        shutil.rmtree(d)
+    assert main(args) == 0
+    redone = {line.split()[1] for line in capsys.readouterr().out.splitlines()
+              if line.startswith("[experiments]") and line.endswith("...")}
+    assert {"model/allocentric-regression-cues-s1", "eval/traditional-kf-cues-s1"} <= redone
+    assert "eval/vip3d-cues-s0" not in redone
+    final = json.loads((out / "experiments.json").read_text())
+    assert final["rows"]["vip3d"]["n"] == 2 and final["cells"]["eval/vip3d-cues-s1"]["status"] == "done"
 
 
 def test_bad_thread_count_is_a_user_error(tmp_path, capsys):
