@@ -90,12 +90,12 @@ def main() -> int:
     times = {k: _median_s(fn, args.steps) for k, fn in parts.items()}
     print(f"{args.preset}: {frames} frames of {b} clip(s) x {n} cameras of {tuple(frame.images.shape[-2:])} per step, "
           f"{args.threads} threads")
-    print(f"{'part':<34}{'s':>8}{'share':>8}")
+    print(f"{'part':<42}{'s':>8}{'share':>8}")
     for k, t in times.items():
-        print(f"{k + ' (forward + backward)':<34}{t:8.3f}{t / step_s:8.0%}")
+        print(f"{k + ' (forward + backward)':<42}{t:8.3f}{t / step_s:8.0%}")
     rest = step_s - sum(times.values())
-    print(f"{'the rest (decoder, tracker, loss, AdamW)':<34}{rest:8.3f}{rest / step_s:8.0%}")
-    print(f"{'training step':<34}{step_s:8.3f}{1:8.0%}")
+    print(f"{'the rest (decoder, tracker, loss, AdamW)':<42}{rest:8.3f}{rest / step_s:8.0%}")
+    print(f"{'training step':<42}{step_s:8.3f}{1:8.0%}")
     return 0
 
 
