@@ -61,7 +61,8 @@ def main() -> int:
         loss.total.backward()
         optimizer.step()
 
-    step_s = _median_s(step, args.steps + 1)
+    step()  # the first of two warm-up steps (_median_s runs the second)
+    step_s = _median_s(step, args.steps)
 
     frame = clips[0].frames[0]
     b, n = frame.images.shape[:2]

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import shlex
 import time
 import traceback
 from dataclasses import asdict, dataclass, replace
@@ -160,7 +161,7 @@ class Grid:
         missing = [(c, p) for c, p in _artifacts(needs) if not Path(p).is_file()]
         if missing:  # a finished cell's record came with the checkout, its files did not
             lost, path = missing[0]
-            stale = " ".join(str(d) for d in [Path(lost["dir"]), *users_of(self.opts.out / "cells", lost["dir"])])
+            stale = shlex.join(str(d) for d in [Path(lost["dir"]), *users_of(self.opts.out / "cells", lost["dir"])])
             result = {"status": "failed", "dir": str(cell_dir),
                       "reason": f"needs {path}, which a finished cell wrote but is not here; to recompute "
                                 f"that cell and every cell that used it: rm -r {stale}"}
