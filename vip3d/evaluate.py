@@ -6,7 +6,8 @@ Everything is compared in the global frame. Per sample (keyframe), like nuScenes
     no lidar or radar point (when the records carry those counts);
   - predictions: the results file's boxes of the sample, same range filter.
 Then per class (vehicle, pedestrian):
-  - detection: AP at 0.5/1/2/4 m (``vip3d.metrics.detection``), all samples of the split;
+  - detection: AP at 0.5/1/2/4 m and the true-positive errors ATE / ASE / AOE / AVE at 2 m
+    (``vip3d.metrics.detection``), all samples of the split;
   - tracking: AMOTA/AMOTP/IDS (``vip3d.metrics.tracking``), scene by scene, after averaging each
     track's score and interpolating tracks over skipped keyframes, all samples;
   - prediction: EPA and minADE/minFDE/MR on matched agents (``vip3d.metrics.epa``), only on samples
@@ -29,7 +30,8 @@ from pathlib import Path
 import numpy as np
 
 from vip3d.errors import UserError
-from vip3d.metrics.detection import DetectionSample, mean_average_precision
+from vip3d.metrics.detection import (TP_ERRORS, BoxAttributes, DetectionSample, mean_average_precision,
+                                     quaternion_yaws, true_positive_errors)
 from vip3d.metrics.epa import EPAConfig, EPACounts, epa_frame, mean_over_types
 from vip3d.metrics.results_file import CLASS_NAMES, ResultsFile, load_results
 from vip3d.metrics.tracking import (TrackingFrame, average_track_scores, interpolate_tracks, on_agent_by_track_age,
@@ -137,7 +139,8 @@ def evaluate(results: ResultsFile, gt, split: str = "val", config: EvalConfig = 
                 p = pred.select(keep)
                 timing["ground_truth_s"] += time.perf_counter() - t0
                 t0 = time.perf_counter()
-                data[name].detection.append(DetectionSample(p.translation[:, :2], p.scores, gt_xy))
+                data[name].detection.append(DetectionSample(p.translation[:, :2], p.scores, gt_xy,
+                                                            _pred_attributes(p), _gt_attributes(agents)))
                 frames[name].append(TrackingFrame.build([a.instance_token for a in agents], gt_xy,
                                                         p.tracking_ids, p.translation[:, :2], p.tracking_scores))
                 if has_horizon:
@@ -149,6 +152,7 @@ def evaluate(results: ResultsFile, gt, split: str = "val", config: EvalConfig = 
             data[name].tracking.append(interpolate_tracks(average_track_scores(frames[name]), times))
     t0 = time.perf_counter()
     det = mean_average_precision({c: data[c].detection for c in CLASS_NAMES})
+    tp_errors = {c: true_positive_errors(data[c].detection) for c in CLASS_NAMES}
     timing["detection_s"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     track = {c: tracking_metrics(data[c].tracking) for c in CLASS_NAMES}
@@ -160,6 +164,7 @@ def evaluate(results: ResultsFile, gt, split: str = "val", config: EvalConfig = 
             "EPA": e.epa(cfg.epa.fp_penalty), "minADE": e.min_ade, "minFDE": e.min_fde, "MR": e.miss_rate,
             "AMOTA": tr.amota, "AMOTP": tr.amotp, "IDS": tr.ids, "MOTA": tr.mota, "MOTP": tr.motp,
             "recall": tr.recall, "mAP": det["AP"][c], "AP_by_threshold": det["AP_by_threshold"][c],
+            **tp_errors[c],
             "counts": asdict(e),
             "on_agent_by_track_age": on_agent_by_track_age(data[c].raw_tracks, cfg.epa.match_threshold_m),
         }
@@ -167,7 +172,8 @@ def evaluate(results: ResultsFile, gt, split: str = "val", config: EvalConfig = 
     mean = {m: mean_over_types({c: per_class[c][m] for c in CLASS_NAMES})
             for m in ("EPA", "minADE", "minFDE", "MR", "AMOTA", "AMOTP", "MOTA", "MOTP", "recall")}
     mean["IDS"] = float(np.nansum([per_class[c]["IDS"] for c in CLASS_NAMES]))
-    mean["mAP"] = float(np.mean([per_class[c]["mAP"] for c in has_gt])) if has_gt else float("nan")
+    for m in ("mAP", *TP_ERRORS):
+        mean[m] = float(np.mean([per_class[c][m] for c in has_gt])) if has_gt else float("nan")
     timing["total_s"] = time.perf_counter() - t_total
     return {
         "meta": {"results_meta": results.meta, "split": split, "num_scenes": len(scenes),
@@ -178,6 +184,18 @@ def evaluate(results: ResultsFile, gt, split: str = "val", config: EvalConfig = 
                             "min_pred_score": cfg.min_pred_score, "epa": asdict(cfg.epa)}},
         "per_class": per_class, "mean": mean, "time_s": timing,
     }
+
+
+def _pred_attributes(p) -> BoxAttributes:
+    """Sizes, yaws (from the rotations) and velocities of a sample's predictions."""
+    return BoxAttributes(p.size_wlh, quaternion_yaws(p.rotation), p.velocity)
+
+
+def _gt_attributes(agents) -> BoxAttributes:
+    """The same of GT agents."""
+    return BoxAttributes(np.array([a.size_wlh for a in agents], dtype=np.float64).reshape(-1, 3),
+                         np.array([a.yaw for a in agents], dtype=np.float64),
+                         np.array([a.velocity[:2] for a in agents], dtype=np.float64).reshape(-1, 2))
 
 
 def _split_scenes(gt, split: str) -> list[str]:
@@ -223,7 +241,8 @@ def evaluate_files(results_path: Path | str, data_dir: Path | str, split: str = 
 
 _ROWS = (("EPA", "EPA ↑", "{:.3f}"), ("minADE", "minADE [m] ↓", "{:.2f}"), ("minFDE", "minFDE [m] ↓", "{:.2f}"),
          ("MR", "MR ↓", "{:.3f}"), ("AMOTA", "AMOTA ↑", "{:.3f}"), ("AMOTP", "AMOTP [m] ↓", "{:.3f}"),
-         ("IDS", "IDS ↓", "{:.0f}"), ("mAP", "mAP ↑", "{:.3f}"))
+         ("IDS", "IDS ↓", "{:.0f}"), ("mAP", "mAP ↑", "{:.3f}"), ("ATE", "ATE [m] ↓", "{:.3f}"),
+         ("ASE", "ASE ↓", "{:.3f}"), ("AOE", "AOE [rad] ↓", "{:.3f}"), ("AVE", "AVE [m/s] ↓", "{:.3f}"))
 
 
 def _fmt(v, pattern: str) -> str:
@@ -238,6 +257,8 @@ def format_markdown(metrics: dict) -> str:
              f"prediction agents: {m['subset']}.", "",
              "| metric | " + " | ".join(CLASS_NAMES) + " | mean |", "|---|" + "---:|" * (len(CLASS_NAMES) + 1)]
     for key, title, pattern in _ROWS:
+        if key not in metrics["mean"]:  # a metrics file written before the metric existed
+            continue
         cells = [_fmt(metrics["per_class"][c][key], pattern) for c in CLASS_NAMES]
         lines.append(f"| {title} | " + " | ".join(cells) + f" | {_fmt(metrics['mean'][key], pattern)} |")
     counts = {c: metrics["per_class"][c]["counts"] for c in CLASS_NAMES}

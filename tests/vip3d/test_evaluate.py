@@ -28,8 +28,9 @@ def gt(tmp_path_factory):
     return GroundTruth(make_fake_nuscenes(tmp_path_factory.mktemp("ds")), future_steps=T)
 
 
-def results_from_gt(gt, final_offset=None, extra_fp=False, ped_id_switch_at=None) -> ResultsFile:
-    """Perfect predictions (1 mode = the GT future), then the requested perturbations."""
+def results_from_gt(gt, final_offset=None, extra_fp=False, ped_id_switch_at=None, ped_box=None) -> ResultsFile:
+    """Perfect predictions (1 mode = the GT future), then the requested perturbations
+    (``ped_box``: (size factor, yaw offset [rad], velocity offset [m/s]) of every pedestrian box)."""
     samples = {}
     for k, token in enumerate(gt.sample_tokens("val")):
         agents = gt.agents(token)
@@ -42,17 +43,22 @@ def results_from_gt(gt, final_offset=None, extra_fp=False, ped_id_switch_at=None
             tid = a.instance_token
             if ped_id_switch_at is not None and tid.endswith("ped") and k >= ped_id_switch_at:
                 tid = "new_ped_track"
-            rows.append((a.translation, a.size_wlh, a.rotation, a.label, tid, fut[None]))
+            size, rotation, velocity = a.size_wlh, a.rotation, a.velocity[:2]
+            if ped_box is not None and a.label == 1:
+                yaw = a.yaw + ped_box[1]
+                size, rotation = size * ped_box[0], np.array([np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)])
+                velocity = velocity + ped_box[2]
+            rows.append((a.translation, size, rotation, a.label, tid, fut[None], velocity))
         if extra_fp:
             ego = gt.reader.sample(token).T_global_ego[:3, 3]
             rows.append((ego + [0.0, 30.0, 0.0], np.ones(3), np.array([1.0, 0, 0, 0]), 0, f"fp{k}",
-                         np.tile(ego[:2], (1, gt.future_steps, 1))))
+                         np.tile(ego[:2], (1, gt.future_steps, 1)), np.zeros(2)))
         n = len(rows)
         ids = np.empty(n, dtype=object)
         ids[:] = [r[4] for r in rows]
         samples[token] = SamplePredictions(
             np.array([r[0] for r in rows]), np.array([r[1] for r in rows]), np.array([r[2] for r in rows]),
-            np.zeros((n, 2)), np.array([r[3] for r in rows]), np.ones(n), ids, np.ones(n),
+            np.array([r[6] for r in rows]), np.array([r[3] for r in rows]), np.ones(n), ids, np.ones(n),
             np.stack([r[5] for r in rows]), np.ones((n, 1)))
     return ResultsFile({"method": "gt"}, samples)
 
@@ -71,6 +77,20 @@ def test_perfect_results(gt):
         assert r["AMOTA"] == pytest.approx(1.0) and r["AMOTP"] == pytest.approx(0.0) and r["IDS"] == 0
         assert r["mAP"] == pytest.approx(1.0)
     assert m["mean"]["EPA"] == 1.0 and m["mean"]["IDS"] == 0.0
+    for c in ("vehicle", "pedestrian"):
+        assert [m["per_class"][c][k] for k in ("ATE", "ASE", "AOE", "AVE")] == pytest.approx([0.0] * 4, abs=1e-9)
+
+
+def test_true_positive_errors(gt):
+    # every pedestrian box twice the size, turned 2 rad and 0.6 / 0.8 m/s off: the errors are the same
+    # for every match, so every point of the curve reads them
+    m = evaluate(results_from_gt(gt, ped_box=(2.0, 2.0, np.array([0.6, 0.8]))), gt, "val", CFG)
+    ped, veh = m["per_class"]["pedestrian"], m["per_class"]["vehicle"]
+    assert (ped["ATE"], ped["ASE"], ped["AOE"], ped["AVE"]) == pytest.approx((0.0, 1 - 1 / 8, 2.0, 1.0))
+    assert (veh["ATE"], veh["ASE"], veh["AOE"], veh["AVE"]) == pytest.approx((0.0, 0.0, 0.0, 0.0), abs=1e-9)
+    assert m["mean"]["AOE"] == pytest.approx(1.0) and m["mean"]["ASE"] == pytest.approx(0.875 / 2)
+    assert ped["mAP"] == pytest.approx(1.0)  # AP looks at centres only
+    assert "| AOE [rad] ↓ | 0.000 | 2.000 | 1.000 |" in format_markdown(m)
 
 
 def test_false_positives_and_misses(gt):

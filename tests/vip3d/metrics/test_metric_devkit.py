@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from vip3d.metrics.detection import DIST_THRESHOLDS_M, DetectionSample, average_precision
+from vip3d.metrics.detection import (DIST_THRESHOLDS_M, BoxAttributes, DetectionSample, average_precision,
+                                     true_positive_errors)
 from vip3d.metrics.prediction import is_miss, min_ade_k, min_fde_k
 from vip3d.metrics.tracking import TrackingFrame, interpolate_tracks, tracking_metrics
 
@@ -65,6 +66,46 @@ def test_detection_ap_matches_devkit():
             md = accumulate(gt_boxes, pred_boxes, "car", center_distance, d)
             expected = calc_ap(md, 0.1, 0.1)
             assert average_precision(samples, d) == pytest.approx(expected, abs=1e-12), (trial, d)
+
+
+def test_true_positive_errors_match_devkit():
+    from nuscenes.eval.common.data_classes import EvalBoxes
+    from nuscenes.eval.common.utils import center_distance
+    from nuscenes.eval.detection.algo import accumulate, calc_tp
+    from nuscenes.eval.detection.data_classes import DetectionBox
+
+    def attributes(n):
+        return BoxAttributes(rng.uniform(0.5, 5.0, size=(n, 3)), rng.uniform(-np.pi, np.pi, size=n),
+                             rng.normal(scale=3.0, size=(n, 2)))
+
+    def boxes(tok, xy, attr, scores=None):
+        out = []
+        for i, (x, y) in enumerate(xy):
+            kw = {} if scores is None else {"detection_score": float(scores[i])}
+            yaw = attr.yaw[i]
+            out.append(DetectionBox(tok, (float(x), float(y), 0.0), tuple(attr.size_wlh[i]),
+                                    (float(np.cos(yaw / 2)), 0.0, 0.0, float(np.sin(yaw / 2))),
+                                    velocity=tuple(attr.velocity[i]), detection_name="pedestrian", **kw))
+        return out
+
+    rng = np.random.default_rng(2)
+    names = {"ATE": "trans_err", "ASE": "scale_err", "AOE": "orient_err", "AVE": "vel_err"}
+    checked = 0
+    for trial in range(8):
+        samples = []
+        gt_boxes, pred_boxes = EvalBoxes(), EvalBoxes()
+        for s_idx, s in enumerate(_random_detection_samples(rng)):
+            tok = f"s{s_idx}"
+            s = DetectionSample(s.pred_xy, s.pred_scores, s.gt_xy, attributes(len(s.pred_xy)), attributes(len(s.gt_xy)))
+            samples.append(s)
+            gt_boxes.add_boxes(tok, boxes(tok, s.gt_xy, s.gt_attr))
+            pred_boxes.add_boxes(tok, boxes(tok, s.pred_xy, s.pred_attr, s.pred_scores))
+        md = accumulate(gt_boxes, pred_boxes, "pedestrian", center_distance, 2.0)
+        ours = true_positive_errors(samples)
+        for ours_name, devkit_name in names.items():
+            assert ours[ours_name] == pytest.approx(calc_tp(md, 0.1, devkit_name), abs=1e-9), (trial, ours_name)
+        checked += md.max_recall_ind > 10  # errors read off the curve, not the 1.0 of too little recall
+    assert checked >= 6, checked
 
 
 def _random_tracking_scenes(rng, num_scenes=3, num_frames=10):
