@@ -54,7 +54,9 @@ class TrainRun:
         seed: seeds the initial weights, the data order and the flips.
         resume: continue from out_dir/checkpoint.pt (its config and seed win over ``cfg`` / ``seed``).
         max_steps: overrides train.max_steps (the schedule's length) of the config in use.
-        max_minutes: stop (with a checkpoint) after this much wall-clock time [min]; None: no limit.
+        max_minutes: stop (with a checkpoint) once the run has taken this much wall-clock time [min] in
+            all: a resumed run counts the time up to its checkpoint (kept in it), so a run killed and
+            resumed stops where an uninterrupted one would; None: no limit.
         device: torch device name.
     """
 
@@ -112,11 +114,12 @@ def set_rng_state(state: dict) -> None:
 
 
 def save_checkpoint(path: Path, model, optimizer, scheduler, cfg: ViP3DConfig, step: int, epoch: int,
-                    batch: int, seed: int) -> None:
-    """Write the checkpoint atomically (temporary file + os.replace)."""
+                    batch: int, seed: int, elapsed_s: float = 0.0) -> None:
+    """Write the checkpoint atomically (temporary file + os.replace); ``elapsed_s``: the run's wall-clock
+    time so far, across resumes (what ``TrainRun.max_minutes`` limits)."""
     payload = {"format": 1, "model": model.state_dict(), "optimizer": optimizer.state_dict(),
                "scheduler": scheduler.state_dict(), "rng": rng_state(), "step": step, "epoch": epoch,
-               "batch": batch, "seed": seed, "config": to_dict(cfg)}
+               "batch": batch, "seed": seed, "config": to_dict(cfg), "elapsed_s": elapsed_s}
     tmp = path.with_name(path.name + ".tmp")
     torch.save(payload, tmp)
     os.replace(tmp, path)
@@ -187,6 +190,7 @@ def train(run: TrainRun) -> dict:
             raise UserError(f"{ckpt_path}: nothing to resume (no checkpoint); drop --resume to start a new run")
         resume_payload = torch.load(ckpt_path, map_location="cpu", weights_only=False)
         cfg, seed = from_dict(resume_payload["config"]), resume_payload["seed"]
+        started -= resume_payload.get("elapsed_s", 0.0)  # a checkpoint from before the field: no time counted
     elif ckpt_path.exists():
         raise UserError(f"{out} already holds a checkpoint; pass --resume to continue it or choose another --out")
     if run.max_steps is not None:
@@ -229,7 +233,8 @@ def train(run: TrainRun) -> dict:
         truncate_metrics(metrics_path, step)
     else:
         metrics_path.write_text("")
-        save_checkpoint(ckpt_path, model, optimizer, scheduler, cfg, step, epoch, batch_index, seed)
+        save_checkpoint(ckpt_path, model, optimizer, scheduler, cfg, step, epoch, batch_index, seed,
+                        time.monotonic() - started)
 
     bar = tqdm(total=tc.max_steps, initial=step, desc=f"train {cfg.name}", dynamic_ncols=True)
     data_s_total = step_s_total = 0.0
@@ -276,9 +281,11 @@ def train(run: TrainRun) -> dict:
                 bar.update(1)
                 bar.set_postfix({k: f"{v:.3f}" for k, v in last.items()}, refresh=False)
 
-                out_of_time = run.max_minutes is not None and time.monotonic() - started > 60 * run.max_minutes
+                elapsed_s = time.monotonic() - started
+                out_of_time = run.max_minutes is not None and elapsed_s > 60 * run.max_minutes
                 if step % tc.checkpoint_every == 0 or step == tc.max_steps or out_of_time:
-                    save_checkpoint(ckpt_path, model, optimizer, scheduler, cfg, step, epoch, batch_index, seed)
+                    save_checkpoint(ckpt_path, model, optimizer, scheduler, cfg, step, epoch, batch_index, seed,
+                                    elapsed_s)
                     bar.write(f"step {step}: " + " ".join(f"{k} {v:.4f}" for k, v in last.items()))
                 if step >= tc.max_steps or out_of_time:
                     stopped_by_time = out_of_time

@@ -97,6 +97,20 @@ def test_resume_after_kill_gives_the_uninterrupted_losses(data, tmp_path):
     assert resumed[4]["epoch"] == 1  # 4 clips per epoch: step 5 is the first of epoch 1
 
 
+def test_max_minutes_counts_the_time_before_a_resume(data, tmp_path):
+    ds, cfg_file = data
+    cfg = load_config(cfg_file, CPU_TINY)
+    run = tmp_path / "run"
+    train(TrainRun(ds, cfg, run, max_steps=2, max_minutes=10))
+    payload = torch.load(run / "checkpoint.pt", weights_only=False)
+    assert 0 < payload["elapsed_s"] < 600  # the time the two steps took
+    payload["elapsed_s"] = 60 * 60.0  # as if it had been killed with its 60 minutes used up
+    torch.save(payload, run / "checkpoint.pt")
+    summary = train(TrainRun(ds, cfg, run, resume=True, max_steps=8, max_minutes=60))
+    assert summary["step"] == 3  # one step, then out of time; a fresh clock would have run to 8
+    assert torch.load(run / "checkpoint.pt", weights_only=False)["elapsed_s"] > 60 * 60.0
+
+
 def test_non_finite_input_stops_and_keeps_the_last_good_checkpoint(data, tmp_path, capsys):
     ds, cfg_file = data
     broken = tmp_path / "ds"

@@ -17,7 +17,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--resume", action="store_true", help="continue the run in --out exactly")
     parser.add_argument("--seed", type=int, default=0, help="seed of weights, data order and flips")
     parser.add_argument("--max-steps", type=int, help="total optimiser steps (also the schedule length)")
-    parser.add_argument("--max-minutes", type=float, help="stop with a checkpoint after this many minutes")
+    parser.add_argument("--max-minutes", type=float,
+                        help="stop with a checkpoint once the run has taken this many minutes in all "
+                             "(a --resume counts the time before it)")
     parser.add_argument("--device", default="cpu", choices=("cpu", "cuda"), help="where to train")
     parser.add_argument("--threads", type=int, default=1,
                         help="CPU threads of torch; 2 only on an otherwise idle 2-core machine (shared: 7x slower)")
