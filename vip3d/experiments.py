@@ -83,7 +83,11 @@ class GridOptions:
     Attributes:
         preset: an ExperimentPreset name. data: dataset root. data_hidden: the same scenes rendered
         with cues hidden (None: no cue ablation). out: results folder. seeds: training seeds.
-        max_minutes: wall-clock limit of each ViP3D training [min] (None: train max_steps).
+        max_steps: steps of each ViP3D training, also its schedule's length (None: the preset's).
+        max_minutes: wall-clock limit of each ViP3D training [min] (None: train max_steps). A time
+            limit makes a model depend on the host: the same cell, retrained on the same machine on
+            another day, had 1985 steps instead of 2797 and val EPA 0.060 instead of 0.133; a step
+            budget (``max_steps``, no ``max_minutes``) gives the same model again.
         eval_future_steps: prediction horizon evaluated (12 = 6 s). only: run only cells whose name
         contains one of these strings (None: all). progress: progress bars. threads: torch CPU
         threads of every cell (not part of a cell's identity: it changes how many steps a
@@ -97,6 +101,7 @@ class GridOptions:
     seeds: tuple[int, ...] = (0, 1, 2)
     max_minutes: float | None = None
     eval_future_steps: int = 12
+    max_steps: int | None = None
     only: tuple[str, ...] | None = None
     progress: bool = True
     threads: int = 1
@@ -134,6 +139,11 @@ class Grid:
         self.fingerprints = {t: dataset_fingerprint(r) for t, r in self.datasets.items()}
         self.cells: dict[str, dict] = {}
         self.log_lines: list[str] = []
+
+    @property
+    def max_steps(self) -> int | None:
+        """Steps of each ViP3D training: the options', else the preset's (None: the model preset's)."""
+        return self.opts.max_steps if self.opts.max_steps is not None else self.preset.max_steps
 
     def log(self, msg: str) -> None:
         """Print and remember a line."""
@@ -210,14 +220,15 @@ class Grid:
             return result
         # the fields off their defaults: a field added later (at its default, the old behaviour) does
         # not change the hash, so finished cells are found again by later versions
-        spec = {"config": changed_fields(cfg), "max_steps": self.preset.max_steps, "max_minutes": opts.max_minutes,
+        max_steps = self.max_steps
+        spec = {"config": changed_fields(cfg), "max_steps": max_steps, "max_minutes": opts.max_minutes,
                 "data": self.fingerprints[data], "seed": seed}
 
         def run(cell_dir: Path) -> dict:
             from vip3d.train import CHECKPOINT, TrainRun, train
             resume = (cell_dir / CHECKPOINT).is_file()
             summary = train(TrainRun(self.datasets[data], cfg, cell_dir, seed=seed, resume=resume,
-                                     max_steps=self.preset.max_steps, max_minutes=opts.max_minutes))
+                                     max_steps=max_steps, max_minutes=opts.max_minutes))
             return {"checkpoint": str(cell_dir / CHECKPOINT), "steps": summary["step"],
                     "last_loss": summary["last"].get("loss")}
 
@@ -345,7 +356,8 @@ class Grid:
         summary = {name: summarise(list(results.values())) for name, results in rows.items()}
         report = {"preset": self.opts.preset, "seeds": list(self.opts.seeds),
                   "datasets": {t: str(r) for t, r in self.datasets.items()},
-                  "max_minutes": self.opts.max_minutes, "eval_future_steps": self.opts.eval_future_steps,
+                  "max_steps": self.max_steps, "max_minutes": self.opts.max_minutes,
+                  "eval_future_steps": self.opts.eval_future_steps,
                   "rows": summary, "outcomes": expected_outcomes(rows), "cells": self.cells}
         self.opts.out.mkdir(parents=True, exist_ok=True)
         write_json_atomic(self.opts.out / "experiments.json", _json_safe(report))

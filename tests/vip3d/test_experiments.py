@@ -175,3 +175,23 @@ def test_bad_thread_count_is_a_user_error(tmp_path, capsys):
                  "--threads", "0"]) == 2
     assert "--threads must be >= 1, got 0" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
+
+
+def test_max_steps_is_part_of_a_model_cell_and_bounds_its_training(tmp_path, capsys):
+    from vip3d.cli import main
+
+    data = make_fake_nuscenes(tmp_path / "cues")
+    out = tmp_path / "r"
+    args = ["experiments", "--preset", "cpu-tiny", "--data", str(data), "--out", str(out), "--seeds", "0",
+            "--only", "model/allocentric-regression-cues", "--no-progress"]
+    assert main(args + ["--max-steps", "3"]) == 0
+    report = json.loads((out / "experiments.json").read_text())
+    cell = report["cells"]["model/allocentric-regression-cues-s0"]
+    assert cell["steps"] == 3 and report["max_steps"] == 3
+    assert json.loads((Path(cell["dir"]) / "cell.json").read_text())["spec"]["max_steps"] == 3
+    assert main(args) == 0  # the preset's 2 steps: another cell, trained anew
+    capsys.readouterr()
+    default = json.loads((out / "experiments.json").read_text())["cells"]["model/allocentric-regression-cues-s0"]
+    assert default["steps"] == 2 and default["dir"] != cell["dir"]
+    assert main(args + ["--max-steps", "0"]) == 2
+    assert "--max-steps must be >= 1" in capsys.readouterr().err

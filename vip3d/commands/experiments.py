@@ -16,6 +16,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="the same scenes generated with `simscenes generate --hide-cues` (cue ablation)")
     p.add_argument("--out", required=True, type=Path, help="results folder (tables.md, experiments.json, cells/)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="training seeds (default 0 1 2)")
+    p.add_argument("--max-steps", type=int, default=None,
+                   help="steps of each ViP3D training and its schedule's length (default: the preset's); "
+                        "unlike --max-minutes, the same model on any host")
     p.add_argument("--max-minutes", type=float, default=None, help="wall-clock limit of each ViP3D training [min]")
     p.add_argument("--eval-future-steps", type=int, default=12, help="prediction horizon evaluated (default 12)")
     p.add_argument("--only", nargs="*", default=None, help="run only cells whose name contains one of these")
@@ -31,9 +34,12 @@ def run(args: argparse.Namespace) -> int:
     """Run or resume the grid; print where the tables are."""
     if args.threads < 1:
         raise UserError(f"--threads must be >= 1, got {args.threads}")
+    if args.max_steps is not None and args.max_steps < 1:
+        raise UserError(f"--max-steps must be >= 1, got {args.max_steps}")
     report = run_experiments(GridOptions(preset=args.preset, data=args.data, out=args.out,
                                          data_hidden=args.data_hidden, seeds=tuple(args.seeds),
-                                         max_minutes=args.max_minutes, eval_future_steps=args.eval_future_steps,
+                                         max_minutes=args.max_minutes, max_steps=args.max_steps,
+                                         eval_future_steps=args.eval_future_steps,
                                          only=("predictor/gt-",) if args.predictors_only
                                          else None if args.only is None else tuple(args.only),
                                          progress=not args.no_progress, threads=args.threads))
