@@ -55,6 +55,10 @@ class PredictRun:
             CenterPoint tracker (None: the checkpoint's tracker birth_score and miss_score). Their
             detections carry ``FrameOutput.detection_scores``, not the class score ViP3D's own rules
             read, so each pipeline's thresholds are chosen on its own (on the train split).
+        frame_heading: traditional-* only: the heading of each agent's (allocentric) predictor frame,
+            "box" (its box's yaw) or "motion" (its track's direction of motion where it moved faster
+            than 0.5 m/s: the frame its GT-trained predictor learned in, since a GT yaw follows the
+            motion; ``vip3d.baselines.pipelines._predictions``).
     """
 
     checkpoint: Path
@@ -67,6 +71,7 @@ class PredictRun:
     scenes: tuple[str, ...] | None = None
     progress: bool = True
     track_scores: tuple[float, float] | None = None
+    frame_heading: str = "box"
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -77,6 +82,11 @@ class PredictRun:
             birth, low = self.track_scores
             if not 0 <= low <= birth <= 1:
                 raise UserError(f"--track-scores BIRTH MIN needs 0 <= MIN <= BIRTH <= 1, got {birth} {low}")
+        if self.frame_heading not in ("box", "motion"):
+            raise UserError(f"--frame-heading must be box or motion, got {self.frame_heading!r}")
+        if self.frame_heading != "box" and not self.method.startswith("traditional-"):
+            raise UserError(f"--frame-heading {self.frame_heading} sets the traditional pipelines' predictor frame "
+                            f"(their predictors learned on GT, whose yaw follows the motion), not method {self.method!r}")
         if self.method in NEEDS_PREDICTOR and self.predictor is None:
             raise UserError(f"method {self.method!r} needs --predictor (a trajectory-predictor checkpoint)")
 
@@ -181,7 +191,8 @@ def build_pipeline(run: PredictRun, model, cfg, reader) -> Pipeline:
     if run.method == "detections":
         return DetectionPipeline(model)
     from vip3d.baselines.pipelines import build_baseline_pipeline
-    return build_baseline_pipeline(run.method, model, cfg, run.predictor, run.device, reader, run.track_scores)
+    return build_baseline_pipeline(run.method, model, cfg, run.predictor, run.device, reader, run.track_scores,
+                                   run.frame_heading)
 
 
 def predict(run: PredictRun) -> dict:
@@ -221,6 +232,8 @@ def predict(run: PredictRun) -> dict:
         bar.close()
     meta = {"checkpoint": str(run.checkpoint), "split": run.split, "method": run.method,
             "version": _version(), "predictor": None if run.predictor is None else str(run.predictor)}
+    if run.frame_heading != "box":
+        meta["frame_heading"] = run.frame_heading
     save_results(run.out, ResultsFile(meta, samples))
     elapsed = time.perf_counter() - t_start
     return {"samples": len(samples), "scenes": len(scenes), "seconds": elapsed,

@@ -97,6 +97,23 @@ def test_build_agent_batch_past_and_future_in_agent_frame():
     np.testing.assert_allclose(b.future[0].numpy(), [[1.0, 0.0], [2.0, 0.0]], atol=1e-6)
 
 
+def test_motion_yaws_follow_the_track_or_keep_the_box_yaw():
+    from vip3d.baselines.inputs import motion_yaws
+
+    nan = [np.nan, np.nan]
+    past = np.array([[[0.0, 0.0], [0.0, 1.0], [0.0, 2.0]],   # 1 m per 0.5 s step to +y: 2 m/s
+                     [nan, [-3.0, 0.0], [-1.5, 0.0]],         # oldest known 2 steps back, 3 m to +x
+                     [[0.0, 0.0], nan, nan],                   # 3 steps, 0.6 m: 0.4 m/s < 0.5, box yaw
+                     [nan, nan, nan]])                         # no past: box yaw
+    xy = np.array([[0.0, 3.0], [0.0, 0.0], [0.6, 0.0], [5.0, 5.0]])
+    box = np.array([1.0, 2.0, 3.0, -1.0])
+    out = motion_yaws(xy, past, box, step_s=0.5)
+    assert out == pytest.approx([math.pi / 2, 0.0, 3.0, -1.0])
+    # the speed threshold scales with the time the displacement took: 0.6 m in 1.5 s passes at 0.3 m/s
+    assert motion_yaws(xy[2:3], past[2:3], box[2:3], 0.5, min_speed_mps=0.3) == pytest.approx([0.0])
+    assert motion_yaws(np.zeros((0, 2)), np.zeros((0, 3, 2)), np.zeros(0), 0.5).shape == (0,)
+
+
 def _straight_agents(n=64, seed=0):
     rng = np.random.default_rng(seed)
     v = rng.uniform(0.0, 10.0, n)
@@ -217,3 +234,34 @@ def test_track_scores_set_the_traditional_trackers_thresholds(baseline_setup):
                    track_scores=(0.3, 0.5))
     with pytest.raises(UserError, match="not method 'vip3d'"):
         PredictRun(ckpt, root, tmp / "x.json", method="vip3d", track_scores=(0.5, 0.3))
+
+
+def test_frame_heading_motion_turns_the_traditional_predictor_frame_only(baseline_setup):
+    """--frame-heading motion: the same tracks and boxes (yaw included), other trajectories where a track
+    moved; recorded in the results' meta; other methods and values are user errors."""
+    from vip3d.cli import main
+    from vip3d.errors import UserError
+    from vip3d.predict import PredictRun
+
+    root, ckpt, tmp, _, _ = baseline_setup
+    args = ["predict", "--checkpoint", str(ckpt), "--data", str(root), "--method", "traditional-kf",
+            "--predictor", str(tmp / "traditional.pt"), "--no-progress", "--split", "train"]
+    runs = {}
+    for heading in ("box", "motion"):
+        out = tmp / f"heading-{heading}.json"
+        assert main(args + ["--out", str(out), "--frame-heading", heading]) == 0
+        runs[heading] = json.loads(out.read_text())
+    assert runs["motion"]["meta"]["frame_heading"] == "motion" and "frame_heading" not in runs["box"]["meta"]
+    pairs = [(a, b) for tok in runs["box"]["results"]
+             for a, b in zip(runs["box"]["results"][tok], runs["motion"]["results"][tok], strict=True)]
+    assert pairs
+    for a, b in pairs:
+        assert (a["tracking_id"], a["translation"], a["rotation"]) == (b["tracking_id"], b["translation"], b["rotation"])
+    turned = [not np.allclose(a["trajectories"], b["trajectories"]) for a, b in pairs]
+    assert any(turned) and not all(turned)  # tracks that moved (the untrained model's jump) and first frames
+    with pytest.raises(UserError, match="not method 'trajectories'"):
+        PredictRun(ckpt, root, tmp / "x.json", method="trajectories", predictor=tmp / "queries.pt",
+                   frame_heading="motion")
+    with pytest.raises(UserError, match="box or motion"):
+        PredictRun(ckpt, root, tmp / "x.json", method="traditional-kf", predictor=tmp / "traditional.pt",
+                   frame_heading="velocity")

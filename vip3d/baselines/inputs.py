@@ -36,6 +36,32 @@ def to_global(local: np.ndarray, xy: np.ndarray, yaw: np.ndarray) -> np.ndarray:
     return np.stack([c * x - s * y + xy[:, None, None, 0], s * x + c * y + xy[:, None, None, 1]], axis=-1)
 
 
+MOTION_MIN_SPEED_MPS = 0.5  # slower than this over its known past, an agent keeps its box yaw
+
+
+def motion_yaws(xy: np.ndarray, past_xy: np.ndarray, box_yaw: np.ndarray, step_s: float,
+                min_speed_mps: float = MOTION_MIN_SPEED_MPS) -> np.ndarray:
+    """(A,) heading of each agent's motion: the direction from its oldest known past centre to its
+    current one; its box yaw where it has no known past or moved slower than ``min_speed_mps``.
+
+    Args:
+        xy: (A, 2) current centres. past_xy: (A, Tp, 2) past centres, one per step of ``step_s``
+            seconds, oldest first (slot Tp - 1 is one step back), NaN where unknown. box_yaw: (A,).
+    """
+    out = np.array(box_yaw, dtype=np.float64, copy=True).reshape(-1)
+    past_xy = np.asarray(past_xy, dtype=np.float64)
+    tp = past_xy.shape[1] if past_xy.ndim == 3 else 0
+    for i in range(len(out)):
+        known = np.flatnonzero(np.isfinite(past_xy[i]).all(axis=1)) if tp else []
+        if not len(known):
+            continue
+        oldest = int(known[0])
+        d = np.asarray(xy[i], dtype=np.float64) - past_xy[i, oldest]
+        if np.linalg.norm(d) > min_speed_mps * (tp - oldest) * step_s:
+            out[i] = float(np.arctan2(d[1], d[0]))
+    return out
+
+
 def frame_yaws(cfg: PredictorConfig, agent_yaw: np.ndarray, ego_yaw: float) -> np.ndarray:
     """(A,) heading of each agent's predictor frame: its own (allocentric) or the ego's (egocentric)."""
     agent_yaw = np.asarray(agent_yaw, dtype=np.float64)

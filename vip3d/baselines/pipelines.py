@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from vip3d.baselines.inputs import build_agent_batch, frame_yaws, to_global
+from vip3d.baselines.inputs import build_agent_batch, frame_yaws, motion_yaws, to_global
 from vip3d.baselines.predictor import TrajectoryPredictor, load_predictor
 from vip3d.baselines.trackers import CenterPointTracker, Detections, KalmanTracker, Track, TrackerConfig
 from vip3d.data.geometry import matrix_to_quat
@@ -60,22 +60,30 @@ def _ego_yaw(T_global_ego: np.ndarray) -> float:
     return float(np.arctan2(T_global_ego[1, 0], T_global_ego[0, 0]))
 
 
+FRAME_HEADINGS = ("box", "motion")
+
+
 def _predictions(tracks: list[Track], predictor: TrajectoryPredictor, pieces, use_queries: bool,
-                 ego_yaw: float) -> SamplePredictions:
-    """SamplePredictions of reported tracks with the predictor's trajectories (global frame)."""
+                 ego_yaw: float, frame_heading: str = "box", step_s: float = 0.5) -> SamplePredictions:
+    """SamplePredictions of reported tracks with the predictor's trajectories (global frame).
+
+    ``frame_heading``: the heading of an agent's predictor frame (allocentric): "box", the box's yaw;
+    "motion", the direction of its track's motion over its past (``motion_yaws``; ``step_s``: seconds
+    per past slot), the box's yaw where it barely moved. The reported box keeps its yaw either way."""
     if not tracks:
         return SamplePredictions.empty()
     cfg = predictor.cfg
     xy = np.array([t.xyz[:2] for t in tracks])
     yaw = np.array([t.yaw for t in tracks])
-    batch = build_agent_batch(cfg, pieces, xy, yaw, np.array([t.label for t in tracks]),
+    past = np.array([_past(t.history, cfg.past_steps) for t in tracks])
+    heading = motion_yaws(xy, past, yaw, step_s) if frame_heading == "motion" else yaw
+    batch = build_agent_batch(cfg, pieces, xy, heading, np.array([t.label for t in tracks]),
                               np.array([t.size_wlh for t in tracks]), np.array([t.velocity for t in tracks]),
-                              np.array([_past(t.history, cfg.past_steps) for t in tracks]),
-                              queries=np.array([t.feature for t in tracks]) if use_queries else None,
+                              past, queries=np.array([t.feature for t in tracks]) if use_queries else None,
                               ego_yaw=ego_yaw)
     with torch.no_grad():
         local, logits = predictor(batch)
-    trajs = to_global(local.double().numpy(), xy, frame_yaws(cfg, yaw, ego_yaw))
+    trajs = to_global(local.double().numpy(), xy, frame_yaws(cfg, heading, ego_yaw))
     ids = np.empty(len(tracks), dtype=object)
     ids[:] = [str(t.track_id) for t in tracks]
     scores = np.array([t.score for t in tracks])
@@ -88,19 +96,26 @@ def _predictions(tracks: list[Track], predictor: TrajectoryPredictor, pieces, us
 class TraditionalPipeline:
     """Detector -> box tracker -> trajectory-only predictor."""
 
-    def __init__(self, model, cfg, tracker, predictor: TrajectoryPredictor, reader):
+    def __init__(self, model, cfg, tracker, predictor: TrajectoryPredictor, reader, frame_heading: str = "box"):
         self.model, self.cfg, self.tracker, self.predictor, self.reader = model, cfg, tracker, predictor, reader
+        self.frame_heading = frame_heading
+        self.reset()
 
     def reset(self) -> None:
         """New scene."""
         self.tracker.reset()
+        self.last_time_s: float | None = None
 
     def step(self, frame, T_global_ego: np.ndarray) -> SamplePredictions:
         """One frame."""
+        t = float(frame.timestamp_s[0])
+        step_s = 0.5 if self.last_time_s is None else max(t - self.last_time_s, 1e-3)  # a keyframe step
+        self.last_time_s = t
         det = detect(self.model, frame, T_global_ego)
-        tracks = self.tracker.step(det, float(frame.timestamp_s[0]))
+        tracks = self.tracker.step(det, t)
         pieces = _map_pieces(self.reader, frame.sample_token[0], self.cfg.data)
-        return _predictions(tracks, self.predictor, pieces, use_queries=False, ego_yaw=_ego_yaw(T_global_ego))
+        return _predictions(tracks, self.predictor, pieces, use_queries=False, ego_yaw=_ego_yaw(T_global_ego),
+                            frame_heading=self.frame_heading, step_s=step_s)
 
 
 class QueryTrackPipeline:
@@ -150,9 +165,10 @@ class QueryTrackPipeline:
 
 
 def build_baseline_pipeline(method: str, model, cfg, predictor_path, device: str = "cpu", reader=None,
-                            track_scores: tuple[float, float] | None = None):
+                            track_scores: tuple[float, float] | None = None, frame_heading: str = "box"):
     """The pipeline of ``method`` (see vip3d.predict.METHODS); ``track_scores`` (birth, min) of the
-    traditional trackers (None: the checkpoint's tracker birth_score and miss_score)."""
+    traditional trackers (None: the checkpoint's tracker birth_score and miss_score); ``frame_heading``
+    of the traditional pipelines' predictor frame (``_predictions``)."""
     from vip3d.errors import UserError
 
     predictor = load_predictor(predictor_path, device)
@@ -162,9 +178,9 @@ def build_baseline_pipeline(method: str, model, cfg, predictor_path, device: str
     tcfg = TrackerConfig(birth_score=birth, min_score=low, max_misses=cfg.model.tracker.max_misses,
                          history_frames=predictor.cfg.past_steps)
     if method == "traditional-kf":
-        return TraditionalPipeline(model, cfg, KalmanTracker(tcfg), predictor, reader)
+        return TraditionalPipeline(model, cfg, KalmanTracker(tcfg), predictor, reader, frame_heading)
     if method == "traditional-centerpoint":
-        return TraditionalPipeline(model, cfg, CenterPointTracker(tcfg), predictor, reader)
+        return TraditionalPipeline(model, cfg, CenterPointTracker(tcfg), predictor, reader, frame_heading)
     if method in ("trajectories", "trajectories+queries"):
         use_q = method == "trajectories+queries"
         if use_q != bool(predictor.cfg.query_dim):

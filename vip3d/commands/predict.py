@@ -20,6 +20,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="traditional-* only: detection scores at which the Kalman / CenterPoint tracker starts a "
                         "track and below which it ignores a detection (default: the checkpoint's tracker "
                         "birth_score and miss_score)")
+    p.add_argument("--frame-heading", choices=("box", "motion"), default="box",
+                   help="traditional-* only: heading of each agent's predictor frame: its box's yaw (default) or "
+                        "its track's direction of motion where it moves faster than 0.5 m/s (the frame its "
+                        "GT-trained predictor learned in)")
     p.add_argument("--device", default="cpu", help="torch device (default: cpu)")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
     p.add_argument("--scenes", nargs="*", default=None, help="only these scene names")
@@ -35,7 +39,8 @@ def run(args: argparse.Namespace) -> int:
                                  method=args.method, predictor=args.predictor, device=args.device,
                                  scenes=None if args.scenes is None else tuple(args.scenes),
                                  progress=not args.no_progress,
-                                 track_scores=None if args.track_scores is None else tuple(args.track_scores)))
+                                 track_scores=None if args.track_scores is None else tuple(args.track_scores),
+                                 frame_heading=args.frame_heading))
     print(f"wrote {summary['out']}: {summary['samples']} samples of {summary['scenes']} scenes in "
           f"{summary['seconds']:.1f} s ({summary['seconds_per_frame'] * 1000:.0f} ms per frame)")
     return 0
