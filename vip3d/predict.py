@@ -34,6 +34,7 @@ from vip3d.metrics.results_file import ResultsFile, SamplePredictions, save_resu
 
 METHODS = ("vip3d", "traditional-kf", "traditional-centerpoint", "trajectories", "trajectories+queries", "detections")
 NEEDS_PREDICTOR = ("traditional-kf", "traditional-centerpoint", "trajectories", "trajectories+queries")
+FRAME_HEADINGS = ("box", "motion")  # PredictRun.frame_heading
 DETECTION_MIN_SCORE = 0.05  # like nuScenes detection submissions: low-score boxes only add to the PR curve
 
 
@@ -82,7 +83,7 @@ class PredictRun:
             birth, low = self.track_scores
             if not 0 <= low <= birth <= 1:
                 raise UserError(f"--track-scores BIRTH MIN needs 0 <= MIN <= BIRTH <= 1, got {birth} {low}")
-        if self.frame_heading not in ("box", "motion"):
+        if self.frame_heading not in FRAME_HEADINGS:
             raise UserError(f"--frame-heading must be box or motion, got {self.frame_heading!r}")
         if self.frame_heading != "box" and not self.method.startswith("traditional-"):
             raise UserError(f"--frame-heading {self.frame_heading} sets the traditional pipelines' predictor frame "

@@ -60,9 +60,6 @@ def _ego_yaw(T_global_ego: np.ndarray) -> float:
     return float(np.arctan2(T_global_ego[1, 0], T_global_ego[0, 0]))
 
 
-FRAME_HEADINGS = ("box", "motion")
-
-
 def _predictions(tracks: list[Track], predictor: TrajectoryPredictor, pieces, use_queries: bool,
                  ego_yaw: float, frame_heading: str = "box", step_s: float = 0.5) -> SamplePredictions:
     """SamplePredictions of reported tracks with the predictor's trajectories (global frame).

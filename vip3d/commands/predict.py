@@ -4,7 +4,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from vip3d.predict import METHODS, PredictRun, predict
+from vip3d.predict import FRAME_HEADINGS, METHODS, PredictRun, predict
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -20,7 +20,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="traditional-* only: detection scores at which the Kalman / CenterPoint tracker starts a "
                         "track and below which it ignores a detection (default: the checkpoint's tracker "
                         "birth_score and miss_score)")
-    p.add_argument("--frame-heading", choices=("box", "motion"), default="box",
+    p.add_argument("--frame-heading", choices=FRAME_HEADINGS, default="box",
                    help="traditional-* only: heading of each agent's predictor frame: its box's yaw (default) or "
                         "its track's direction of motion where it moves faster than 0.5 m/s (the frame its "
                         "GT-trained predictor learned in)")

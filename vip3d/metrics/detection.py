@@ -163,7 +163,8 @@ def mean_average_precision(samples_by_class: dict[str, Sequence[DetectionSample]
 
 def quaternion_yaws(q_wxyz: np.ndarray) -> np.ndarray:
     """(N,) yaw [rad] of (N, 4) quaternions (w, x, y, z): the heading of the rotated +x axis, as the
-    devkit's ``quaternion_yaw`` (normalised first)."""
+    devkit's ``quaternion_yaw`` (normalised first); ``vip3d.data.geometry.quat_yaw`` for many at once,
+    torch-free like the rest of the metrics."""
     q = np.asarray(q_wxyz, dtype=np.float64).reshape(-1, 4)
     w, x, y, z = (q / np.linalg.norm(q, axis=1, keepdims=True)).T
     return np.arctan2(2 * (x * y + w * z), 1 - 2 * (y * y + z * z))
@@ -177,7 +178,8 @@ def aligned_iou(size_a: np.ndarray, size_b: np.ndarray) -> np.ndarray:
 
 
 def yaw_error(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """|a - b| wrapped to [0, pi] [rad]."""
+    """|a - b| wrapped to [0, pi] [rad] (``vip3d.data.geometry.wrap_angle``'s wrap, here so that the
+    metrics import no torch: vip3d.data's package imports it)."""
     d = (np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64) + np.pi) % (2 * np.pi) - np.pi
     return np.abs(d)
 
