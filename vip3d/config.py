@@ -58,6 +58,11 @@ class PredictionFrame(enum.Enum):
     EGOCENTRIC = "egocentric"  # ego frame, offsets from the agent's centre
 
 
+#: the heading of an allocentric frame: the box's yaw or the track's direction of motion
+#: (PredictionConfig.frame_heading; the traditional pipelines' PredictRun.frame_heading)
+FRAME_HEADINGS = ("box", "motion")
+
+
 @dataclass(frozen=True)
 class BackboneConfig:
     """ResNet image backbone.
@@ -207,6 +212,15 @@ class TrackerConfig:
             newborns in score order, each track once; 0: off). Without it an agent whose track
             missed a frame and whose box came back further than ``birth_suppress_m`` away got a new
             id (with birth_pass "separate", vehicle ID switches on val went from 7 to 74).
+        motion_frames: box centres (global frame) each track keeps, one per frame, from which its
+            motion is measured: the displacement from the oldest of them to its current centre
+            (``QueryTracker.motion``; 4 at 2 Hz = 2 s, the traditional predictor's past).
+        motion_min_speed_mps: a track has moved when that displacement exceeds this speed [m/s]
+            times the time it took (below it, box jitter outweighs the motion).
+        reported_velocity: the velocity of a reported track's box at inference. "regressed": the
+            decoder's (DETR3D's; one image barely gives it: the cpu-small detector's median speed on
+            moving vehicles was 0.01 m/s, theirs 8.3). "motion": where the track has moved, its
+            displacement divided by the time it took; the regressed one elsewhere and for newborns.
     """
 
     memory_bank_size: int = 4
@@ -223,8 +237,18 @@ class TrackerConfig:
     merge_radius_m: float = 0.0
     rule_score: str = "class"
     reid_radius_m: float = 0.0
+    motion_frames: int = 4
+    motion_min_speed_mps: float = 0.5
+    reported_velocity: str = "regressed"
 
     def __post_init__(self):
+        if self.motion_frames < 1:
+            raise ValueError(f"TrackerConfig.motion_frames must be >= 1, got {self.motion_frames}")
+        if not self.motion_min_speed_mps >= 0:
+            raise ValueError(f"TrackerConfig.motion_min_speed_mps must be >= 0, got {self.motion_min_speed_mps}")
+        if self.reported_velocity not in ("regressed", "motion"):
+            raise ValueError(f"TrackerConfig.reported_velocity must be 'regressed' or 'motion', "
+                             f"got {self.reported_velocity!r}")
         if self.rule_score not in ("class", "detection"):
             raise ValueError(f"TrackerConfig.rule_score must be 'class' or 'detection', got {self.rule_score!r}")
         if self.birth_pass not in ("joint", "separate"):
@@ -282,6 +306,15 @@ class PredictionConfig:
         future_steps: T, future positions (12 at 2 Hz = 6 s).
         detach_pose: use the detected centre / yaw as the allocentric frame without gradient, so
             the trajectory loss trains the queries' features, not the box regression.
+        frame_heading: the x axis of a track's allocentric frame. "box": its box's yaw (the
+            paper's detected pose). "motion": the direction of its motion, from the oldest of its
+            last ``TrackerConfig.motion_frames`` box centres to the current one, where it moved
+            faster than ``TrackerConfig.motion_min_speed_mps`` (its box yaw elsewhere and for
+            newborns, which have no past); always without gradient. Why: the cpu-small detector's vehicle boxes
+            face the wrong way on 14% of its tracks and its pedestrian yaw is near random, while a
+            track's displacement over 2 s is not; the same frame rule for the traditional
+            pipelines (``vip3d predict --frame-heading motion``) took their pedestrian EPA from
+            0.136 to 0.196.
     """
 
     decoder: DecoderKind = DecoderKind.REGRESSION
@@ -290,10 +323,14 @@ class PredictionConfig:
     num_modes: int = 6
     future_steps: int = 12
     detach_pose: bool = True
+    frame_heading: str = "box"
 
     def __post_init__(self):
         if self.num_modes < 1 or self.future_steps < 1:
             raise ValueError("PredictionConfig: num_modes and future_steps must be >= 1")
+        if self.frame_heading not in FRAME_HEADINGS:
+            raise ValueError(f"PredictionConfig.frame_heading must be one of {', '.join(FRAME_HEADINGS)}, "
+                             f"got {self.frame_heading!r}")
 
 
 @dataclass(frozen=True)

@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from vip3d.baselines.predictor import PredictorConfig, PredictorTrainConfig
+from vip3d.config import FRAME_HEADINGS
 from vip3d.errors import UserError
 from vip3d.evaluate import SUBSETS
 from vip3d.metrics.results_file import write_json_atomic
@@ -92,6 +93,11 @@ class GridOptions:
         contains one of these strings (None: all). progress: progress bars. threads: torch CPU
         threads of every cell (not part of a cell's identity: it changes how many steps a
         ``max_minutes`` training gets, which its done.json records).
+        frame_heading: the heading of the traditional pipelines' (allocentric) predictor frames,
+            ``PredictRun.frame_heading``: "box" (each box's yaw, as the first grid ran) or "motion"
+            (each track's direction of motion where it moved; their predictors learned in GT frames,
+            whose yaw follows the motion). ViP3D's own frame is its model preset's
+            (``PredictionConfig.frame_heading``).
     """
 
     preset: str
@@ -105,6 +111,7 @@ class GridOptions:
     only: tuple[str, ...] | None = None
     progress: bool = True
     threads: int = 1
+    frame_heading: str = "box"
 
 
 def _hash(obj) -> str:
@@ -129,6 +136,8 @@ class Grid:
         if opts.preset not in PRESETS:
             raise UserError(f"unknown experiments preset {opts.preset!r}; choose one of {', '.join(PRESETS)}")
         self.opts, self.preset = opts, PRESETS[opts.preset]
+        if opts.frame_heading not in FRAME_HEADINGS:
+            raise UserError(f"--frame-heading must be one of {', '.join(FRAME_HEADINGS)}, got {opts.frame_heading!r}")
         self.datasets = {"cues": Path(opts.data)}
         if opts.data_hidden is not None:
             self.datasets["hidden"] = Path(opts.data_hidden)
@@ -279,6 +288,11 @@ class Grid:
                 return {"status": "failed", "reason": f"a dependency did not finish: {dep.get('reason')}"}
         spec = {"method": method, "model": model["dir"], "predictor": None if predictor is None else predictor["dir"],
                 "data": self.fingerprints[data], "future_steps": self.opts.eval_future_steps}
+        # the traditional pipelines' predictor frame (GridOptions.frame_heading); in the spec only off
+        # the default, so the cells of a grid run before the option are found again
+        heading = self.opts.frame_heading if method.startswith("traditional-") else "box"
+        if heading != "box":
+            spec["frame_heading"] = heading
         subsets = self.subsets(data)
 
         def run(cell_dir: Path) -> dict:
@@ -286,7 +300,7 @@ class Grid:
             results = cell_dir / "results.json"
             summary = predict(PredictRun(Path(model["checkpoint"]), self.datasets[data], results, "val", method,
                                          None if predictor is None else Path(predictor["predictor"]),
-                                         progress=self.opts.progress))
+                                         progress=self.opts.progress, frame_heading=heading))
             out = _json_safe({"predict": summary, **self.subset_metrics(results, data, subsets)})
             write_json_atomic(cell_dir / "metrics.json", out)
             return out
@@ -357,7 +371,7 @@ class Grid:
         report = {"preset": self.opts.preset, "seeds": list(self.opts.seeds),
                   "datasets": {t: str(r) for t, r in self.datasets.items()},
                   "max_steps": self.max_steps, "max_minutes": self.opts.max_minutes,
-                  "eval_future_steps": self.opts.eval_future_steps,
+                  "eval_future_steps": self.opts.eval_future_steps, "frame_heading": self.opts.frame_heading,
                   "rows": summary, "outcomes": expected_outcomes(rows), "cells": self.cells}
         self.opts.out.mkdir(parents=True, exist_ok=True)
         write_json_atomic(self.opts.out / "experiments.json", _json_safe(report))

@@ -5,6 +5,9 @@
     stream.reset()                      # at the start of every scene
     pred = stream.step(frame)           # FrameBatch with B = 1 -> FramePrediction
 
+A reported box's velocity is the decoder's or, with TrackerConfig.reported_velocity "motion", its
+track's displacement over its last frames (``QueryTracker.motion_velocity``).
+
 Tracks follow the TrackerConfig rules, on the score ``rule_score`` names: a newborn query scoring
 >= birth_score starts a track with a new id, a track scoring < miss_score is missed (not reported)
 and killed after max_misses consecutive misses. With ``birth_pass`` "separate" the newborn
@@ -94,8 +97,12 @@ class StreamingInference:
         self.state = tracker.carry(state, out.query, codes[..., :3], codes[..., 8:10], keep, track_id, misses,
                                    no_gt, torch.zeros_like(keep), frame.T_global_ego, frame.timestamp_s, next_id,
                                    labels=labels)
+        boxes = decode_boxes(codes)
+        if tracker.cfg.reported_velocity == "motion":
+            boxes[..., 7:9] = tracker.motion_velocity(state, codes[..., :3], boxes[..., 7:9], frame.T_global_ego,
+                                                      frame.timestamp_s)
         sel = reported[0]
         return FramePrediction(
-            boxes=decode_boxes(codes[0, sel]), scores=out.detection_scores[0, sel], labels=labels[0, sel],
+            boxes=boxes[0, sel], scores=out.detection_scores[0, sel], labels=labels[0, sel],
             track_ids=track_id[0, sel], trajectories=out.trajectory.trajectories[0, sel],
             traj_scores=out.trajectory.mode_logits[0, sel].softmax(-1), query_features=out.query[0, sel])

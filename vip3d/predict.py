@@ -28,13 +28,13 @@ from typing import Protocol
 
 import numpy as np
 
+from vip3d.config import FRAME_HEADINGS
 from vip3d.data.geometry import matrix_to_quat
 from vip3d.errors import UserError
 from vip3d.metrics.results_file import ResultsFile, SamplePredictions, save_results
 
 METHODS = ("vip3d", "traditional-kf", "traditional-centerpoint", "trajectories", "trajectories+queries", "detections")
 NEEDS_PREDICTOR = ("traditional-kf", "traditional-centerpoint", "trajectories", "trajectories+queries")
-FRAME_HEADINGS = ("box", "motion")  # PredictRun.frame_heading
 DETECTION_MIN_SCORE = 0.05  # like nuScenes detection submissions: low-score boxes only add to the PR curve
 
 

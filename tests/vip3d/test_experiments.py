@@ -195,3 +195,32 @@ def test_max_steps_is_part_of_a_model_cell_and_bounds_its_training(tmp_path, cap
     assert default["steps"] == 2 and default["dir"] != cell["dir"]
     assert main(args + ["--max-steps", "0"]) == 2
     assert "--max-steps must be >= 1" in capsys.readouterr().err
+
+
+def test_frame_heading_sets_the_traditional_pipelines_frames(tmp_path, capsys):
+    """`vip3d experiments --frame-heading motion`: the traditional pipelines predict in frames along
+    each track's motion (their eval cells' spec and results say so); ViP3D's own cell is unchanged,
+    and a grid without the flag (test_tiny_grid_runs_and_resumes) keeps its specs."""
+    from vip3d.cli import main
+
+    data = make_fake_nuscenes(tmp_path / "cues")
+    out = tmp_path / "r"
+    args = ["experiments", "--preset", "cpu-tiny", "--data", str(data), "--out", str(out), "--seeds", "0",
+            "--max-steps", "1", "--no-progress", "--only", "model/allocentric-regression-cues",
+            "predictor/gt-allocentric-regression-cues", "eval/traditional-kf-cues", "eval/vip3d-cues"]
+    assert main(args + ["--frame-heading", "motion"]) == 0
+    capsys.readouterr()
+    report = json.loads((out / "experiments.json").read_text())
+    kf, vip = report["cells"]["eval/traditional-kf-cues-s0"], report["cells"]["eval/vip3d-cues-s0"]
+    assert kf["status"] == vip["status"] == "done" and report["frame_heading"] == "motion"
+    spec = lambda c: json.loads((Path(c["dir"]) / "cell.json").read_text())["spec"]
+    meta = lambda c: json.loads((Path(c["dir"]) / "results.json").read_text())["meta"]
+    assert spec(kf)["frame_heading"] == "motion" and meta(kf)["frame_heading"] == "motion"
+    assert "frame_heading" not in spec(vip) and "frame_heading" not in meta(vip)
+    # without the flag: the same model and ViP3D cell, the Kalman filter pipeline another cell
+    assert main(args) == 0
+    capsys.readouterr()
+    cells = json.loads((out / "experiments.json").read_text())["cells"]
+    assert cells["eval/vip3d-cues-s0"]["dir"] == vip["dir"]
+    assert cells["eval/traditional-kf-cues-s0"]["dir"] != kf["dir"]
+    assert "frame_heading" not in spec(cells["eval/traditional-kf-cues-s0"])

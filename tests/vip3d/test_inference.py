@@ -126,3 +126,49 @@ def test_rules_read_the_detection_score_when_asked():
         born[rule] = len(pred)
         assert torch.allclose(pred.scores, torch.full((len(pred),), (0.9933 * 0.0067) ** 0.5), atol=1e-3)
     assert born == {"class": CPU_TINY.model.head.num_newborn, "detection": 0}
+
+
+def _motion_stream(**tracker):
+    torch.manual_seed(0)
+    cfg = CPU_TINY.model
+    cfg = replace(cfg, tracker=replace(cfg.tracker, birth_suppress_m=0.0, motion_min_speed_mps=0.0, **tracker),
+                  prediction=replace(cfg.prediction, frame_heading="motion"))
+    model = build_model(cfg)
+    _set_bias(model, 5.0)  # every query is born and kept
+    for branch in model.head.cls_branches:
+        torch.nn.init.zeros_(branch[-1].weight)
+    return model, StreamingInference(model, replace(CPU_TINY, model=cfg))
+
+
+def test_motion_sets_a_tracks_frame_and_reported_velocity():
+    """frame_heading / reported_velocity "motion": a track's allocentric frame and reported box
+    velocity follow its displacement since its last frame (make_frame's ego drives 1 m along +x per
+    frame, without turning), a newborn's stay its box's."""
+    model, stream = _motion_stream(reported_velocity="motion")
+    qd = CPU_TINY.model.head.num_newborn
+    p0 = stream.step(make_frame(0))
+    state, frame = stream.state, make_frame(1)
+    with torch.no_grad():
+        out = model.decode(frame, state, model.encode(frame))
+    p1 = stream.step(frame)
+    assert p1.track_ids[:qd].tolist() == p0.track_ids.tolist()  # tracks first, same order
+    moved = p1.boxes[:qd, :2] + torch.tensor([1.0, 0.0]) - p0.boxes[:, :2]  # in the ego frame of frame 1
+    assert torch.allclose(p1.boxes[:qd, 7:9], moved / 0.5, atol=1e-4)
+    regressed = decode_boxes(out.codes[-1][0])
+    assert torch.equal(p1.boxes[qd:, 7:9], regressed[qd:, 7:9])  # newborns: the regressed velocity
+    # every track moved (the slow ones keep their box yaw: test_model_tracker), none along its box
+    heading = torch.atan2(moved[:, 1], moved[:, 0])
+    wrapped = torch.remainder(out.agent_yaw[0, :qd] - heading + torch.pi, 2 * torch.pi) - torch.pi
+    assert torch.allclose(wrapped, torch.zeros(qd), atol=1e-3)
+    assert not torch.allclose(out.agent_yaw[0, :qd], regressed[:qd, 6], atol=1e-2)
+    assert torch.allclose(out.agent_yaw[0, qd:], regressed[qd:, 6])  # newborns: their box yaw
+
+
+def test_reported_velocity_is_the_regressed_one_by_default():
+    _, stream = _motion_stream()
+    stream.step(make_frame(0))
+    state, frame = stream.state, make_frame(1)
+    with torch.no_grad():
+        out = stream.model.decode(frame, state, stream.model.encode(frame))
+    p1 = stream.step(frame)
+    assert torch.equal(p1.boxes[:, 7:9], decode_boxes(out.codes[-1][0])[:, 7:9])

@@ -59,6 +59,10 @@ def test_toml_and_json_override(tmp_path):
     ('{"model": {"tracker": {"merge_radius_m": -1}}}', "merge_radius_m must be >= 0"),
     ('{"model": {"tracker": {"reid_radius_m": -0.5}}}', "reid_radius_m must be >= 0"),
     ('{"model": {"tracker": {"rule_score": "quality"}}}', "rule_score must be 'class' or 'detection'"),
+    ('{"model": {"prediction": {"frame_heading": "gps"}}}', "frame_heading must be one of box, motion, got 'gps'"),
+    ('{"model": {"tracker": {"motion_min_speed_mps": -1}}}', "motion_min_speed_mps must be >= 0"),
+    ('{"model": {"tracker": {"motion_frames": 0}}}', "motion_frames must be >= 1"),
+    ('{"model": {"tracker": {"reported_velocity": "gps"}}}', "reported_velocity must be 'regressed' or 'motion'"),
 ])
 def test_bad_config_files_name_the_problem(tmp_path, text, message):
     path = tmp_path / "bad.json"

@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from vip3d.config import FRAME_HEADINGS
 from vip3d.errors import UserError
 from vip3d.experiments import PRESETS, GridOptions, run_experiments
 
@@ -27,6 +28,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "train split); same as --only predictor/gt-")
     p.add_argument("--threads", type=int, default=1,
                    help="CPU threads of torch in every cell (default 1; 2 only on an otherwise idle 2-core machine)")
+    p.add_argument("--frame-heading", choices=FRAME_HEADINGS, default="box",
+                   help="heading of the traditional pipelines' predictor frames: each box's yaw (default) or each "
+                        "track's direction of motion where it moved (as `vip3d predict --frame-heading`)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
@@ -42,7 +46,8 @@ def run(args: argparse.Namespace) -> int:
                                          eval_future_steps=args.eval_future_steps,
                                          only=("predictor/gt-",) if args.predictors_only
                                          else None if args.only is None else tuple(args.only),
-                                         progress=not args.no_progress, threads=args.threads))
+                                         progress=not args.no_progress, threads=args.threads,
+                                         frame_heading=args.frame_heading))
     failed = sum(1 for c in report["cells"].values() if c.get("status") == "failed")
     print(f"wrote {args.out / 'tables.md'} and {args.out / 'experiments.json'} "
           f"({len(report['cells'])} cells, {failed} failed)")

@@ -10,6 +10,10 @@ A newborn's v is its regressed velocity; a track's v can come from its own displ
 frames (``track_velocity``), which one image cannot give. With ``snap_radius_m`` the propagated
 point then moves to the nearest same-class heatmap proposal within that radius (``snap``).
 
+Each track also keeps its last ``motion_frames`` box centres in the global frame; its motion (``motion``)
+is the displacement from the oldest of them to its current centre, which can set its allocentric
+frame (PredictionConfig.frame_heading) and its reported velocity (TrackerConfig.reported_velocity).
+
 Its content is updated by temporal attention over its own memory bank (the last S states,
 first in first out) and an FFN (the paper's "query memory bank"):
 
@@ -49,6 +53,9 @@ class TrackState:
         timestamp_s: (B,) float64 time of that frame [s].
         started: (B,) bool, False before the first frame (nothing to propagate).
         next_id: (B,) int64, the id the next newborn track receives.
+        past_xyz: (B, Qt, H, 3) float64 the track's box centres [m, global frame] in its last H =
+            motion_frames frames, oldest first, NaN before it existed; past_time_s (B, Qt, H)
+            float64 their times [s] (NaN likewise).
     """
 
     query: torch.Tensor
@@ -66,6 +73,8 @@ class TrackState:
     timestamp_s: torch.Tensor
     started: torch.Tensor
     next_id: torch.Tensor
+    past_xyz: torch.Tensor
+    past_time_s: torch.Tensor
 
     @property
     def num_slots(self) -> int:
@@ -99,6 +108,8 @@ class QueryTracker(nn.Module):
             T_global_ego=torch.eye(4, dtype=torch.float64, device=device).expand(b, 4, 4).clone(),
             timestamp_s=torch.zeros(b, dtype=torch.float64, device=device),
             started=torch.zeros(b, dtype=torch.bool, device=device), next_id=torch.zeros(b, **long),
+            past_xyz=torch.zeros(b, 0, self.cfg.motion_frames, 3, dtype=torch.float64, device=device),
+            past_time_s=torch.zeros(b, 0, self.cfg.motion_frames, dtype=torch.float64, device=device),
         )
 
     @staticmethod
@@ -178,6 +189,16 @@ class QueryTracker(nn.Module):
             idx = order.reshape(b, slots, *([1] * (x.dim() - 2))).expand(b, slots, *x.shape[2:])
             return torch.gather(x, 1, idx)
 
+        # this frame's centre joins each query's past (newborns had none), the oldest leaves
+        h = self.cfg.motion_frames
+        nan = float("nan")
+        centre_global = torch.einsum("bij,bqj->bqi", T_global_ego[:, :3, :3].double(), centre_ego.detach().double()) \
+            + T_global_ego[:, None, :3, 3].double()
+        past_xyz = torch.cat([state.past_xyz, centre_global.new_full((b, q - qt, h, 3), nan)], dim=1)
+        past_xyz = torch.cat([past_xyz[:, :, 1:], centre_global.unsqueeze(2)], dim=2)
+        past_time = torch.cat([state.past_time_s, centre_global.new_full((b, q - qt, h), nan)], dim=1)
+        past_time = torch.cat([past_time[:, :, 1:], timestamp_s.double()[:, None, None].expand(b, q, 1)], dim=2)
+
         new_query = self.temporal_update(pick(query), pick(memory), pick(memory_valid))
         new_memory = torch.cat([pick(memory)[:, :, 1:], new_query.unsqueeze(2)], dim=2)
         new_memory_valid = torch.cat([pick(memory_valid)[:, :, 1:], kept.unsqueeze(2)], dim=2)
@@ -188,7 +209,65 @@ class QueryTracker(nn.Module):
             label=pick(torch.zeros_like(track_id) if labels is None else labels),
             T_global_ego=T_global_ego.double(), timestamp_s=timestamp_s.double(),
             started=torch.ones(b, dtype=torch.bool, device=query.device), next_id=next_id,
+            past_xyz=pick(past_xyz), past_time_s=pick(past_time),
         )
+
+    @staticmethod
+    def motion(state: TrackState, centre_ego: torch.Tensor, T_global_ego: torch.Tensor,
+               timestamp_s: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Each track slot's motion up to this frame: from the oldest of its kept centres
+        (``past_xyz``) to its current centre, given by ``centre_ego`` (B, Q >= Qt, >= 2) [m, this
+        frame's ego frame; track slots first].
+
+        Returns (B, Qt, 2) float64 displacement [m, this ego frame], (B, Qt) float64 the time it
+        took [s] and (B, Qt) bool whether the slot is a track with a past (elsewhere both are 0).
+        """
+        b, qt = state.past_time_s.shape[:2]
+        known = torch.isfinite(state.past_time_s)  # (B, Qt, H)
+        has_past = known.any(dim=2) & state.valid
+        oldest = known.to(torch.int8).argmax(dim=2)  # the first known slot (0 where none)
+        start = state.past_xyz.gather(2, oldest[:, :, None, None].expand(b, qt, 1, 3)).squeeze(2)
+        start_time = state.past_time_s.gather(2, oldest.unsqueeze(2)).squeeze(2)
+        T_ego_global = torch.linalg.inv(T_global_ego.double())
+        start_ego = torch.einsum("bij,bqj->bqi", T_ego_global[:, :3, :3], torch.nan_to_num(start)) \
+            + T_ego_global[:, None, :3, 3]
+        disp = centre_ego[:, :qt, :2].detach().double() - start_ego[..., :2]
+        elapsed = timestamp_s.double()[:, None] - torch.nan_to_num(start_time)
+        disp = torch.where(has_past.unsqueeze(-1), disp, torch.zeros_like(disp))
+        elapsed = torch.where(has_past, elapsed, torch.zeros_like(elapsed))
+        return disp, elapsed, has_past
+
+    def moved(self, state: TrackState, centre_ego: torch.Tensor, T_global_ego: torch.Tensor,
+              timestamp_s: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``motion`` of the track slots and (B, Qt) bool which of them moved: a displacement above
+        ``motion_min_speed_mps`` times the time it took."""
+        disp, elapsed, has_past = self.motion(state, centre_ego, T_global_ego, timestamp_s)
+        moving = has_past & (elapsed > 0) & (disp.norm(dim=-1) > self.cfg.motion_min_speed_mps * elapsed)
+        return disp, elapsed, moving
+
+    def motion_yaw(self, state: TrackState, centre_ego: torch.Tensor, box_yaw: torch.Tensor,
+                   T_global_ego: torch.Tensor, timestamp_s: torch.Tensor) -> torch.Tensor:
+        """(B, Q) ``box_yaw`` [rad, ego frame] with each track slot that moved (``moved``) turned to
+        its direction of motion; without gradient there."""
+        qt = state.num_slots
+        if qt == 0:
+            return box_yaw
+        disp, _, moving = self.moved(state, centre_ego, T_global_ego, timestamp_s)
+        heading = torch.atan2(disp[..., 1], disp[..., 0]).to(box_yaw.dtype)
+        tracks = torch.where(moving, heading, box_yaw[:, :qt])
+        return torch.cat([tracks, box_yaw[:, qt:]], dim=1)
+
+    def motion_velocity(self, state: TrackState, centre_ego: torch.Tensor, velocity: torch.Tensor,
+                        T_global_ego: torch.Tensor, timestamp_s: torch.Tensor) -> torch.Tensor:
+        """(B, Q, 2) ``velocity`` [m/s, ego frame] with each track slot that moved (``moved``) given
+        its displacement divided by the time it took."""
+        qt = state.num_slots
+        if qt == 0:
+            return velocity
+        disp, elapsed, moving = self.moved(state, centre_ego, T_global_ego, timestamp_s)
+        speed = (disp / elapsed.clamp_min(1e-6).unsqueeze(-1)).to(velocity.dtype)
+        tracks = torch.where(moving.unsqueeze(-1), speed, velocity[:, :qt])
+        return torch.cat([tracks, velocity[:, qt:]], dim=1)
 
     def track_velocity(self, state: TrackState, centre_ego: torch.Tensor, velocity: torch.Tensor,
                        T_global_ego: torch.Tensor, timestamp_s: torch.Tensor) -> torch.Tensor:

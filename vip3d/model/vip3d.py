@@ -198,6 +198,8 @@ class ViP3D(nn.Module):
         centre, yaw = last[..., :2], code_yaw(last)
         if self.cfg.prediction.detach_pose:
             centre, yaw = centre.detach(), yaw.detach()
+        if self.cfg.prediction.frame_heading == "motion":
+            yaw = self.tracker.motion_yaw(state, centre, yaw, frame.T_global_ego, frame.timestamp_s)
         agents = self.agent_proj(head.query)
         if self.map_encoder is not None:
             map_feat, map_valid = self.map_encoder(frame.map_polylines, frame.map_valid)

@@ -298,3 +298,85 @@ def test_a_newborn_near_a_missed_track_takes_over_its_id():
     off = QueryTracker(replace(cfg, reid_radius_m=0.0), 8, 2)
     keep, ids, *_ = off.inference_keep(s, scores, valid, centres=centres, labels=labels)
     assert keep.all() and ids[0, 4:].tolist() == [10, 11, 12, 13]
+
+
+def _pose(x: float, y: float, yaw: float) -> torch.Tensor:
+    """(1, 4, 4) float64 ego -> global at (x, y), turned ``yaw``."""
+    import math
+    T = torch.eye(4, dtype=torch.float64)[None].clone()
+    T[0, :2, :2] = torch.tensor([[math.cos(yaw), -math.sin(yaw)], [math.sin(yaw), math.cos(yaw)]])
+    T[0, :2, 3] = torch.tensor([x, y])
+    return T
+
+
+def _in_ego(T: torch.Tensor, xy_global: list[list[float]]) -> torch.Tensor:
+    """(1, N, 3) centres at ``xy_global`` (z 0.8) in the ego frame of ``T``."""
+    g = torch.tensor([[x, y, 0.8, 1.0] for x, y in xy_global], dtype=torch.float64)
+    return torch.einsum("ij,nj->ni", torch.linalg.inv(T[0]), g)[None, :, :3].float()
+
+
+def _carry_all(tr, s, centre, T, t):
+    q = centre.shape[1]
+    keep = torch.ones(1, q, dtype=torch.bool)
+    ids = torch.arange(q)[None]
+    zeros = torch.zeros_like(ids)
+    return tr.carry(s, torch.zeros(1, q, 8), centre, torch.zeros(1, q, 2), keep, ids, zeros, zeros,
+                    torch.zeros_like(keep), T, torch.tensor([t], dtype=torch.float64), torch.tensor([q]))
+
+
+def test_motion_runs_from_the_oldest_kept_centre_across_ego_motion():
+    """A track's motion (the frame heading and reported velocity of PredictionConfig.frame_heading /
+    TrackerConfig.reported_velocity "motion") is the displacement from the oldest of its last
+    motion_frames centres (kept in the global frame) to its current one, seen in the current ego frame."""
+    import math
+    tr = QueryTracker(TrackerConfig(motion_frames=2), 8, 2)
+    s = tr.initial_state(1, torch.device("cpu"))
+    # global: A drives +4 m per frame along x from (10, 0); B stands at (0, 5) (drifting 0.1 m per frame)
+    poses = [_pose(5000.0, 3000.0, 0.0), _pose(5001.0, 3000.0, math.pi / 2), _pose(5002.0, 3001.0, math.pi)]
+    a = lambda k: [5010.0 + 4 * k, 3000.0]
+    b = lambda k: [5000.0, 3005.0 + 0.1 * k]
+    s = _carry_all(tr, s, _in_ego(poses[0], [a(0), b(0)]), poses[0], 100.0)
+    # frame 1: A, B and a newborn C at (5003, 3003)
+    s = _carry_all(tr, s, _in_ego(poses[1], [a(1), b(1), [5003.0, 3003.0]]), poses[1], 100.5)
+    assert s.num_slots == 3 and s.past_xyz.shape == (1, 3, 2, 3)
+    assert torch.isnan(s.past_time_s[0, 2, 0]) and float(s.past_time_s[0, 2, 1]) == 100.5  # C: one centre
+    assert torch.allclose(s.past_xyz[0, 0, :, :2], torch.tensor([a(0), a(1)], dtype=torch.float64), atol=1e-6)
+    # frame 2 (ego at (5002, 3001) facing global -x): A at a(2), B at b(2), C moved to (5003, 3005), newborn D
+    centre = _in_ego(poses[2], [a(2), b(2), [5003.0, 3005.0], [4990.0, 3000.0]])
+    box_yaw = torch.tensor([[0.3, 0.3, 0.3, 0.3]])
+    disp, elapsed, has_past = tr.motion(s, centre, poses[2], torch.tensor([101.0], dtype=torch.float64))
+    # A: 8 m along global +x = the ego's -x, in 1 s; C: 2 m along global +y = the ego's -y, in 0.5 s
+    assert torch.allclose(disp[0, 0], torch.tensor([-8.0, 0.0], dtype=torch.float64), atol=1e-5)
+    assert torch.allclose(disp[0, 2], torch.tensor([0.0, -2.0], dtype=torch.float64), atol=1e-5)
+    assert elapsed[0].tolist() == [1.0, 1.0, 0.5] and has_past.all()
+    yaw = tr.motion_yaw(s, centre, box_yaw, poses[2], torch.tensor([101.0], dtype=torch.float64))
+    assert math.isclose(abs(float(yaw[0, 0])), math.pi, abs_tol=1e-5)  # A: along the ego's -x
+    assert yaw[0, 1] == box_yaw[0, 1]  # B: 0.2 m in 1 s is slower than motion_min_speed_mps: its box yaw
+    assert math.isclose(float(yaw[0, 2]), -math.pi / 2, abs_tol=1e-5)
+    assert yaw[0, 3] == box_yaw[0, 3]  # D is a newborn: no past
+    v = tr.motion_velocity(s, centre, torch.full((1, 4, 2), 9.0), poses[2], torch.tensor([101.0], dtype=torch.float64))
+    assert torch.allclose(v[0, [0, 2]], torch.tensor([[-8.0, 0.0], [0.0, -4.0]]), atol=1e-4)
+    # B did not move faster than motion_min_speed_mps (0.5 m/s): the given (regressed) velocity, as the newborn D
+    assert v[0, 1].tolist() == v[0, 3].tolist() == [9.0, 9.0]
+    fine = QueryTracker(TrackerConfig(motion_frames=2, motion_min_speed_mps=0.1), 8, 2)
+    v = fine.motion_velocity(s, centre, torch.full((1, 4, 2), 9.0), poses[2], torch.tensor([101.0], dtype=torch.float64))
+    assert torch.allclose(v[0, 1], torch.tensor([0.0, -0.2]), atol=1e-4)
+    assert math.isclose(float(fine.motion_yaw(s, centre, box_yaw, poses[2], torch.tensor([101.0], dtype=torch.float64))[0, 1]),
+                        -math.pi / 2, abs_tol=1e-5)
+    # one frame more: with motion_frames 2 frame 0's centre has left A's past, frame 1's is its oldest
+    s = _carry_all(tr, s, centre, poses[2], 101.0)
+    poses.append(_pose(5002.0, 3001.0, math.pi))
+    centre = _in_ego(poses[3], [a(3), b(3), [5003.0, 3007.0], [4990.0, 3000.0]])
+    disp, elapsed, _ = tr.motion(s, centre, poses[3], torch.tensor([101.5], dtype=torch.float64))
+    assert torch.allclose(disp[0, 0], torch.tensor([-8.0, 0.0], dtype=torch.float64), atol=1e-5)
+    assert elapsed[0, 0] == 1.0 and elapsed[0, 3] == 0.5
+
+
+def test_a_padded_slot_has_no_motion():
+    tr = QueryTracker(TrackerConfig(), 8, 2)
+    s = _carry_all(tr, tr.initial_state(1, torch.device("cpu")), torch.ones(1, 2, 3), torch.eye(4)[None].double(), 0.0)
+    s.valid = torch.tensor([[True, False]])
+    disp, elapsed, has_past = tr.motion(s, 3 * torch.ones(1, 2, 3), torch.eye(4)[None].double(),
+                                        torch.tensor([0.5], dtype=torch.float64))
+    assert has_past.tolist() == [[True, False]] and disp[0, 1].tolist() == [0.0, 0.0] and elapsed[0, 1] == 0.0
+    assert torch.allclose(disp[0, 0], torch.tensor([2.0, 2.0], dtype=torch.float64))
