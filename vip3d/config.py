@@ -310,11 +310,13 @@ class PredictionConfig:
             paper's detected pose). "motion": the direction of its motion, from the oldest of its
             last ``TrackerConfig.motion_frames`` box centres to the current one, where it moved
             faster than ``TrackerConfig.motion_min_speed_mps`` (its box yaw elsewhere and for
-            newborns, which have no past); always without gradient. Why: the cpu-small detector's vehicle boxes
-            face the wrong way on 14% of its tracks and its pedestrian yaw is near random, while a
-            track's displacement over 2 s is not; the same frame rule for the traditional
-            pipelines (``vip3d predict --frame-heading motion``) took their pedestrian EPA from
-            0.136 to 0.196.
+            newborns, which have no past); always without gradient. Why: the cpu-small detector's
+            vehicle boxes face the wrong way on 14% of its tracks and its pedestrian yaw is near
+            random, while a track's displacement over 2 s is not; the same rule for the traditional
+            pipelines' GT-trained predictor (``vip3d predict --frame-heading motion``) took their
+            pedestrian EPA from 0.136 to 0.196. Off in the presets: for ViP3D's own head, trained in
+            its own yaw's frames, it measured no gain (results/README.md: at inference EPA 0.098 ->
+            0.091; 273 more training steps in either frame 0.070 / 0.073).
     """
 
     decoder: DecoderKind = DecoderKind.REGRESSION
