@@ -4,9 +4,11 @@
 #
 # Resumable: each finished stage leaves runs/demo/.done-<stage> and is skipped on the next run;
 # an interrupted generation or training picks up where it stopped. `rm -r runs/demo` starts afresh.
-# Sizes (environment variables): DEMO_SCENES (16), DEMO_PRESET (cpu-small), DEMO_MINUTES (7, the
-# training time cap), DEMO_STEPS (600, the schedule length: warm-up is a tenth of it, so that a short
-# run still reaches the peak learning rate and decays), DEMO_WORKERS (2), DEMO_THREADS (2, torch
+# Sizes (environment variables): DEMO_SCENES (16), DEMO_PRESET (cpu-small), DEMO_STEPS (400, the
+# training steps and the schedule's length: warm-up is a tenth of it; a step budget gives the same
+# model on any host, ~8 min at 1.2 s per step, ~16 min at 2.4), DEMO_MINUTES (30, only a safety cap
+# on the training time: a 7-minute cap left a slow host's model with 166 steps, none of its boxes
+# scoring above the birth score), DEMO_WORKERS (2), DEMO_THREADS (2, torch
 # threads of training and prediction: the demo expects the machine to itself), DEMO_SEED (0),
 # DEMO_OUT (runs/demo).
 set -euo pipefail
@@ -17,8 +19,8 @@ export PATH="$PWD/.venv/bin:$PATH"
 OUT=${DEMO_OUT:-runs/demo}
 SCENES=${DEMO_SCENES:-16}
 PRESET=${DEMO_PRESET:-cpu-small}
-MINUTES=${DEMO_MINUTES:-7}
-STEPS=${DEMO_STEPS:-600}
+MINUTES=${DEMO_MINUTES:-30}
+STEPS=${DEMO_STEPS:-400}
 WORKERS=${DEMO_WORKERS:-2}
 THREADS=${DEMO_THREADS:-2}
 SEED=${DEMO_SEED:-0}
@@ -49,7 +51,7 @@ if ! done_already generate; then
   finished generate
 fi
 
-echo "[demo] 2/5 train $PRESET for at most $MINUTES min / $STEPS steps -> $RUN"
+echo "[demo] 2/5 train $PRESET for $STEPS steps (at most $MINUTES min) -> $RUN"
 if ! done_already train; then
   resume=()
   [ -f "$RUN/checkpoint.pt" ] && resume=(--resume)
