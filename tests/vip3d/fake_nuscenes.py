@@ -230,6 +230,19 @@ def make_fake_nuscenes(root: Path, num_scenes: int = 2, num_samples: int = 6,
     return root
 
 
+def cut_velocity_neighbours(root: Path) -> None:
+    """truck_late's box at sample 1 of scene 1 made lone (chain cut after it), car_gap's first box of
+    scene 0 linked straight to sample 4 (a 2 s one-sided gap, over the devkit's 1.5 s)."""
+    path = root / "v1.0-fake" / "sample_annotation.json"
+    anns = json.loads(path.read_text())
+    by = {(a["sample_token"], a["instance_token"]): a for a in anns}
+    truck1, truck2 = by["sample_1_1", "inst_1_truck_late"], by["sample_1_2", "inst_1_truck_late"]
+    truck1["next"], truck2["prev"] = "", ""
+    gap0, gap4 = by["sample_0_0", "inst_0_car_gap"], by["sample_0_4", "inst_0_car_gap"]
+    gap0["next"], gap4["prev"] = gap4["token"], gap0["token"]
+    path.write_text(json.dumps(anns))
+
+
 def _write_image(path: Path, image_wh: tuple[int, int], rng: np.random.Generator) -> None:
     """A smooth colour gradient with a random tint (cheap to encode, valid JPEG)."""
     w, h = image_wh

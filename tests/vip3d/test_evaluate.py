@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
-from fake_nuscenes import make_fake_nuscenes  # noqa: E402
+from fake_nuscenes import cut_velocity_neighbours, make_fake_nuscenes  # noqa: E402
 
 from vip3d.cli import main  # noqa: E402
 from vip3d.data.ground_truth import GroundTruth  # noqa: E402
@@ -91,6 +91,29 @@ def test_true_positive_errors(gt):
     assert m["mean"]["AOE"] == pytest.approx(1.0) and m["mean"]["ASE"] == pytest.approx(0.875 / 2)
     assert ped["mAP"] == pytest.approx(1.0)  # AP looks at centres only
     assert "| AOE [rad] ↓ | 0.000 | 2.000 | 1.000 |" in format_markdown(m)
+
+
+def test_unknown_gt_velocity_is_left_out_of_ave(tmp_path):
+    # truck_late's lone box (sample 1 of val) has no velocity (NaN, as the devkit's box_velocity): whatever
+    # is predicted for it, AVE reads only the boxes whose velocity is known
+    root = make_fake_nuscenes(tmp_path / "ds")
+    cut_velocity_neighbours(root)
+    gt_cut = GroundTruth(root, future_steps=T)
+    truck = next(a for a in gt_cut.agents("sample_1_1") if a.instance_token == "inst_1_truck_late")
+    assert np.isnan(truck.velocity).all()
+    results = results_from_gt(gt_cut)
+    preds = results.samples["sample_1_1"]
+    ids = list(preds.tracking_ids)
+    row = ids.index("inst_1_truck_late")
+    preds.velocity[:] = np.nan_to_num(preds.velocity)
+    preds.velocity[row] = [5.0, 0.0]
+    for k, p in enumerate(results.samples.values()):  # distinct scores: AVE reads the running mean
+        p.scores[:] = 0.5 - 0.01 * k - 0.001 * np.arange(len(p))
+    preds.scores[row], preds.scores[ids.index("inst_1_car_ahead")] = 0.99, 0.98  # ranked first
+    veh = evaluate(results, gt_cut, "val", CFG)["per_class"]["vehicle"]
+    assert veh["AVE"] == pytest.approx(0.0, abs=1e-9) and veh["ATE"] == pytest.approx(0.0, abs=1e-9)
+    preds.velocity[ids.index("inst_1_car_ahead")] += [0.0, 3.0]  # a known one 3 m/s off does count
+    assert evaluate(results, gt_cut, "val", CFG)["per_class"]["vehicle"]["AVE"] > 0.1
 
 
 def test_false_positives_and_misses(gt):

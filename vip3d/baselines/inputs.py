@@ -138,7 +138,7 @@ def gt_training_batch(gt, split: str, cfg: PredictorConfig, resolution_m: float 
         batches.append(build_agent_batch(
             cfg, pieces, np.array([a.translation[:2] for a in agents]), np.array([a.yaw for a in agents]),
             np.array([a.label for a in agents]), np.array([a.size_wlh for a in agents]),
-            np.array([a.velocity for a in agents]), np.array(pasts),
+            np.nan_to_num(np.array([a.velocity for a in agents])), np.array(pasts),  # unknown (NaN): 0, as the detector is taught
             future_xy=np.array([a.future_xy[:cfg.future_steps] for a in agents]),
             future_valid=np.array([a.future_valid[:cfg.future_steps] for a in agents]), ego_yaw=ego_yaw))
     if not batches:

@@ -132,7 +132,7 @@ class FrameBuilder:
             if max(abs(centre[0]), abs(centre[1])) > cfg.gt_range_m:
                 continue
             heading = r @ np.array([np.cos(ann.yaw), np.sin(ann.yaw), 0.0])
-            vel = r @ np.array([ann.velocity[0], ann.velocity[1], 0.0])
+            vel = r @ np.array([*np.nan_to_num(ann.velocity[:2]), 0.0])  # unknown (NaN): a target of 0
             rows.append((np.hypot(centre[0], centre[1]), ann, centre, np.arctan2(heading[1], heading[0]), vel))
         rows.sort(key=lambda row: row[0])
         out = {"boxes": np.zeros((m, 9)), "labels": np.zeros(m, dtype=np.int64),

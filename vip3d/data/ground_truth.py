@@ -18,7 +18,7 @@ class GTAgent:
 
     Attributes:
         translation: (3,) box centre [m]. size_wlh: (3,) [m]. rotation: (4,) (w, x, y, z).
-        yaw: [rad] about +z. velocity: (2,) [m/s].
+        yaw: [rad] about +z. velocity: (2,) [m/s], NaN when unknown (``Annotation.velocity``).
         future_xy: (T, 2) centre at the next T keyframes [m]; future_valid: (T,) bool.
         cue: the simscenes_cues.json fields (CUE_FIELDS) of this annotation, None without them.
         intent: the simscenes_intents.json record of the instance, None without it.

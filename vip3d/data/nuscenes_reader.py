@@ -77,7 +77,8 @@ class Annotation:
 
     translation (3,) [m], size_wlh (3,) [m], rotation (4,) (w, x, y, z), yaw [rad],
     velocity (2,) [m/s] (from the record when it has one, else from the neighbouring annotations
-    like the devkit's ``box_velocity``; 0 when unknown).
+    like the devkit's ``box_velocity``; NaN when unknown, as there: a lone annotation, or neighbours
+    too far apart in time).
     """
 
     token: str
@@ -248,7 +249,7 @@ class NuScenesReader:
         return self.samples.get(ann["sample_token"], f"sample_annotation {ann['token']}")["timestamp"] * 1e-6
 
     def _velocity(self, ann: dict) -> np.ndarray:
-        """Global xy velocity [m/s]: the record's own, else a central difference (devkit rule)."""
+        """Global xy velocity [m/s]: the record's own, else a central difference (devkit rule), else NaN."""
         v = ann.get("velocity")
         if v is not None and len(v) >= 2 and all(math.isfinite(float(c)) for c in v[:2]):
             return np.asarray(v[:2], dtype=np.float64)
@@ -258,7 +259,7 @@ class NuScenesReader:
         dt = self._timestamp_s(last) - self._timestamp_s(first)
         max_dt = MAX_VELOCITY_DT_S * (2 if ann["prev"] and ann["next"] else 1)
         if first is last or dt <= 0 or dt > max_dt:
-            return np.zeros(2)
+            return np.full(2, np.nan)
         return (np.asarray(last["translation"][:2]) - np.asarray(first["translation"][:2])) / dt
 
     def trajectory(self, annotation_token: str, steps: int, forward: bool = True) -> tuple[np.ndarray, np.ndarray]:

@@ -4,6 +4,7 @@ import math
 import numpy as np
 import pytest
 import torch
+from fake_nuscenes import cut_velocity_neighbours
 from PIL import Image
 
 from vip3d.data.config import DataConfig
@@ -55,6 +56,17 @@ def test_ground_truth_in_the_current_ego_frame(val):
     # Nearest first: the parked car (0, -4) is 4 m away, the closest agent.
     assert _row(frame, "inst_1_parked", reader) == 0
     assert frame.gt_instance[0, 0] == reader.instance_index("inst_1_parked")
+
+
+def test_unknown_velocity_is_a_zero_target(fake_copy):
+    # the reader's NaN (no neighbour in time) is taught as 0, like mmdet3d's nuScenes loader
+    cut_velocity_neighbours(fake_copy)
+    ds = ClipDataset(fake_copy, "val", CFG)
+    frame = ds[0].frames[1]  # scene 1, k = 1: truck_late's lone box
+    i = _row(frame, "inst_1_truck_late", ds.reader)
+    assert torch.isfinite(frame.gt_boxes).all()
+    assert frame.gt_boxes[0, i, 7:9].tolist() == [0.0, 0.0]
+    assert frame.gt_boxes[0, _row(frame, "inst_1_car_ahead", ds.reader), 7:9].abs().sum() > 1  # known: kept
 
 
 def test_gt_range_and_max_agents(fake_root_400):

@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from fake_nuscenes import KEYFRAME_US
+from fake_nuscenes import KEYFRAME_US, cut_velocity_neighbours
 
 from vip3d.data.nuscenes_reader import NuScenesReader, category_label
 from vip3d.data.splits import _official_splits, fallback_splits, resolve_splits, split_scene_names
@@ -99,6 +99,15 @@ def test_velocity_field_wins_when_present(fake_copy):
     path.write_text(json.dumps(anns))
     a = NuScenesReader(fake_copy).annotations("sample_0_2")[0]
     np.testing.assert_allclose(a.velocity, [1.5, -2.5])
+
+
+def test_velocity_unknown_is_nan_like_the_devkit(fake_copy):
+    cut_velocity_neighbours(fake_copy)
+    reader = NuScenesReader(fake_copy)
+    assert np.isnan(_ann(reader, 1, 1, "truck_late").velocity).all()  # no neighbour at all
+    assert np.isnan(_ann(reader, 0, 0, "car_gap").velocity).all()  # its only neighbour 2 s away
+    np.testing.assert_allclose(_ann(reader, 1, 2, "truck_late").velocity, _ann(reader, 1, 3, "truck_late").velocity)
+    np.testing.assert_allclose(_ann(reader, 0, 1, "car_gap").velocity, [-2.0, 0.0])  # k=0 -> k=3 over 1.5 s
 
 
 def test_splits_file_then_fallback(fake_copy):
