@@ -90,3 +90,29 @@ def test_config_file_sets_the_precision_and_rejects_an_unknown_one(tmp_path):
     assert from_dict(old).model.image_precision is ImagePrecision.BFLOAT16
     del old["model"]["image_precision"]
     assert from_dict(old).model.image_precision is ImagePrecision.FLOAT32
+
+
+def test_image_convolutions_run_channels_last_with_the_same_numbers():
+    # the layout is oneDNN's speed-up, never a change of the model: the same weights in the default
+    # (NCHW) layout give the same features, and the same gradients reach the first layer
+    torch.manual_seed(0)
+    cfg = replace(CPU_SMALL.model, image_precision=ImagePrecision.FLOAT32)
+    model = build_model(cfg)
+    assert model.backbone.stem[0].weight.is_contiguous(memory_format=torch.channels_last)
+    assert not model.backbone.stem[0].weight.is_contiguous()
+    nchw = build_model(cfg)
+    nchw.load_state_dict(model.state_dict())
+    for part in (nchw.backbone, nchw.fpn, nchw.image_aux):
+        part.to(memory_format=torch.contiguous_format)
+    assert nchw.backbone.stem[0].weight.is_contiguous()
+    images = make_clip(0, 1).frames[0].images
+    levels = model.image_features(images)
+    b, n = images.shape[:2]
+    plain = [f.reshape(b, n, *f.shape[1:]) for f in nchw.fpn(nchw.backbone(images.flatten(0, 1)))]
+    assert levels[0].flatten(0, 1).is_contiguous(memory_format=torch.channels_last)
+    for x, y in zip(levels, plain):
+        assert x.shape == y.shape and torch.allclose(x, y, atol=1e-4, rtol=1e-4)
+    sum(f.square().mean() for f in levels).backward()
+    sum(f.square().mean() for f in plain).backward()
+    ga, gb = model.backbone.stem[0].weight.grad, nchw.backbone.stem[0].weight.grad
+    assert ga.abs().sum() > 0 and torch.allclose(ga, gb, atol=1e-5, rtol=1e-3)
