@@ -317,6 +317,15 @@ class PredictionConfig:
             pedestrian EPA from 0.136 to 0.196. Off in the presets: for ViP3D's own head, trained in
             its own yaw's frames, it measured no gain (results/README.md: at inference EPA 0.098 ->
             0.091; 273 more training steps in either frame 0.070 / 0.073).
+        motion_input_frames: 0 (the paper, and the presets), or how many of a track's last box
+            centres (``TrackerConfig.motion_frames`` at most) its agent feature also receives before
+            the map attention and the decoder, as offsets from its current centre in its allocentric
+            frame through a small MLP whose output layer starts at zero (``ViP3D.motion_embed``; a
+            checkpoint without it starts out predicting the same). Why: a predictor on ViP3D's own
+            tracks that reads their past centres beat ViP3D's head on the same boxes (EPA 0.207
+            against 0.125, results/README.md, Table 2), and its detector's regressed velocity is
+            near 0 (its median speed 0.01 m/s against the ground truth's 8 m/s): the query alone
+            carries little of how the agent moved. Training clips of 3 frames give a track at most 2.
     """
 
     decoder: DecoderKind = DecoderKind.REGRESSION
@@ -326,10 +335,13 @@ class PredictionConfig:
     future_steps: int = 12
     detach_pose: bool = True
     frame_heading: str = "box"
+    motion_input_frames: int = 0
 
     def __post_init__(self):
         if self.num_modes < 1 or self.future_steps < 1:
             raise ValueError("PredictionConfig: num_modes and future_steps must be >= 1")
+        if self.motion_input_frames < 0:
+            raise ValueError(f"PredictionConfig.motion_input_frames must be >= 0, got {self.motion_input_frames}")
         if self.frame_heading not in FRAME_HEADINGS:
             raise ValueError(f"PredictionConfig.frame_heading must be one of {', '.join(FRAME_HEADINGS)}, "
                              f"got {self.frame_heading!r}")
@@ -356,6 +368,9 @@ class ModelConfig:
                              "head.num_proposals > 0")
         if self.map.hidden_dim != self.prediction.hidden_dim:
             raise ValueError(f"ModelConfig: map.hidden_dim {self.map.hidden_dim} != prediction.hidden_dim {self.prediction.hidden_dim}")
+        if self.prediction.motion_input_frames > self.tracker.motion_frames:
+            raise ValueError(f"ModelConfig: prediction.motion_input_frames {self.prediction.motion_input_frames} > "
+                             f"tracker.motion_frames {self.tracker.motion_frames} (the centres a track keeps)")
 
 
 @dataclass(frozen=True)

@@ -172,3 +172,34 @@ def test_reported_velocity_is_the_regressed_one_by_default():
         out = stream.model.decode(frame, state, stream.model.encode(frame))
     p1 = stream.step(frame)
     assert torch.equal(p1.boxes[:, 7:9], decode_boxes(out.codes[-1][0])[:, 7:9])
+
+
+def test_motion_input_starts_silent_then_reaches_only_tracks_with_a_past():
+    """PredictionConfig.motion_input_frames: a zero-initialised MLP of each track's past centres joins
+    its agent feature; the same weights otherwise give the same trajectories, and once it is non-zero it
+    changes the trajectories of tracks that have a past and of no newborn."""
+    _, plain = _motion_stream()
+    cfg = replace(plain.model.cfg, prediction=replace(plain.model.cfg.prediction, motion_input_frames=2))
+    model = build_model(cfg)
+    missing = model.load_state_dict(plain.model.state_dict(), strict=False).missing_keys
+    assert sorted(missing) == [f"motion_embed.{i}.{p}" for i in (0, 2) for p in ("bias", "weight")]
+    stream = StreamingInference(model, replace(CPU_TINY, model=cfg))
+    qd = CPU_TINY.model.head.num_newborn
+
+    def second_frame_trajectories(s):
+        s.reset()
+        s.step(make_frame(0))
+        frame = make_frame(1)
+        with torch.no_grad():
+            return s.model.decode(frame, s.state, s.model.encode(frame)).trajectory.trajectories[0]
+
+    silent, reference = second_frame_trajectories(stream), second_frame_trajectories(plain)
+    assert torch.allclose(silent, reference, atol=1e-6)
+    # a non-zero output layer (zero biases: an all-zero input, a newborn's, then adds exactly nothing)
+    torch.manual_seed(1)
+    torch.nn.init.normal_(model.motion_embed[2].weight, std=0.5)
+    torch.nn.init.zeros_(model.motion_embed[0].bias)
+    moved = second_frame_trajectories(stream)
+    change = (moved - silent).abs().flatten(1).amax(dim=1)  # per query
+    assert change[:qd].min() > 1e-4  # every track (all have a past: every query of frame 0 was kept)
+    assert change[qd:].max() < 1e-6  # no newborn

@@ -63,6 +63,8 @@ def test_toml_and_json_override(tmp_path):
     ('{"model": {"tracker": {"motion_min_speed_mps": -1}}}', "motion_min_speed_mps must be >= 0"),
     ('{"model": {"tracker": {"motion_frames": 0}}}', "motion_frames must be >= 1"),
     ('{"model": {"tracker": {"reported_velocity": "gps"}}}', "reported_velocity must be 'regressed' or 'motion'"),
+    ('{"model": {"prediction": {"motion_input_frames": -1}}}', "motion_input_frames must be >= 0, got -1"),
+    ('{"model": {"prediction": {"motion_input_frames": 5}}}', "motion_input_frames 5 > tracker.motion_frames 4"),
 ])
 def test_bad_config_files_name_the_problem(tmp_path, text, message):
     path = tmp_path / "bad.json"

@@ -237,6 +237,36 @@ class QueryTracker(nn.Module):
         elapsed = torch.where(has_past, elapsed, torch.zeros_like(elapsed))
         return disp, elapsed, has_past
 
+    @staticmethod
+    def past_offsets(state: TrackState, centre_ego: torch.Tensor, yaw: torch.Tensor, T_global_ego: torch.Tensor,
+                     frames: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """Where each query's track was in its last ``frames`` frames, seen from the agent now.
+
+        ``centre_ego`` (B, Q, >= 2) and ``yaw`` (B, Q) are this frame's centres and allocentric
+        headings [m, rad; ego frame; track slots first]. Returns (B, Q, frames, 2) float32 offsets
+        [m] of the past centres (``past_xyz``, the newest ``frames`` of them, oldest first) from the
+        current centre, in the agent's frame (x along ``yaw``), 0 where unknown, and (B, Q, frames)
+        bool which are known; detection slots (newborns) have none. Without gradient.
+        """
+        b, q = yaw.shape
+        qt = state.num_slots
+        offsets = yaw.new_zeros(b, q, frames, 2)
+        known = torch.zeros(b, q, frames, dtype=torch.bool, device=yaw.device)
+        if qt == 0 or frames == 0:
+            return offsets, known
+        past = state.past_xyz[:, :, -frames:]  # (B, Qt, F, 3) global
+        known_t = torch.isfinite(past).all(dim=-1) & state.valid.unsqueeze(-1)
+        T_ego_global = torch.linalg.inv(T_global_ego.double())
+        past_ego = torch.einsum("bij,bqfj->bqfi", T_ego_global[:, :3, :3], torch.nan_to_num(past)) \
+            + T_ego_global[:, None, None, :3, 3]
+        d = past_ego[..., :2] - centre_ego[:, :qt, None, :2].detach().double()
+        c, s = torch.cos(yaw[:, :qt].detach().double()), torch.sin(yaw[:, :qt].detach().double())
+        local = torch.stack([c[..., None] * d[..., 0] + s[..., None] * d[..., 1],
+                             -s[..., None] * d[..., 0] + c[..., None] * d[..., 1]], dim=-1)
+        offsets[:, :qt] = torch.where(known_t.unsqueeze(-1), local, torch.zeros_like(local)).to(offsets.dtype)
+        known[:, :qt] = known_t
+        return offsets, known
+
     def moved(self, state: TrackState, centre_ego: torch.Tensor, T_global_ego: torch.Tensor,
               timestamp_s: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """``motion`` of the track slots and (B, Qt) bool which of them moved: a displacement above

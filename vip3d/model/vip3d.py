@@ -150,6 +150,12 @@ class ViP3D(nn.Module):
             # content of a proposal query: a learned embedding plus the FPN feature at its peak
             self.proposal_query = nn.Parameter(torch.randn(1, 1, c))
             self.proposal_proj = nn.Linear(c, c)
+        self.motion_embed = None
+        if cfg.prediction.motion_input_frames:
+            f = cfg.prediction.motion_input_frames
+            self.motion_embed = nn.Sequential(nn.Linear(3 * f, cp), nn.ReLU(), nn.Linear(cp, cp))
+            nn.init.zeros_(self.motion_embed[2].weight)  # adds nothing until trained
+            nn.init.zeros_(self.motion_embed[2].bias)
         # The image convolutions keep their weights and activations channels-last (NHWC), oneDNN's own
         # layout: ~1.2-1.3x faster streaming on a 2-core AVX2 CPU, the same numbers to float rounding.
         for part in (self.backbone, self.fpn, self.image_aux):
@@ -206,6 +212,11 @@ class ViP3D(nn.Module):
         if self.cfg.prediction.frame_heading == "motion":
             yaw = self.tracker.motion_yaw(state, centre, yaw, frame.T_global_ego, frame.timestamp_s)
         agents = self.agent_proj(head.query)
+        if self.motion_embed is not None:
+            offsets, known = self.tracker.past_offsets(state, centre, yaw, frame.T_global_ego,
+                                                       self.cfg.prediction.motion_input_frames)
+            scale = 10.0  # [m]: a vehicle moves ~4-8 m per 0.5 s frame, a pedestrian ~0.7
+            agents = agents + self.motion_embed(torch.cat([offsets.flatten(2) / scale, known.to(offsets.dtype)], dim=-1))
         if self.map_encoder is not None:
             map_feat, map_valid = self.map_encoder(frame.map_polylines, frame.map_valid)
         else:

@@ -380,3 +380,26 @@ def test_a_padded_slot_has_no_motion():
                                         torch.tensor([0.5], dtype=torch.float64))
     assert has_past.tolist() == [[True, False]] and disp[0, 1].tolist() == [0.0, 0.0] and elapsed[0, 1] == 0.0
     assert torch.allclose(disp[0, 0], torch.tensor([2.0, 2.0], dtype=torch.float64))
+
+
+def test_past_offsets_are_seen_from_the_agent_now():
+    """PredictionConfig.motion_input_frames' input: the track's last centres minus its current one, in the
+    agent's frame (x along its yaw), oldest first, unknown ones 0; newborn (detection) slots have none."""
+    import math
+    tr = QueryTracker(TrackerConfig(motion_frames=3), 8, 2)
+    s = tr.initial_state(1, torch.device("cpu"))
+    poses = [_pose(100.0, 50.0, 0.0), _pose(101.0, 50.0, math.pi / 2), _pose(103.0, 51.0, math.pi)]
+    a = lambda k: [110.0 + 4 * k, 50.0]  # A drives +4 m per frame along global x
+    s = _carry_all(tr, s, _in_ego(poses[0], [a(0)]), poses[0], 10.0)
+    s = _carry_all(tr, s, _in_ego(poses[1], [a(1), [90.0, 40.0]]), poses[1], 10.5)  # B born at frame 1
+    centre = _in_ego(poses[2], [a(2), [90.0, 41.0], [80.0, 80.0]])  # + a detection slot
+    # A heads along global +x = the ego's -x (ego faces global -x): yaw pi in the ego frame
+    yaw = torch.tensor([[math.pi, math.pi / 2, 0.0]])
+    off, known = tr.past_offsets(s, centre, yaw, poses[2], frames=3)
+    assert off.shape == (1, 3, 3, 2) and known.tolist() == [[[False, True, True], [False, False, True], [False] * 3]]
+    # A was 8 m and 4 m behind itself; B's yaw pi/2 (global -y here) points away from where it went: 1 m ahead
+    assert torch.allclose(off[0, 0, 1:], torch.tensor([[-8.0, 0.0], [-4.0, 0.0]]), atol=1e-4)
+    assert torch.allclose(off[0, 1, 2], torch.tensor([1.0, 0.0]), atol=1e-4)
+    assert off[0, 0, 0].tolist() == off[0, 2].flatten().tolist()[:2] == [0.0, 0.0] and not off[0, 2].any()
+    off2, known2 = tr.past_offsets(s, centre, yaw, poses[2], frames=1)  # the newest only
+    assert torch.allclose(off2[0, :2, 0], torch.stack([off[0, 0, 2], off[0, 1, 2]])) and known2[0, :, 0].tolist() == [True, True, False]
