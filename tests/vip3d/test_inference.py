@@ -203,3 +203,17 @@ def test_motion_input_starts_silent_then_reaches_only_tracks_with_a_past():
     change = (moved - silent).abs().flatten(1).amax(dim=1)  # per query
     assert change[:qd].min() > 1e-4  # every track (all have a past: every query of frame 0 was kept)
     assert change[qd:].max() < 1e-6  # no newborn
+
+
+def test_motion_input_leaves_every_other_weight_and_the_random_stream_alone():
+    # so a run with the option on pairs with one without: same initial weights, data flips and erasures
+    cfg = CPU_TINY.model
+    with_motion = replace(cfg, prediction=replace(cfg.prediction, motion_input_frames=2))
+    torch.manual_seed(0)
+    a, after_a = build_model(cfg), torch.rand(3)
+    torch.manual_seed(0)
+    b, after_b = build_model(with_motion), torch.rand(3)
+    assert torch.equal(after_a, after_b)
+    sa, sb = a.state_dict(), b.state_dict()
+    assert set(sb) - set(sa) == {f"motion_embed.{i}.{p}" for i in (0, 2) for p in ("weight", "bias")}
+    assert all(torch.equal(sa[k], sb[k]) for k in sa)

@@ -153,7 +153,8 @@ class ViP3D(nn.Module):
         self.motion_embed = None
         if cfg.prediction.motion_input_frames:
             f = cfg.prediction.motion_input_frames
-            self.motion_embed = nn.Sequential(nn.Linear(3 * f, cp), nn.ReLU(), nn.Linear(cp, cp))
+            with torch.random.fork_rng(devices=[]):  # the rest of the run draws what it would without it
+                self.motion_embed = nn.Sequential(nn.Linear(3 * f, cp), nn.ReLU(), nn.Linear(cp, cp))
             nn.init.zeros_(self.motion_embed[2].weight)  # adds nothing until trained
             nn.init.zeros_(self.motion_embed[2].bias)
         # The image convolutions keep their weights and activations channels-last (NHWC), oneDNN's own
