@@ -29,8 +29,9 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from vip3d.config import TrackerConfig
+from vip3d.config import PredictionFrame, TrackerConfig
 from vip3d.model.boxes import circle_nms
+from vip3d.model.decoders.base import to_agent
 
 
 @dataclass
@@ -259,10 +260,8 @@ class QueryTracker(nn.Module):
         T_ego_global = torch.linalg.inv(T_global_ego.double())
         past_ego = torch.einsum("bij,bqfj->bqfi", T_ego_global[:, :3, :3], torch.nan_to_num(past)) \
             + T_ego_global[:, None, None, :3, 3]
-        d = past_ego[..., :2] - centre_ego[:, :qt, None, :2].detach().double()
-        c, s = torch.cos(yaw[:, :qt].detach().double()), torch.sin(yaw[:, :qt].detach().double())
-        local = torch.stack([c[..., None] * d[..., 0] + s[..., None] * d[..., 1],
-                             -s[..., None] * d[..., 0] + c[..., None] * d[..., 1]], dim=-1)
+        local = to_agent(past_ego[..., :2], centre_ego[:, :qt, :2].detach().double(),
+                         yaw[:, :qt].detach().double(), PredictionFrame.ALLOCENTRIC)
         offsets[:, :qt] = torch.where(known_t.unsqueeze(-1), local, torch.zeros_like(local)).to(offsets.dtype)
         known[:, :qt] = known_t
         return offsets, known
