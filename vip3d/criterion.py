@@ -160,9 +160,12 @@ class ViP3DCriterion:
         mi = a.target_index[bi, qi]
         has_future = frame.gt_future_valid[bi, mi].any(dim=1)
         bi, qi, mi = bi[has_future], qi[has_future], mi[has_future]
-        target = TrajectoryTarget(bi, qi, frame.gt_future[bi, mi], frame.gt_future_valid[bi, mi],
+        # the decoder runs on these A queries alone, as A frames of one query (AgentContext.select)
+        ai = torch.arange(len(bi), device=bi.device)
+        target = TrajectoryTarget(ai, torch.zeros_like(ai), frame.gt_future[bi, mi], frame.gt_future_valid[bi, mi],
                                   out.agent_centre[bi, qi], out.agent_yaw[bi, qi])
-        return {f"traj_{k}": v for k, v in self.decoder.loss(out.trajectory, target).items()}
+        traj = self.decoder(out.agents.select(bi, qi))
+        return {f"traj_{k}": v for k, v in self.decoder.loss(traj, target).items()}
 
     def frame_terms(self, out: FrameOutput, frame: FrameBatch, a: TrackAssignment) -> dict[str, torch.Tensor]:
         """Unweighted loss terms of one frame."""

@@ -101,8 +101,9 @@ class StreamingInference:
         if tracker.cfg.reported_velocity == "motion":
             boxes[..., 7:9] = tracker.motion_velocity(state, codes[..., :3], boxes[..., 7:9], frame.T_global_ego,
                                                       frame.timestamp_s)
-        sel = reported[0]
+        sel = torch.nonzero(reported[0]).squeeze(1)
+        trajectories, mode_logits = self.model.trajectories(out, torch.zeros_like(sel), sel)
         return FramePrediction(
             boxes=boxes[0, sel], scores=out.detection_scores[0, sel], labels=labels[0, sel],
-            track_ids=track_id[0, sel], trajectories=out.trajectory.trajectories[0, sel],
-            traj_scores=out.trajectory.mode_logits[0, sel].softmax(-1), query_features=out.query[0, sel])
+            track_ids=track_id[0, sel], trajectories=trajectories, traj_scores=mode_logits.softmax(-1),
+            query_features=out.query[0, sel])

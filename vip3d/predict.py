@@ -178,10 +178,10 @@ class DetectionPipeline:
         keep &= circle_nms(out.codes[-1][0, :, :2], torch.where(keep, scores, -1.0), labels,
                            self.model.cfg.head.nms_radius_m)
         sel = torch.nonzero(keep).squeeze(1)
+        trajectories, mode_logits = self.model.trajectories(out, torch.zeros_like(sel), sel)
         pred = FramePrediction(
             boxes=decode_boxes(out.codes[-1][0, sel]), scores=scores[sel], labels=labels[sel], track_ids=sel,
-            trajectories=out.trajectory.trajectories[0, sel],
-            traj_scores=out.trajectory.mode_logits[0, sel].softmax(-1), query_features=out.query[0, sel])
+            trajectories=trajectories, traj_scores=mode_logits.softmax(-1), query_features=out.query[0, sel])
         return frame_prediction_to_global(pred, T_global_ego)
 
 

@@ -109,3 +109,49 @@ def test_decoders_train_inside_vip3d(tmp_path, kind):
     assert any(k.startswith("traj_") and k not in ("traj_reg", "traj_mode") for k in loss.terms)
     loss.total.backward()
     assert model.agent_proj[0].weight.grad is not None and model.agent_proj[0].weight.grad.abs().sum() > 0
+
+
+@pytest.mark.parametrize("kind", ["regression", "goal", "heatmap"])
+def test_decoding_only_the_selected_queries_gives_their_outputs_losses_and_gradients(kind):
+    """Training and inference run the decoder on the queries they need (AgentContext.select: the
+    matched / reported ones as frames of one query each) instead of all Q: the same trajectories,
+    loss terms and gradients as decoding all and indexing, and no agent at all gives zero terms."""
+    from vip3d.model.decoders import RegressionDecoder
+    torch.manual_seed(0)
+    cfg = PredictionConfig(hidden_dim=16, num_modes=3, future_steps=4)
+    dec = {"regression": lambda: RegressionDecoder(cfg),
+           "goal": lambda: GoalDecoder(cfg, GoalDecoderConfig(num_random=32)),
+           "heatmap": lambda: HeatmapDecoder(cfg, HeatmapDecoderConfig(resolution_m=4.0, half_size_m=20.0))}[kind]()
+    b, q, c = 2, 5, cfg.hidden_dim
+    polylines = torch.randn(b, 3, 4, 8) * 10.0  # each frame its own map
+    ctx = AgentContext(torch.randn(b, q, c, requires_grad=True), torch.randn(b, q, 2) * 5.0, torch.randn(b, q),
+                       torch.randn(b, 3, c), torch.ones(b, 3, dtype=torch.bool), polylines,
+                       torch.rand(b, 3, 4) > 0.3)
+    bi, qi = torch.tensor([1, 0, 1, 0]), torch.tensor([4, 0, 1, 3])
+    a = len(bi)
+    future = torch.randn(a, 4, 2) * 5.0
+    valid = torch.tensor([[True] * 4, [True, True, False, False], [True, False, False, False], [True] * 4])
+    pose = ctx.centre_xy[bi, qi], ctx.yaw[bi, qi]
+
+    full = dec(ctx)
+    terms_full = dec.loss(full, TrajectoryTarget(bi, qi, future, valid, *pose))
+    grad_full = torch.autograd.grad(sum(terms_full.values()), ctx.features)[0]
+    sub = dec(ctx.select(bi, qi))
+    ai = torch.arange(a)
+    terms_sub = dec.loss(sub, TrajectoryTarget(ai, torch.zeros_like(ai), future, valid, *pose))
+    grad_sub = torch.autograd.grad(sum(terms_sub.values()), ctx.features)[0]
+
+    assert sub.trajectories.shape == (a, 1, 3, 4, 2)
+    assert torch.allclose(sub.trajectories[:, 0], full.trajectories[bi, qi], atol=1e-5)
+    assert torch.allclose(sub.mode_logits[:, 0], full.mode_logits[bi, qi], atol=1e-5)
+    assert terms_sub.keys() == terms_full.keys()
+    for name in terms_full:
+        assert torch.allclose(terms_sub[name], terms_full[name], rtol=1e-5, atol=1e-6), name
+    assert grad_full.abs().sum() > 0 and torch.allclose(grad_sub, grad_full, rtol=1e-4, atol=1e-6)
+    assert grad_sub[0, 1].abs().sum() == 0  # a query not selected gets no gradient
+
+    none = torch.zeros(0, dtype=torch.long)
+    empty = dec(ctx.select(none, none))
+    assert empty.trajectories.shape == (0, 1, 3, 4, 2)
+    zero = dec.loss(empty, TrajectoryTarget(none, none, future[:0], valid[:0], pose[0][:0], pose[1][:0]))
+    assert zero.keys() == terms_full.keys() and all(float(v) == 0.0 for v in zero.values())

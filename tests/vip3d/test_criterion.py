@@ -16,19 +16,20 @@ from vip3d.config import CPU_TINY, LossConfig  # noqa: E402
 from vip3d.criterion import build_criterion  # noqa: E402
 from vip3d.model import FrameOutput, ViP3D, build_model  # noqa: E402
 from vip3d.model.boxes import encode_boxes  # noqa: E402
-from vip3d.model.decoders import TrajectoryOutput  # noqa: E402
+from vip3d.model.decoders.base import AgentContext  # noqa: E402
 
 
-def _output(xs, num_tracks, k=2, t=12):
+def _output(xs, num_tracks, c=CPU_TINY.model.prediction.hidden_dim):
     """A FrameOutput whose queries sit at x = xs (logits 0, one layer)."""
     q = len(xs)
     codes = torch.zeros(1, 1, q, 10)
     codes[..., 0] = torch.tensor(xs)
     codes[..., 3:6] = math.log(1.0)
     codes[..., 7] = 1.0
-    traj = TrajectoryOutput(torch.zeros(1, q, k, t, 2), torch.zeros(1, q, k), torch.zeros(1, q, k, t, 2))
+    agents = AgentContext(torch.zeros(1, q, c), torch.zeros(1, q, 2), torch.zeros(1, q), torch.zeros(1, 1, c),
+                          torch.ones(1, 1, dtype=torch.bool), torch.zeros(1, 1, 2, 8), torch.ones(1, 1, 2, dtype=torch.bool))
     return FrameOutput(torch.zeros(1, 1, q, 2), codes, torch.zeros(1, q, 8), torch.ones(1, q, dtype=torch.bool),
-                       num_tracks, traj, torch.zeros(1, q, 2), torch.zeros(1, q))
+                       num_tracks, agents)
 
 
 def _criterion():
@@ -116,7 +117,7 @@ def test_auxiliary_layers_match_newborns_with_their_own_outputs():
     last = _output([5.0, 19.0, 60.0], num_tracks=1)  # last layer: detection query 1 on agent 7
     first = _output([5.0, 60.0, 19.0], num_tracks=1)  # first layer: detection query 2 on agent 7
     out = FrameOutput(torch.cat([first.logits, last.logits]), torch.cat([first.codes, last.codes]), last.query,
-                      last.valid, 1, last.trajectory, last.agent_centre, last.agent_yaw)
+                      last.valid, 1, last.agents)
     a = crit.assign(out, frame, state)
     assert a.matched.tolist() == [[True, True, False]]
     a0 = crit.layer_assignment(out, frame, a, 0)

@@ -90,7 +90,9 @@ def test_separate_birth_pass_takes_newborns_from_the_frame_decoded_without_track
     # tracks: the joint pass's track queries; newborns: the detection queries decoded alone
     assert torch.allclose(p1.boxes[:qd], decode_boxes(joint.codes[-1][0, :qd]))
     assert torch.allclose(p1.boxes[qd:], decode_boxes(alone.codes[-1][0]))
-    assert torch.allclose(p1.trajectories[qd:], alone.trajectory.trajectories[0])
+    qa = alone.query.shape[1]
+    assert torch.allclose(p1.trajectories[qd:], model.trajectories(alone, torch.zeros(qa, dtype=torch.long),
+                                                                   torch.arange(qa))[0])
     assert torch.allclose(p1.query_features[:qd], joint.query[0, :qd])
     assert torch.allclose(p1.query_features[qd:], alone.query[0])
     # which differ from the joint pass's newborns (those attended to the tracks; this untrained
@@ -191,7 +193,9 @@ def test_motion_input_starts_silent_then_reaches_only_tracks_with_a_past():
         s.step(make_frame(0))
         frame = make_frame(1)
         with torch.no_grad():
-            return s.model.decode(frame, s.state, s.model.encode(frame)).trajectory.trajectories[0]
+            out = s.model.decode(frame, s.state, s.model.encode(frame))
+            q = out.query.shape[1]
+            return s.model.trajectories(out, torch.zeros(q, dtype=torch.long), torch.arange(q))[0]
 
     silent, reference = second_frame_trajectories(stream), second_frame_trajectories(plain)
     assert torch.allclose(silent, reference, atol=1e-6)

@@ -14,7 +14,7 @@ The tracker state is the only thing carried between frames: there is no other me
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 
 import torch
 from torch import nn
@@ -23,7 +23,7 @@ from vip3d.config import ModelConfig
 from vip3d.data.batch import ClipBatch, FrameBatch
 from vip3d.model.backbone import ResNet, build_backbone
 from vip3d.model.boxes import code_yaw
-from vip3d.model.decoders import TrajectoryDecoder, TrajectoryOutput, build_decoder
+from vip3d.model.decoders import TrajectoryDecoder, build_decoder
 from vip3d.model.decoders.base import AgentContext
 from vip3d.model.detr3d_head import DETR3DHead, build_head, grid_reference_points
 from vip3d.model.fpn import FPN, build_fpn
@@ -43,8 +43,10 @@ class FrameOutput:
         query: (B, Q, C) agent queries (last decoder layer).
         valid: (B, Q) bool, False for padded track slots.
         num_track_slots: Qt; queries [:Qt] are track queries, [Qt:] newborn detection queries.
-        trajectory: the decoder's output, trajectories (B, Q, K, T, 2) [m, ego].
-        agent_centre: (B, Q, 2) and agent_yaw (B, Q): the pose the decoder predicted from.
+        agents: what the trajectory decoder reads for every query (features after the map attention,
+            the pose it predicts from, the map). The decoder is not run here: training runs it on the
+            matched queries only (the criterion), inference on the reported tracks
+            (``ViP3D.trajectories``), since the goal and heatmap decoders cost most of a frame on all Q.
         image: the image auxiliary head's centre heatmaps, depth and offsets (model/image_aux.py);
             None without it.
         quality: (L, B, Q) localisation-quality logits per decoder layer (``HeadConfig.quality_branch``);
@@ -58,12 +60,20 @@ class FrameOutput:
     query: torch.Tensor
     valid: torch.Tensor
     num_track_slots: int
-    trajectory: TrajectoryOutput
-    agent_centre: torch.Tensor
-    agent_yaw: torch.Tensor
+    agents: AgentContext
     image: ImageAuxOutput | None = None
     quality: torch.Tensor | None = None
     snapped: torch.Tensor | None = None
+
+    @property
+    def agent_centre(self) -> torch.Tensor:
+        """(B, Q, 2) the centre the decoder predicts from [m, ego]."""
+        return self.agents.centre_xy
+
+    @property
+    def agent_yaw(self) -> torch.Tensor:
+        """(B, Q) the yaw the decoder predicts in [rad, ego]."""
+        return self.agents.yaw
 
     @property
     def scores(self) -> torch.Tensor:
@@ -112,13 +122,12 @@ def with_newborns(out: FrameOutput, alone: FrameOutput) -> FrameOutput:
     def join(a: torch.Tensor, b: torch.Tensor, dim: int) -> torch.Tensor:
         return torch.cat([a.narrow(dim, 0, qt), b], dim=dim)
 
-    traj = out.trajectory
-    joined = {f.name: join(getattr(traj, f.name), getattr(alone.trajectory, f.name), 1)
-              for f in fields(traj) if isinstance(getattr(traj, f.name), torch.Tensor)}
+    agents = replace(out.agents, features=join(out.agents.features, alone.agents.features, 1),
+                     centre_xy=join(out.agents.centre_xy, alone.agents.centre_xy, 1),
+                     yaw=join(out.agents.yaw, alone.agents.yaw, 1))  # the map is the same frame's
     return FrameOutput(
         join(out.logits, alone.logits, 2), join(out.codes, alone.codes, 2), join(out.query, alone.query, 1),
-        join(out.valid, alone.valid, 1), qt, replace(traj, **joined), join(out.agent_centre, alone.agent_centre, 1),
-        join(out.agent_yaw, alone.agent_yaw, 1), out.image,
+        join(out.valid, alone.valid, 1), qt, agents, out.image,
         None if out.quality is None else join(out.quality, alone.quality, 2), out.snapped)
 
 
@@ -224,8 +233,15 @@ class ViP3D(nn.Module):
             map_feat, map_valid = self.no_map.expand(b, 1, -1), valid.new_ones(b, 1)
         agents = self.agent_map(agents, centre, yaw, map_feat, map_valid)
         ctx = AgentContext(agents, centre, yaw, map_feat, map_valid, frame.map_polylines, frame.map_valid)
-        return FrameOutput(head.logits, head.codes, head.query, valid, state.num_slots, self.decoder(ctx), centre, yaw,
-                           image, head.quality, snapped)
+        return FrameOutput(head.logits, head.codes, head.query, valid, state.num_slots, ctx, image, head.quality,
+                           snapped)
+
+    def trajectories(self, out: FrameOutput, batch_index: torch.Tensor,
+                     query_index: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The decoder on A of a frame's queries (batch_index[i], query_index[i]): trajectories
+        (A, K, T, 2) [m, ego] and their mode logits (A, K)."""
+        traj = self.decoder(out.agents.select(batch_index, query_index))
+        return traj.trajectories[:, 0], traj.mode_logits[:, 0]
 
     def proposals(self, finest: torch.Tensor, image: ImageAuxOutput, ego_to_image: torch.Tensor,
                   image_hw: tuple[int, int]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:

@@ -42,6 +42,15 @@ class AgentContext:
     map_polylines: torch.Tensor
     map_vector_valid: torch.Tensor
 
+    def select(self, batch_index: torch.Tensor, query_index: torch.Tensor) -> AgentContext:
+        """The A agents (batch_index[i], query_index[i]) as A frames of one query each, each with its
+        frame's map: what a decoder needs to predict only those (every decoder treats queries
+        independently, so their trajectories are the ones it would give them among all Q)."""
+        bi, qi = batch_index, query_index
+        return AgentContext(self.features[bi, qi][:, None], self.centre_xy[bi, qi][:, None], self.yaw[bi, qi][:, None],
+                            self.map_features[bi], self.map_valid[bi], self.map_polylines[bi],
+                            self.map_vector_valid[bi])
+
 
 @dataclass
 class TrajectoryOutput:
