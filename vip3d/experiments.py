@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from vip3d.baselines.predictor import PredictorConfig, PredictorTrainConfig
-from vip3d.config import FRAME_HEADINGS
+from vip3d.config import FRAME_HEADINGS, DecoderKind, PredictionFrame, changed_fields, get_preset, load_config
 from vip3d.errors import UserError
 from vip3d.evaluate import SUBSETS
 from vip3d.metrics.results_file import write_json_atomic
@@ -98,6 +98,11 @@ class GridOptions:
             (each track's direction of motion where it moved; their predictors learned in GT frames,
             whose yaw follows the motion). ViP3D's own frame is its model preset's
             (``PredictionConfig.frame_heading``).
+        config: a JSON / TOML file of ViP3DConfig fields over the model preset, as `vip3d train
+            --config` (e.g. ``{"model": {"prediction": {"motion_input_frames": 2}}}``) for every ViP3D
+            model of the grid; the variants still set ``prediction.frame`` and ``prediction.decoder``.
+            The changed fields are in each model cell's spec, so another config trains other cells
+            (give it its own ``out``: the tables are the last invocation's).
     """
 
     preset: str
@@ -112,6 +117,7 @@ class GridOptions:
     progress: bool = True
     threads: int = 1
     frame_heading: str = "box"
+    config: Path | None = None
 
 
 def _hash(obj) -> str:
@@ -146,6 +152,7 @@ class Grid:
                 flag = "--data" if tag == "cues" else "--data-hidden"
                 raise UserError(f"{root}: dataset directory not found ({flag})")
         self.fingerprints = {t: dataset_fingerprint(r) for t, r in self.datasets.items()}
+        self.base_cfg = self._base_cfg()
         self.cells: dict[str, dict] = {}
         self.log_lines: list[str] = []
 
@@ -206,11 +213,15 @@ class Grid:
         return result
 
     # --------------------------------------------------------------------------------- cells
+    def _base_cfg(self):
+        """The model preset with ``GridOptions.config`` over it (read once: a bad file fails here)."""
+        cfg = get_preset(self.preset.model_preset)
+        return cfg if self.opts.config is None else load_config(self.opts.config, cfg)
+
     def model_cfg(self, variant: str):
         """ViP3DConfig of a model variant: "<allocentric|egocentric>-<regression|goal|heatmap>"."""
-        from vip3d.config import DecoderKind, PredictionFrame, get_preset
         frame, decoder = variant.split("-")
-        cfg = get_preset(self.preset.model_preset)
+        cfg = self.base_cfg
         if decoder not in DecoderKind._value2member_map_:
             raise UserError(f"vip3d.config.DecoderKind has no {decoder!r} member: the {decoder} decoder "
                             "(vip3d/model/decoders/) is not wired into build_decoder yet")
@@ -219,7 +230,6 @@ class Grid:
 
     def train_model(self, variant: str, data: str, seed: int) -> dict:
         """A trained ViP3D checkpoint (cell "model")."""
-        from vip3d.config import changed_fields
         opts = self.opts
         try:
             cfg = self.model_cfg(variant)
@@ -372,6 +382,8 @@ class Grid:
                   "datasets": {t: str(r) for t, r in self.datasets.items()},
                   "max_steps": self.max_steps, "max_minutes": self.opts.max_minutes,
                   "eval_future_steps": self.opts.eval_future_steps, "frame_heading": self.opts.frame_heading,
+                  "config": None if self.opts.config is None else {"path": str(self.opts.config),
+                                                                   "changed": changed_fields(self.base_cfg)},
                   "rows": summary, "outcomes": expected_outcomes(rows), "cells": self.cells}
         self.opts.out.mkdir(parents=True, exist_ok=True)
         write_json_atomic(self.opts.out / "experiments.json", _json_safe(report))

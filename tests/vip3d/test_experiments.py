@@ -224,3 +224,39 @@ def test_frame_heading_sets_the_traditional_pipelines_frames(tmp_path, capsys):
     assert cells["eval/vip3d-cues-s0"]["dir"] == vip["dir"]
     assert cells["eval/traditional-kf-cues-s0"]["dir"] != kf["dir"]
     assert "frame_heading" not in spec(cells["eval/traditional-kf-cues-s0"])
+
+
+def test_config_file_trains_other_model_cells(tmp_path, capsys):
+    """`vip3d experiments --config FILE`: every ViP3D model of the grid gets the file's fields (in
+    its spec, so another cell than the preset's), the checkpoint holds them, experiments.json
+    records them; a bad file fails before any cell runs, naming the file."""
+    import torch
+
+    from vip3d.cli import main
+
+    data = make_fake_nuscenes(tmp_path / "cues")
+    out = tmp_path / "r"
+    args = ["experiments", "--preset", "cpu-tiny", "--data", str(data), "--out", str(out), "--seeds", "0",
+            "--max-steps", "1", "--no-progress", "--only", "model/allocentric-regression-cues"]
+    assert main(args) == 0
+    plain = json.loads((out / "experiments.json").read_text())["cells"]["model/allocentric-regression-cues-s0"]
+    cfg = tmp_path / "mi.json"
+    cfg.write_text(json.dumps({"model": {"prediction": {"motion_input_frames": 2}}}))
+    assert main(args + ["--config", str(cfg)]) == 0
+    capsys.readouterr()
+    report = json.loads((out / "experiments.json").read_text())
+    cell = report["cells"]["model/allocentric-regression-cues-s0"]
+    assert cell["status"] == plain["status"] == "done" and cell["dir"] != plain["dir"]
+    spec = json.loads((Path(cell["dir"]) / "cell.json").read_text())["spec"]
+    assert spec["config"]["model"]["prediction"]["motion_input_frames"] == 2
+    assert report["config"]["changed"]["model"]["prediction"]["motion_input_frames"] == 2
+    ckpt = torch.load(Path(cell["checkpoint"]), map_location="cpu", weights_only=False)
+    assert ckpt["config"]["model"]["prediction"]["motion_input_frames"] == 2
+    assert any(k.startswith("motion_embed.") for k in ckpt["model"])
+
+    cfg.write_text('{"model": {"prediction": {"motion_input_frames": -1}}}')
+    assert main(args + ["--config", str(cfg)]) == 2
+    assert "mi.json" in capsys.readouterr().err
+    cfg.write_text("{not json")
+    assert main(args + ["--config", str(cfg)]) == 2
+    assert "mi.json" in capsys.readouterr().err

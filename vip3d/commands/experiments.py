@@ -31,6 +31,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--frame-heading", choices=FRAME_HEADINGS, default="box",
                    help="heading of the traditional pipelines' predictor frames: each box's yaw (default) or each "
                         "track's direction of motion where it moved (as `vip3d predict --frame-heading`)")
+    p.add_argument("--config", type=Path, default=None,
+                   help="JSON or TOML file of ViP3D config fields over the model preset for every model of the grid "
+                        "(as `vip3d train --config`; the variants still set the decoder and frame); its cells are "
+                        "other cells: give it its own --out")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
@@ -47,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
                                          only=("predictor/gt-",) if args.predictors_only
                                          else None if args.only is None else tuple(args.only),
                                          progress=not args.no_progress, threads=args.threads,
-                                         frame_heading=args.frame_heading))
+                                         frame_heading=args.frame_heading, config=args.config))
     failed = sum(1 for c in report["cells"].values() if c.get("status") == "failed")
     print(f"wrote {args.out / 'tables.md'} and {args.out / 'experiments.json'} "
           f"({len(report['cells'])} cells, {failed} failed)")
