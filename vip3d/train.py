@@ -155,6 +155,15 @@ def truncate_metrics(path: Path, last_step: int) -> None:
     os.replace(tmp, path)
 
 
+def last_logged_loss(path: Path) -> dict[str, float]:
+    """The loss terms of the last row of a metrics file ({} when it has none)."""
+    lines = [line for line in path.read_text().splitlines() if line.strip()] if path.exists() else []
+    if not lines:
+        return {}
+    meta = ("step", "epoch", "lr", "num_matched", "grad_norm", "data_s", "step_s")  # the rest of a row: the loss
+    return {k: v for k, v in json.loads(lines[-1]).items() if k not in meta and not k.startswith("val_")}
+
+
 @torch.no_grad()
 def validation_loss(model: ViP3D, criterion: ViP3DCriterion, clips: list[ClipBatch], device: str,
                     history: int = 0) -> dict[str, float]:
@@ -238,7 +247,7 @@ def train(run: TrainRun) -> dict:
 
     bar = tqdm(total=tc.max_steps, initial=step, desc=f"train {cfg.name}", dynamic_ncols=True)
     data_s_total = step_s_total = 0.0
-    last = {}
+    last = last_logged_loss(metrics_path) if resume_payload is not None else {}  # a finished run resumed: its own
     stopped_by_time = False
     with metrics_path.open("a") as log, _closing(bar):
         while step < tc.max_steps and not stopped_by_time:

@@ -95,6 +95,13 @@ def test_resume_after_kill_gives_the_uninterrupted_losses(data, tmp_path):
             if key in a:
                 assert b[key] == pytest.approx(a[key], rel=1e-4, abs=1e-6), (a["step"], key)
     assert resumed[4]["epoch"] == 1  # 4 clips per epoch: step 5 is the first of epoch 1
+    # resuming the finished run trains nothing and reports its last step's loss terms
+    again = train(TrainRun(ds, cfg, killed, resume=True, max_steps=6))
+    assert again["step"] == 6 and _rows(killed) == resumed
+    assert {k: again["last"][k] for k in ("loss", "cls", "box", "traj_reg")} == {
+        k: resumed[-1][k] for k in ("loss", "cls", "box", "traj_reg")}
+    assert not {"step", "lr", "grad_norm", "step_s"} & again["last"].keys()
+    assert not any(k.startswith("val_") for k in again["last"])
 
 
 def test_max_minutes_counts_the_time_before_a_resume(data, tmp_path):
