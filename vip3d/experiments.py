@@ -13,6 +13,11 @@ of everything that defines it, so a finished cell is found again and never recom
               has cue records, agents whose intent was ambiguous from motion and those of them showing a
               cue (a finished cell from before a subset existed gets it from its results file, if here)
 
+Order, per seed and dataset: the default model, then every cell that reads its checkpoint (the
+traditional pipelines on its detector for Tables 1, 3 and 4, Table 2 on its tracks), then each other
+model with its own evaluation. Cell records travel in git, checkpoints stay on the machine that
+trained them, so a model's readers must run beside it.
+
 Tables (numbered in the order of the seed's source, vip3d.tex), each metric averaged over vehicle and
 pedestrian, "mean ± std over seeds (n)":
   Table 1  traditional (Kalman filter / CenterPoint trackers) vs ViP3D
@@ -44,6 +49,8 @@ from vip3d.evaluate import SUBSETS
 from vip3d.metrics.results_file import write_json_atomic
 
 METRICS = ("minADE", "minFDE", "MR", "EPA")
+# the ViP3D models beside the default (allocentric regression) and their rows' names (Tables 3 and 4)
+OTHER_MODELS = (("allocentric-goal", "goal"), ("allocentric-heatmap", "heatmap"), ("egocentric-regression", "egocentric"))
 
 
 @dataclass(frozen=True)
@@ -155,6 +162,8 @@ class Grid:
         self.base_cfg = self._base_cfg()
         self.cells: dict[str, dict] = {}
         self.log_lines: list[str] = []
+        # (model dir, predictor sizes) -> the Table 2 predictors' training data on its tracks (the last only)
+        self.tracked: dict[tuple[str, str], object] = {}
 
     @property
     def max_steps(self) -> int | None:
@@ -281,8 +290,13 @@ class Grid:
                 vip, vcfg = load_checkpoint(model["checkpoint"])
                 use_q = kind == "tracks+queries"
                 cfg_used = replace(pcfg, query_dim=vcfg.model.head.hidden_dim if use_q else 0)
-                batch = tracked_training_batch(vip, vcfg, gt.reader, gt, "train", cfg_used, use_q,
-                                               self.preset.track_match_threshold_m, progress=self.opts.progress)
+                # both Table 2 predictors learn from the same tracks: ViP3D runs over the train split once
+                key = (model["dir"], json.dumps(asdict(pcfg), sort_keys=True))
+                if key not in self.tracked:
+                    self.tracked = {key: tracked_training_batch(
+                        vip, vcfg, gt.reader, gt, "train", replace(pcfg, query_dim=vcfg.model.head.hidden_dim),
+                        True, self.preset.track_match_threshold_m, progress=self.opts.progress)}
+                batch = self.tracked[key] if use_q else replace(self.tracked[key], query=None)
             net, info = train_predictor(batch, cfg_used, self.preset.predictor_train, seed=seed)
             save_predictor(cell_dir / "predictor.pt", net, info)
             return {"predictor": str(cell_dir / "predictor.pt"), **info}
@@ -353,6 +367,9 @@ class Grid:
 
         for seed in self.opts.seeds:
             for data in self.datasets:
+                # every cell that reads the default model's checkpoint runs right after it: a checkpoint
+                # stays on the machine that trained it (git keeps the cells' records only), so a grid
+                # continued elsewhere could not compute them; each other model needs only its own evaluation
                 base = self.train_model("allocentric-regression", data, seed)
                 gt_alloc = self.train_predictor("gt-allocentric-regression", data, seed)
                 suffix = "" if data == "cues" else "@hidden"
@@ -363,20 +380,16 @@ class Grid:
                                                                      data, seed, "traditional-centerpoint"))
                 if data != "cues":
                     continue
+                for variant, row in OTHER_MODELS:
+                    pred = self.train_predictor(f"gt-{variant}", data, seed)
+                    add(f"traditional-{row}", self.evaluate("traditional-centerpoint", base, pred, data, seed,
+                                                            f"traditional-centerpoint-{row}"))
                 for kind, method in (("tracks", "trajectories"), ("tracks+queries", "trajectories+queries")):
                     pred = self.train_predictor(kind, data, seed, model=base)
                     add(method, self.evaluate(method, base, pred, data, seed, method))
-                for decoder in ("goal", "heatmap"):
-                    model = self.train_model(f"allocentric-{decoder}", data, seed)
-                    pred = self.train_predictor(f"gt-allocentric-{decoder}", data, seed)
-                    add(f"vip3d-{decoder}", self.evaluate("vip3d", model, None, data, seed, f"vip3d-{decoder}"))
-                    add(f"traditional-{decoder}", self.evaluate("traditional-centerpoint", base, pred, data, seed,
-                                                                f"traditional-centerpoint-{decoder}"))
-                ego = self.train_model("egocentric-regression", data, seed)
-                pred = self.train_predictor("gt-egocentric-regression", data, seed)
-                add("vip3d-egocentric", self.evaluate("vip3d", ego, None, data, seed, "vip3d-egocentric"))
-                add("traditional-egocentric", self.evaluate("traditional-centerpoint", base, pred, data, seed,
-                                                            "traditional-centerpoint-egocentric"))
+                for variant, row in OTHER_MODELS:
+                    model = self.train_model(variant, data, seed)
+                    add(f"vip3d-{row}", self.evaluate("vip3d", model, None, data, seed, f"vip3d-{row}"))
         summary = {name: summarise(list(results.values())) for name, results in rows.items()}
         report = {"preset": self.opts.preset, "seeds": list(self.opts.seeds),
                   "datasets": {t: str(r) for t, r in self.datasets.items()},

@@ -186,6 +186,22 @@ def test_gt_training_batch_counts(baseline_setup):
     assert qdata.query is not None and qdata.query.shape[1] == 32 and len(qdata) > 0
 
 
+def test_tracks_without_queries_are_the_tracks_with_queries_less_the_queries(baseline_setup):
+    """`vip3d experiments` trains both Table 2 predictors on one run over the train split."""
+    from vip3d.baselines.pipelines import tracked_training_batch
+    from vip3d.data.ground_truth import GroundTruth
+    from vip3d.train import load_checkpoint
+
+    root, ckpt, _, _, qdata = baseline_setup
+    model, cfg = load_checkpoint(ckpt)
+    gt = GroundTruth(root)
+    data = tracked_training_batch(model.eval(), cfg, gt.reader, gt, "train", PredictorConfig(hidden_dim=16, num_modes=2),
+                                  use_queries=False, match_threshold_m=60.0)
+    assert data.query is None and len(data) == len(qdata) > 0
+    for field in ("past", "past_valid", "attrs", "map", "map_valid", "future", "future_valid"):
+        assert torch.equal(getattr(data, field), getattr(qdata, field)), field
+
+
 @pytest.mark.parametrize("method,predictor", [("traditional-kf", "traditional.pt"),
                                               ("traditional-centerpoint", "traditional.pt"),
                                               ("trajectories+queries", "queries.pt")])

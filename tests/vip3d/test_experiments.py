@@ -104,6 +104,15 @@ def test_tiny_grid_runs_and_resumes(tmp_path, capsys):
     epa = [report["cells"][f"eval/{r}-cues-s0"]["all"]["mean"]["EPA"] for r in ("vip3d", "traditional-kf")]
     assert gap["per_seed"]["0"] == pytest.approx(epa[0] - epa[1])
     assert "[experiments] model/allocentric-regression-cues-s0 ..." in first
+    # a model's readers run right after it, before the next model trains (checkpoints stay on the machine)
+    started = [line.split()[1] for line in first.splitlines() if line.startswith("[experiments]") and line.endswith("...")]
+    for seed in (0, 1):
+        readers = [i for i, k in enumerate(started) if k.endswith(f"-cues-s{seed}")
+                   and k.startswith(("eval/traditional", "predictor/tracks", "eval/trajectories"))]
+        others = [i for i, k in enumerate(started) if k.startswith("model/") and k.endswith(f"-cues-s{seed}")
+                  and k != f"model/allocentric-regression-cues-s{seed}"]
+        # the traditional pipelines' 5 evaluations and the Table 2 predictors (the 2-step model tracks nothing)
+        assert len(readers) >= 7 and len(others) == 3 and max(readers) < min(others)
     # a rerun finds every finished cell and recomputes nothing (cells that failed are tried again)
     assert main(args) == 0
     second = capsys.readouterr().out
@@ -260,3 +269,29 @@ def test_config_file_trains_other_model_cells(tmp_path, capsys):
     cfg.write_text("{not json")
     assert main(args + ["--config", str(cfg)]) == 2
     assert "mi.json" in capsys.readouterr().err
+
+
+def test_both_table2_predictors_learn_from_one_run_over_the_train_split(tmp_path, capsys, monkeypatch):
+    """The two Table 2 predictors read the same tracks: ViP3D runs over the train split once (with
+    its queries), the trajectories-only predictor gets that batch without them."""
+    import vip3d.baselines.pipelines as pipelines
+    from vip3d.baselines.predictor import load_predictor
+    from vip3d.cli import main
+
+    runs = []
+    real = pipelines.tracked_training_batch
+    monkeypatch.setattr(pipelines, "tracked_training_batch",
+                        lambda *a, **k: runs.append((a[5].query_dim, a[6])) or real(*a, **k))
+    data = make_fake_nuscenes(tmp_path / "cues")
+    cfg = tmp_path / "born.json"  # every query born, so the 1-step model reports tracks
+    cfg.write_text(json.dumps({"model": {"tracker": {"birth_score": 0.0, "miss_score": 0.0}}}))
+    out = tmp_path / "r"
+    assert main(["experiments", "--preset", "cpu-tiny", "--data", str(data), "--out", str(out), "--seeds", "0",
+                 "--max-steps", "1", "--no-progress", "--config", str(cfg),
+                 "--only", "model/allocentric-regression-cues", "predictor/tracks"]) == 0
+    capsys.readouterr()
+    cells = json.loads((out / "experiments.json").read_text())["cells"]
+    tracks, queries = cells["predictor/tracks-cues-s0"], cells["predictor/tracks+queries-cues-s0"]
+    assert tracks["status"] == queries["status"] == "done"
+    assert runs == [(32, True)]
+    assert [load_predictor(c["predictor"]).cfg.query_dim for c in (tracks, queries)] == [0, 32]
