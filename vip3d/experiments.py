@@ -110,6 +110,8 @@ class GridOptions:
             model of the grid; the variants still set ``prediction.frame`` and ``prediction.decoder``.
             The changed fields are in each model cell's spec, so another config trains other cells
             (give it its own ``out``: the tables are the last invocation's).
+        dry_run: list each cell as done, to run, or blocked (it needs a file that a finished cell
+            wrote and that is not here), run none, write nothing.
     """
 
     preset: str
@@ -125,6 +127,7 @@ class GridOptions:
     threads: int = 1
     frame_heading: str = "box"
     config: Path | None = None
+    dry_run: bool = False
 
 
 def _hash(obj) -> str:
@@ -200,7 +203,12 @@ class Grid:
             result = {"status": "failed", "dir": str(cell_dir),
                       "reason": f"needs {path}, which a finished cell wrote but is not here; to recompute "
                                 f"that cell and every cell that used it: rm -r {stale}"}
-            self.log(f"[experiments] {key} failed: {result['reason']}")
+            if not self.opts.dry_run:  # the plan lists it
+                self.log(f"[experiments] {key} failed: {result['reason']}")
+            self.cells[key] = result
+            return result
+        if self.opts.dry_run:  # its dependencies are done or to run before it
+            result = {"status": "to-run", "dir": str(cell_dir)}
             self.cells[key] = result
             return result
         cell_dir.mkdir(parents=True, exist_ok=True)
@@ -271,7 +279,7 @@ class Grid:
             pcfg = replace(pcfg, frame=frame, decoder=decoder)
         elif model is None or model.get("status") == "not-run":
             return {"status": "not-run", "reason": "needs the ViP3D model, which was not run"}
-        elif model.get("status") != "done":
+        elif model.get("status") not in ("done", "to-run"):
             return {"status": "failed", "reason": "needs the ViP3D model, which did not train"}
         spec = {"kind": kind, "predictor": asdict(pcfg), "train": asdict(self.preset.predictor_train),
                 "data": self.fingerprints[data], "seed": seed, "match_m": self.preset.track_match_threshold_m,
@@ -308,7 +316,7 @@ class Grid:
         for dep in (model, predictor):
             if dep is not None and dep.get("status") == "not-run":
                 return {"status": "not-run", "reason": dep.get("reason")}
-            if dep is not None and dep.get("status") != "done":
+            if dep is not None and dep.get("status") not in ("done", "to-run"):
                 return {"status": "failed", "reason": f"a dependency did not finish: {dep.get('reason')}"}
         spec = {"method": method, "model": model["dir"], "predictor": None if predictor is None else predictor["dir"],
                 "data": self.fingerprints[data], "future_steps": self.opts.eval_future_steps}
@@ -390,6 +398,8 @@ class Grid:
                 for variant, row in OTHER_MODELS:
                     model = self.train_model(variant, data, seed)
                     add(f"vip3d-{row}", self.evaluate("vip3d", model, None, data, seed, f"vip3d-{row}"))
+        if self.opts.dry_run:
+            return {"cells": self.cells}
         summary = {name: summarise(list(results.values())) for name, results in rows.items()}
         report = {"preset": self.opts.preset, "seeds": list(self.opts.seeds),
                   "datasets": {t: str(r) for t, r in self.datasets.items()},
@@ -403,6 +413,16 @@ class Grid:
         tables = format_tables(summary, report)
         (self.opts.out / "tables.md").write_text(tables)
         return report
+
+
+def format_plan(cells: dict[str, dict]) -> str:
+    """A dry run's cells: how many are done, then each one to run or blocked (with what blocks it)."""
+    by = {s: [k for k, c in cells.items() if c.get("status") == s] for s in ("done", "to-run", "failed", "not-run")}
+    lines = [f"{len(by['done'])} done, {len(by['to-run'])} to run, {len(by['failed'])} blocked, "
+             f"{len(by['not-run'])} filtered out by --only"]
+    lines += [f"  to run   {k}" for k in by["to-run"]]
+    lines += [f"  blocked  {k}: {cells[k].get('reason')}" for k in by["failed"]]
+    return "\n".join(lines)
 
 
 def _artifacts(cells: tuple[dict | None, ...]) -> list[tuple[dict, str]]:

@@ -146,6 +146,14 @@ def test_tiny_grid_runs_and_resumes(tmp_path, capsys):
     s1 = report["cells"]["model/allocentric-regression-cues-s1"]
     Path(s1["checkpoint"]).unlink()
     shutil.rmtree(report["cells"]["eval/vip3d-cues-s1"]["dir"])
+    # a dry run says so before anything runs, and writes nothing
+    before = sorted(p.name for p in (out / "cells").iterdir()), (out / "experiments.json").read_bytes()
+    assert main(args + ["--dry-run"]) == 0
+    plan = capsys.readouterr().out
+    assert f"blocked  eval/vip3d-cues-s1: needs {s1['checkpoint']}" in plan
+    assert "to run   eval/vip3d-cues-s1" not in plan and "eval/vip3d-cues-s0" not in plan
+    assert plan.splitlines()[0].startswith(f"{sum(c['status'] == 'done' for c in report['cells'].values()) - 1} done, ")
+    assert (sorted(p.name for p in (out / "cells").iterdir()), (out / "experiments.json").read_bytes()) == before
     assert main(args) == 0
     capsys.readouterr()
     later = json.loads((out / "experiments.json").read_text())

@@ -6,7 +6,7 @@ from pathlib import Path
 
 from vip3d.config import FRAME_HEADINGS
 from vip3d.errors import UserError
-from vip3d.experiments import PRESETS, GridOptions, run_experiments
+from vip3d.experiments import PRESETS, GridOptions, format_plan, run_experiments
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -36,6 +36,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "(as `vip3d train --config`; the variants still set the decoder and frame); its cells are "
                         "other cells: give it its own --out")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--dry-run", action="store_true",
+                   help="list the cells done, to run, and blocked by a missing checkpoint; run and write nothing")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -51,7 +53,11 @@ def run(args: argparse.Namespace) -> int:
                                          only=("predictor/gt-",) if args.predictors_only
                                          else None if args.only is None else tuple(args.only),
                                          progress=not args.no_progress, threads=args.threads,
-                                         frame_heading=args.frame_heading, config=args.config))
+                                         frame_heading=args.frame_heading, config=args.config,
+                                         dry_run=args.dry_run))
+    if args.dry_run:
+        print(format_plan(report["cells"]))
+        return 0
     failed = sum(1 for c in report["cells"].values() if c.get("status") == "failed")
     print(f"wrote {args.out / 'tables.md'} and {args.out / 'experiments.json'} "
           f"({len(report['cells'])} cells, {failed} failed)")
