@@ -167,6 +167,8 @@ class Grid:
         self.log_lines: list[str] = []
         # (model dir, predictor sizes) -> the Table 2 predictors' training data on its tracks (the last only)
         self.tracked: dict[tuple[str, str], object] = {}
+        # (model dir, dataset) -> its detector's boxes per val frame, shared by the traditional pipelines' evaluations
+        self.detections: dict[tuple[str, str], dict] = {}
 
     @property
     def max_steps(self) -> int | None:
@@ -330,9 +332,15 @@ class Grid:
         def run(cell_dir: Path) -> dict:
             from vip3d.predict import PredictRun, predict
             results = cell_dir / "results.json"
+            memo = None
+            if method.startswith("traditional-"):  # the 5 traditional evaluations of a model run its detector once
+                key = (model["dir"], data)
+                if key not in self.detections:
+                    self.detections = {key: {}}
+                memo = self.detections[key]
             summary = predict(PredictRun(Path(model["checkpoint"]), self.datasets[data], results, "val", method,
                                          None if predictor is None else Path(predictor["predictor"]),
-                                         progress=self.opts.progress, frame_heading=heading))
+                                         progress=self.opts.progress, frame_heading=heading, detections=memo))
             out = _json_safe({"predict": summary, **self.subset_metrics(results, data, subsets)})
             write_json_atomic(cell_dir / "metrics.json", out)
             return out

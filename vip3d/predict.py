@@ -22,7 +22,7 @@ The four in ``NEEDS_PREDICTOR`` need ``predictor``: a checkpoint of ``vip3d.base
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
 
@@ -60,6 +60,9 @@ class PredictRun:
             "box" (its box's yaw) or "motion" (its track's direction of motion where it moved faster
             than 0.5 m/s: the frame its GT-trained predictor learned in, since a GT yaw follows the
             motion; ``vip3d.baselines.pipelines._predictions``).
+        detections: traditional-* only: a dict (sample token -> the detector's boxes) shared by runs
+            of the same checkpoint on the same dataset, so its single-frame detector runs once per
+            frame across them (``vip3d.baselines.pipelines.TraditionalPipeline``); None: not kept.
     """
 
     checkpoint: Path
@@ -73,6 +76,7 @@ class PredictRun:
     progress: bool = True
     track_scores: tuple[float, float] | None = None
     frame_heading: str = "box"
+    detections: dict | None = field(default=None, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -193,7 +197,7 @@ def build_pipeline(run: PredictRun, model, cfg, reader) -> Pipeline:
         return DetectionPipeline(model)
     from vip3d.baselines.pipelines import build_baseline_pipeline
     return build_baseline_pipeline(run.method, model, cfg, run.predictor, run.device, reader, run.track_scores,
-                                   run.frame_heading)
+                                   run.frame_heading, run.detections)
 
 
 def predict(run: PredictRun) -> dict:

@@ -202,6 +202,27 @@ def test_tracks_without_queries_are_the_tracks_with_queries_less_the_queries(bas
         assert torch.equal(getattr(data, field), getattr(qdata, field)), field
 
 
+def test_traditional_pipelines_sharing_detections_run_the_detector_once_per_frame(baseline_setup, monkeypatch):
+    """`vip3d experiments` runs 5 traditional evaluations on one checkpoint; with a shared dict its
+    detector runs once per frame, and every pipeline's results are those it gives on its own."""
+    import vip3d.baselines.pipelines as pipelines
+    from vip3d.predict import PredictRun, predict
+
+    root, ckpt, tmp, _, _ = baseline_setup
+    calls = []
+    real = pipelines.detect
+    monkeypatch.setattr(pipelines, "detect", lambda *a, **k: calls.append(a[1].sample_token[0]) or real(*a, **k))
+    memo = {}
+    for method in ("traditional-kf", "traditional-centerpoint"):
+        alone, shared = tmp / f"{method}-alone.json", tmp / f"{method}-shared.json"
+        for out, dets in ((alone, None), (shared, memo)):
+            predict(PredictRun(ckpt, root, out, method=method, predictor=tmp / "traditional.pt", progress=False,
+                               detections=dets))
+        assert json.loads(alone.read_text())["results"] == json.loads(shared.read_text())["results"]
+    # alone twice (6 val frames each), shared once: the second shared run read every frame from the dict
+    assert len(calls) == 18 and sorted(memo) == sorted(set(calls)) and len(memo) == 6
+
+
 @pytest.mark.parametrize("method,predictor", [("traditional-kf", "traditional.pt"),
                                               ("traditional-centerpoint", "traditional.pt"),
                                               ("trajectories+queries", "queries.pt")])

@@ -75,9 +75,13 @@ def test_expected_outcomes_are_paired_within_seeds():
     assert "| 1. ViP3D - traditional, all agents | CenterPoint | – | – | – | cannot tell |" in table
 
 
-def test_tiny_grid_runs_and_resumes(tmp_path, capsys):
+def test_tiny_grid_runs_and_resumes(tmp_path, capsys, monkeypatch):
+    import vip3d.baselines.pipelines as pipelines
     from vip3d.cli import main
 
+    detected = []  # the traditional pipelines' detector runs, one per frame
+    real = pipelines.detect
+    monkeypatch.setattr(pipelines, "detect", lambda *a, **k: detected.append(1) or real(*a, **k))
     a = make_fake_nuscenes(tmp_path / "cues")
     b = make_fake_nuscenes(tmp_path / "hidden")
     out = tmp_path / "results"
@@ -104,6 +108,8 @@ def test_tiny_grid_runs_and_resumes(tmp_path, capsys):
     epa = [report["cells"][f"eval/{r}-cues-s0"]["all"]["mean"]["EPA"] for r in ("vip3d", "traditional-kf")]
     assert gap["per_seed"]["0"] == pytest.approx(epa[0] - epa[1])
     assert "[experiments] model/allocentric-regression-cues-s0 ..." in first
+    # each default model's detector ran once per val frame (6) for its 5 (cues) / 2 (hidden) traditional evaluations
+    assert len(detected) == 2 * 2 * 6
     # a model's readers run right after it, before the next model trains (checkpoints stay on the machine)
     started = [line.split()[1] for line in first.splitlines() if line.startswith("[experiments]") and line.endswith("...")]
     for seed in (0, 1):

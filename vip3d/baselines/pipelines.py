@@ -93,9 +93,13 @@ def _predictions(tracks: list[Track], predictor: TrajectoryPredictor, pieces, us
 class TraditionalPipeline:
     """Detector -> box tracker -> trajectory-only predictor."""
 
-    def __init__(self, model, cfg, tracker, predictor: TrajectoryPredictor, reader, frame_heading: str = "box"):
+    def __init__(self, model, cfg, tracker, predictor: TrajectoryPredictor, reader, frame_heading: str = "box",
+                 detections: dict[str, Detections] | None = None):
+        """``detections``: sample token -> the detector's boxes, filled as frames run and read where
+        there (the detector keeps no state across frames): a dict shared by the pipelines of one
+        checkpoint on one dataset runs its detector once per frame. None: none kept."""
         self.model, self.cfg, self.tracker, self.predictor, self.reader = model, cfg, tracker, predictor, reader
-        self.frame_heading = frame_heading
+        self.frame_heading, self.detections = frame_heading, detections
         self.reset()
 
     def reset(self) -> None:
@@ -108,9 +112,14 @@ class TraditionalPipeline:
         t = float(frame.timestamp_s[0])
         step_s = 0.5 if self.last_time_s is None else max(t - self.last_time_s, 1e-3)  # a keyframe step
         self.last_time_s = t
-        det = detect(self.model, frame, T_global_ego)
+        token = frame.sample_token[0]
+        det = None if self.detections is None else self.detections.get(token)
+        if det is None:
+            det = detect(self.model, frame, T_global_ego)
+            if self.detections is not None:
+                self.detections[token] = det
         tracks = self.tracker.step(det, t)
-        pieces = _map_pieces(self.reader, frame.sample_token[0], self.cfg.data)
+        pieces = _map_pieces(self.reader, token, self.cfg.data)
         return _predictions(tracks, self.predictor, pieces, use_queries=False, ego_yaw=_ego_yaw(T_global_ego),
                             frame_heading=self.frame_heading, step_s=step_s)
 
@@ -162,10 +171,12 @@ class QueryTrackPipeline:
 
 
 def build_baseline_pipeline(method: str, model, cfg, predictor_path, device: str = "cpu", reader=None,
-                            track_scores: tuple[float, float] | None = None, frame_heading: str = "box"):
+                            track_scores: tuple[float, float] | None = None, frame_heading: str = "box",
+                            detections: dict[str, Detections] | None = None):
     """The pipeline of ``method`` (see vip3d.predict.METHODS); ``track_scores`` (birth, min) of the
     traditional trackers (None: the checkpoint's tracker birth_score and miss_score); ``frame_heading``
-    of the traditional pipelines' predictor frame (``_predictions``)."""
+    of the traditional pipelines' predictor frame (``_predictions``); ``detections``: their detector's
+    boxes per sample token, shared across runs (``TraditionalPipeline``)."""
     from vip3d.errors import UserError
 
     predictor = load_predictor(predictor_path, device)
@@ -175,9 +186,9 @@ def build_baseline_pipeline(method: str, model, cfg, predictor_path, device: str
     tcfg = TrackerConfig(birth_score=birth, min_score=low, max_misses=cfg.model.tracker.max_misses,
                          history_frames=predictor.cfg.past_steps)
     if method == "traditional-kf":
-        return TraditionalPipeline(model, cfg, KalmanTracker(tcfg), predictor, reader, frame_heading)
+        return TraditionalPipeline(model, cfg, KalmanTracker(tcfg), predictor, reader, frame_heading, detections)
     if method == "traditional-centerpoint":
-        return TraditionalPipeline(model, cfg, CenterPointTracker(tcfg), predictor, reader, frame_heading)
+        return TraditionalPipeline(model, cfg, CenterPointTracker(tcfg), predictor, reader, frame_heading, detections)
     if method in ("trajectories", "trajectories+queries"):
         use_q = method == "trajectories+queries"
         if use_q != bool(predictor.cfg.query_dim):
