@@ -349,7 +349,7 @@ class Grid:
         result = self.cell("eval", name, spec, run, needs=(model, predictor))
         missing = [s for s in subsets if s not in result]
         results = Path(result.get("dir", "")) / "results.json"
-        if result.get("status") == "done" and missing and results.is_file():
+        if result.get("status") == "done" and missing and results.is_file() and not self.opts.dry_run:
             # finished before these subsets existed: scoring its results file again takes a second
             result = {**result, **_json_safe(self.subset_metrics(results, data, missing))}
             write_json_atomic(results.parent / "done.json", result)
