@@ -231,6 +231,12 @@ class Grid:
         self.cells[key] = result
         return result
 
+    def skipped(self, key: str, status: str, reason: str | None) -> dict:
+        """The record of a cell that cannot run because a cell it reads did not ("not-run" / "failed")."""
+        result = {"status": status, "reason": reason}
+        self.cells[key] = result
+        return result
+
     # --------------------------------------------------------------------------------- cells
     def _base_cfg(self):
         """The model preset with ``GridOptions.config`` over it (read once: a bad file fails here)."""
@@ -280,9 +286,10 @@ class Grid:
             _, frame, decoder = kind.split("-")
             pcfg = replace(pcfg, frame=frame, decoder=decoder)
         elif model is None or model.get("status") == "not-run":
-            return {"status": "not-run", "reason": "needs the ViP3D model, which was not run"}
+            return self.skipped(f"predictor/{kind}-{data}-s{seed}", "not-run", "needs the ViP3D model, which is not run")
         elif model.get("status") not in ("done", "to-run"):
-            return {"status": "failed", "reason": "needs the ViP3D model, which did not train"}
+            return self.skipped(f"predictor/{kind}-{data}-s{seed}", "failed",
+                                f"needs the ViP3D model, which did not train: {model.get('reason')}")
         spec = {"kind": kind, "predictor": asdict(pcfg), "train": asdict(self.preset.predictor_train),
                 "data": self.fingerprints[data], "seed": seed, "match_m": self.preset.track_match_threshold_m,
                 "model": None if model is None else model["dir"]}
@@ -315,11 +322,12 @@ class Grid:
 
     def evaluate(self, method: str, model: dict, predictor: dict | None, data: str, seed: int, label: str) -> dict:
         """Predict + eval on val: all agents and, when the dataset has cues, the cue subsets."""
+        key = f"eval/{label}-{data}-s{seed}"
         for dep in (model, predictor):
             if dep is not None and dep.get("status") == "not-run":
-                return {"status": "not-run", "reason": dep.get("reason")}
+                return self.skipped(key, "not-run", dep.get("reason"))
             if dep is not None and dep.get("status") not in ("done", "to-run"):
-                return {"status": "failed", "reason": f"a dependency did not finish: {dep.get('reason')}"}
+                return self.skipped(key, "failed", f"a dependency did not finish: {dep.get('reason')}")
         spec = {"method": method, "model": model["dir"], "predictor": None if predictor is None else predictor["dir"],
                 "data": self.fingerprints[data], "future_steps": self.opts.eval_future_steps}
         # the traditional pipelines' predictor frame (GridOptions.frame_heading); in the spec only off
@@ -427,7 +435,7 @@ def format_plan(cells: dict[str, dict]) -> str:
     """A dry run's cells: how many are done, then each one to run or blocked (with what blocks it)."""
     by = {s: [k for k, c in cells.items() if c.get("status") == s] for s in ("done", "to-run", "failed", "not-run")}
     lines = [f"{len(by['done'])} done, {len(by['to-run'])} to run, {len(by['failed'])} blocked, "
-             f"{len(by['not-run'])} filtered out by --only"]
+             f"{len(by['not-run'])} not run (filtered out by --only, or reading a cell that is)"]
     lines += [f"  to run   {k}" for k in by["to-run"]]
     lines += [f"  blocked  {k}: {cells[k].get('reason')}" for k in by["failed"]]
     return "\n".join(lines)

@@ -59,7 +59,7 @@ class PredictRun:
         frame_heading: traditional-* only: the heading of each agent's (allocentric) predictor frame,
             "box" (its box's yaw) or "motion" (its track's direction of motion where it moved faster
             than 0.5 m/s: the frame its GT-trained predictor learned in, since a GT yaw follows the
-            motion; ``vip3d.baselines.pipelines._predictions``).
+            motion; ``vip3d.baselines.pipelines.track_inputs``).
         detections: traditional-* only: a dict (sample token -> the detector's boxes) shared by runs
             of the same checkpoint on the same dataset, so its single-frame detector runs once per
             frame across them (``vip3d.baselines.pipelines.TraditionalPipeline``); None: not kept.

@@ -200,6 +200,25 @@ def test_bad_thread_count_is_a_user_error(tmp_path, capsys):
     assert not (tmp_path / "r").exists()
 
 
+def test_dry_run_plan_lists_every_cell_of_the_grid_once(tmp_path, capsys):
+    """The plan's counts add up to the whole grid: a cell that reads one left out by --only is not run
+    either, and is counted so (one seed with both datasets: 21 cells on the cues data, 5 on the hidden)."""
+    from vip3d.cli import main
+
+    args = ["experiments", "--preset", "cpu-tiny", "--data", str(make_fake_nuscenes(tmp_path / "cues")),
+            "--data-hidden", str(make_fake_nuscenes(tmp_path / "hidden")), "--out", str(tmp_path / "r"),
+            "--seeds", "0", "--no-progress", "--dry-run"]
+    assert main(args) == 0
+    assert capsys.readouterr().out.splitlines()[0] == "0 done, 26 to run, 0 blocked, 0 not run " \
+                                                      "(filtered out by --only, or reading a cell that is)"
+    assert main(args + ["--only", "model/allocentric-goal", "eval/vip3d-hidden"]) == 0
+    plan = capsys.readouterr().out.splitlines()
+    # the hidden ViP3D evaluation reads the hidden model, which --only leaves out: neither runs
+    assert plan[0].startswith("0 done, 1 to run, 0 blocked, 25 not run ")
+    assert plan[1:] == ["  to run   model/allocentric-goal-cues-s0"]
+    assert not (tmp_path / "r").exists()
+
+
 def test_max_steps_is_part_of_a_model_cell_and_bounds_its_training(tmp_path, capsys):
     from vip3d.cli import main
 

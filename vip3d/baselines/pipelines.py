@@ -11,6 +11,8 @@ trajectories / trajectories+queries (the paper's Table 2, prediction inputs): Vi
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import torch
 
@@ -22,7 +24,8 @@ from vip3d.metrics.results_file import SamplePredictions
 from vip3d.predict import ego_to_global, yaw_matrix
 
 
-def _map_pieces(frame_reader, token: str, data_cfg):
+def map_pieces(frame_reader, token: str, data_cfg):
+    """The map pieces of the sample's location at the data config's resolution (None without a map)."""
     from vip3d.data.maps import cached_map_pieces
     info = frame_reader.sample(token)
     path = frame_reader.map_path(info.location)
@@ -60,34 +63,64 @@ def _ego_yaw(T_global_ego: np.ndarray) -> float:
     return float(np.arctan2(T_global_ego[1, 0], T_global_ego[0, 0]))
 
 
-def _predictions(tracks: list[Track], predictor: TrajectoryPredictor, pieces, use_queries: bool,
-                 ego_yaw: float, frame_heading: str = "box", step_s: float = 0.5) -> SamplePredictions:
-    """SamplePredictions of reported tracks with the predictor's trajectories (global frame).
+@dataclass(frozen=True)
+class TrackInputs:
+    """What the trajectory predictor reads of A tracks, global frame (``track_inputs``).
+
+    Attributes:
+        xy: (A, 2) current centres [m]. heading: (A,) heading of each predictor frame [rad]
+        (allocentric). labels: (A,). size_wlh: (A, 3) [m]. velocity: (A, 2) [m/s].
+        past_xy: (A, Tp, 2) past centres, oldest first, NaN where unknown.
+    """
+
+    xy: np.ndarray
+    heading: np.ndarray
+    labels: np.ndarray
+    size_wlh: np.ndarray
+    velocity: np.ndarray
+    past_xy: np.ndarray
+
+
+def track_inputs(tracks: list[Track], past_steps: int, frame_heading: str = "box", step_s: float = 0.5) -> TrackInputs:
+    """The predictor's inputs of ``tracks``: each track's box, velocity and reported past centres.
 
     ``frame_heading``: the heading of an agent's predictor frame (allocentric): "box", the box's yaw;
     "motion", the direction of its track's motion over its past (``motion_yaws``; ``step_s``: seconds
-    per past slot), the box's yaw where it barely moved. The reported box keeps its yaw either way."""
-    if not tracks:
-        return SamplePredictions.empty()
-    cfg = predictor.cfg
-    xy = np.array([t.xyz[:2] for t in tracks])
-    yaw = np.array([t.yaw for t in tracks])
-    past = np.array([_past(t.history, cfg.past_steps) for t in tracks])
+    per past slot), the box's yaw where it barely moved."""
+    xy = np.array([t.xyz[:2] for t in tracks]).reshape(-1, 2)
+    yaw = np.array([t.yaw for t in tracks], dtype=np.float64)
+    past = np.array([_past(t.history, past_steps) for t in tracks]).reshape(-1, past_steps, 2)
     heading = motion_yaws(xy, past, yaw, step_s) if frame_heading == "motion" else yaw
-    batch = build_agent_batch(cfg, pieces, xy, heading, np.array([t.label for t in tracks]),
-                              np.array([t.size_wlh for t in tracks]), np.array([t.velocity for t in tracks]),
-                              past, queries=np.array([t.feature for t in tracks]) if use_queries else None,
-                              ego_yaw=ego_yaw)
+    return TrackInputs(xy, heading, np.array([t.label for t in tracks]), np.array([t.size_wlh for t in tracks]),
+                       np.array([t.velocity for t in tracks]), past)
+
+
+def predict_trajectories(predictor: TrajectoryPredictor, inputs: TrackInputs, pieces, ego_yaw: float,
+                         queries: np.ndarray | None = None) -> tuple[np.ndarray, torch.Tensor]:
+    """(A, K, T, 2) global trajectories and (A, K) mode logits of the predictor on ``inputs``."""
+    cfg = predictor.cfg
+    batch = build_agent_batch(cfg, pieces, inputs.xy, inputs.heading, inputs.labels, inputs.size_wlh,
+                              inputs.velocity, inputs.past_xy, queries=queries, ego_yaw=ego_yaw)
     with torch.no_grad():
         local, logits = predictor(batch)
-    trajs = to_global(local.double().numpy(), xy, frame_yaws(cfg, heading, ego_yaw))
+    return to_global(local.double().numpy(), inputs.xy, frame_yaws(cfg, inputs.heading, ego_yaw)), logits
+
+
+def _predictions(tracks: list[Track], predictor: TrajectoryPredictor, pieces, use_queries: bool,
+                 ego_yaw: float, frame_heading: str = "box", step_s: float = 0.5) -> SamplePredictions:
+    """SamplePredictions of reported tracks with the predictor's trajectories (global frame); the
+    predictor frames' heading as ``track_inputs``. The reported box keeps its yaw either way."""
+    if not tracks:
+        return SamplePredictions.empty()
+    inputs = track_inputs(tracks, predictor.cfg.past_steps, frame_heading, step_s)
+    trajs, logits = predict_trajectories(predictor, inputs, pieces, ego_yaw,
+                                         np.array([t.feature for t in tracks]) if use_queries else None)
     ids = np.empty(len(tracks), dtype=object)
     ids[:] = [str(t.track_id) for t in tracks]
     scores = np.array([t.score for t in tracks])
-    rot = np.array([matrix_to_quat(yaw_matrix(y)) for y in yaw])
-    return SamplePredictions(np.array([t.xyz for t in tracks]), np.array([t.size_wlh for t in tracks]), rot,
-                             np.array([t.velocity for t in tracks]), np.array([t.label for t in tracks]), scores,
-                             ids, scores.copy(), trajs, logits.softmax(-1).double().numpy())
+    rot = np.array([matrix_to_quat(yaw_matrix(t.yaw)) for t in tracks])
+    return SamplePredictions(np.array([t.xyz for t in tracks]), inputs.size_wlh, rot, inputs.velocity, inputs.labels,
+                             scores, ids, scores.copy(), trajs, logits.softmax(-1).double().numpy())
 
 
 class TraditionalPipeline:
@@ -107,8 +140,8 @@ class TraditionalPipeline:
         self.tracker.reset()
         self.last_time_s: float | None = None
 
-    def step(self, frame, T_global_ego: np.ndarray) -> SamplePredictions:
-        """One frame."""
+    def tracks(self, frame, T_global_ego: np.ndarray) -> tuple[list[Track], float]:
+        """One frame's reported tracks and the seconds since the last frame."""
         t = float(frame.timestamp_s[0])
         step_s = 0.5 if self.last_time_s is None else max(t - self.last_time_s, 1e-3)  # a keyframe step
         self.last_time_s = t
@@ -118,8 +151,12 @@ class TraditionalPipeline:
             det = detect(self.model, frame, T_global_ego)
             if self.detections is not None:
                 self.detections[token] = det
-        tracks = self.tracker.step(det, t)
-        pieces = _map_pieces(self.reader, token, self.cfg.data)
+        return self.tracker.step(det, t), step_s
+
+    def step(self, frame, T_global_ego: np.ndarray) -> SamplePredictions:
+        """One frame."""
+        tracks, step_s = self.tracks(frame, T_global_ego)
+        pieces = map_pieces(self.reader, frame.sample_token[0], self.cfg.data)
         return _predictions(tracks, self.predictor, pieces, use_queries=False, ego_yaw=_ego_yaw(T_global_ego),
                             frame_heading=self.frame_heading, step_s=step_s)
 
@@ -165,7 +202,7 @@ class QueryTrackPipeline:
     def step(self, frame, T_global_ego: np.ndarray) -> SamplePredictions:
         """One frame: ViP3D tracks + the predictor's trajectories."""
         tracks = self.tracks(frame, T_global_ego)
-        pieces = _map_pieces(self.reader, frame.sample_token[0], self.cfg.data)
+        pieces = map_pieces(self.reader, frame.sample_token[0], self.cfg.data)
         return _predictions(tracks, self.predictor, pieces, use_queries=self.use_queries,
                             ego_yaw=_ego_yaw(T_global_ego))
 
@@ -175,7 +212,7 @@ def build_baseline_pipeline(method: str, model, cfg, predictor_path, device: str
                             detections: dict[str, Detections] | None = None):
     """The pipeline of ``method`` (see vip3d.predict.METHODS); ``track_scores`` (birth, min) of the
     traditional trackers (None: the checkpoint's tracker birth_score and miss_score); ``frame_heading``
-    of the traditional pipelines' predictor frame (``_predictions``); ``detections``: their detector's
+    of the traditional pipelines' predictor frame (``track_inputs``); ``detections``: their detector's
     boxes per sample token, shared across runs (``TraditionalPipeline``)."""
     from vip3d.errors import UserError
 
@@ -236,7 +273,7 @@ def tracked_training_batch(model, cfg, reader, gt, split: str, pcfg, use_queries
                           and ag[g].future_valid[:pcfg.future_steps].any()]
             if not pairs:
                 continue
-            pieces = _map_pieces(reader, token, cfg.data)
+            pieces = map_pieces(reader, token, cfg.data)
             tr = [p[0] for p in pairs]
             batches.append(build_agent_batch(
                 pcfg, pieces, np.array([t.xyz[:2] for t in tr]), np.array([t.yaw for t in tr]),
