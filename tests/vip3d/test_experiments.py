@@ -172,7 +172,8 @@ def test_tiny_grid_runs_and_resumes(tmp_path, capsys, monkeypatch):
     cells = report["cells"]
     # seed 1's cells on the cues data that read that model: the traditional pipelines on its detector (Tables 1,
     # 3, 4) and Table 2 on its tracks; not the GT-trained predictors, nor the other models and their evaluations
-    s1_cells = {k: c["dir"] for k, c in cells.items() if k.endswith("-cues-s1") and Path(c.get("dir", "")).is_dir()}
+    s1_cells = {k: c["dir"] for k, c in cells.items()
+                if k.endswith("-cues-s1") and c.get("dir") and Path(c["dir"]).is_dir()}
     reads = {"eval/traditional", "predictor/tracks", "eval/trajectories"}
     used = {d for k, d in s1_cells.items() if any(k.startswith(r) for r in reads)}
     used.add(s1_cells["model/allocentric-regression-cues-s1"])
