@@ -46,8 +46,7 @@ def main() -> int:
     import torch
 
     from vip3d.baselines.inputs import motion_yaws
-    from vip3d.baselines.pipelines import (_ego_yaw, build_baseline_pipeline, map_pieces, predict_trajectories,
-                                           track_inputs)
+    from vip3d.baselines.pipelines import build_baseline_pipeline, map_pieces, predict_trajectories, track_inputs
     from vip3d.data.dataset import scene_frames
     from vip3d.data.ground_truth import GroundTruth
     from vip3d.metrics.epa import match_agents
@@ -70,6 +69,7 @@ def main() -> int:
                 scene = frame.scene_name[0]
             token = frame.sample_token[0]
             T = gt.reader.sample(token).T_global_ego
+            ego_yaw = float(np.arctan2(T[1, 0], T[0, 0]))
             tracks, step_s = pipe.tracks(frame, T)
             pieces = map_pieces(gt.reader, token, cfg.data)
             for label, name in enumerate(("vehicle", "pedestrian")):
@@ -98,7 +98,7 @@ def main() -> int:
                 future = np.array([a.future_xy[:t_f] for _, a in pairs])
                 ok = np.ones(future.shape[:2], dtype=bool)
                 for v in VARIANTS:
-                    trajs, _ = predict_trajectories(predictor, swapped[v], pieces, _ego_yaw(T))
+                    trajs, _ = predict_trajectories(predictor, swapped[v], pieces, ego_yaw)
                     fde[name, v] += list(min_fde_k(trajs[:, :, :t_f], future, ok))
                 known[name] += list(np.isfinite(tr.past_xy).all(axis=2).sum(axis=1))
     print(f"{args.method} on {args.data} (val), {args.checkpoint}, predictor {args.predictor}")
