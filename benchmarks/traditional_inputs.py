@@ -23,11 +23,8 @@ VARIANTS = ("tracked", "GT velocity", "GT past", "GT heading", "GT velocity + pa
 
 def _gt_inputs(gt, agents, past_steps: int):
     """(velocity (A, 2), past (A, Tp, 2) oldest first NaN-padded, yaw (A,), xy (A, 2)) of GT agents."""
-    pasts = []
-    for a in agents:
-        p, ok = gt.reader.trajectory(a.annotation_token, past_steps, forward=False)
-        pasts.append(np.where(ok[:, None], p, np.nan)[::-1])
-    return (np.nan_to_num(np.array([a.velocity[:2] for a in agents])), np.array(pasts),
+    from vip3d.baselines.inputs import gt_past_xy
+    return (np.nan_to_num(np.array([a.velocity[:2] for a in agents])), gt_past_xy(gt.reader, agents, past_steps),
             np.array([a.yaw for a in agents]), np.array([a.translation[:2] for a in agents]))
 
 

@@ -117,6 +117,15 @@ def concat_batches(batches: list[AgentBatch]) -> AgentBatch:
     return AgentBatch(*(cat([getattr(b, f) for b in batches]) for f in AgentBatch.__dataclass_fields__))
 
 
+def gt_past_xy(reader, agents, steps: int) -> np.ndarray:
+    """(A, steps, 2) GT past centres of ``agents`` (GTAgent), global, oldest first, NaN where unannotated."""
+    pasts = []
+    for a in agents:
+        p, ok = reader.trajectory(a.annotation_token, steps, forward=False)
+        pasts.append(np.where(ok[:, None], p, np.nan)[::-1])
+    return np.array(pasts).reshape(-1, steps, 2)
+
+
 def gt_training_batch(gt, split: str, cfg: PredictorConfig, resolution_m: float = 1.0,
                       vectors: int = 10) -> AgentBatch:
     """Predictor training data from the GT trajectories of a split (the traditional pipeline's)."""
@@ -131,14 +140,10 @@ def gt_training_batch(gt, split: str, cfg: PredictorConfig, resolution_m: float 
         ego_yaw = float(np.arctan2(info.T_global_ego[1, 0], info.T_global_ego[0, 0]))
         path = gt.reader.map_path(info.location)
         pieces = cached_map_pieces(path, resolution_m, vectors) if path.is_file() else None
-        pasts = []
-        for a in agents:
-            p, ok = gt.reader.trajectory(a.annotation_token, cfg.past_steps, forward=False)
-            pasts.append(np.where(ok[:, None], p, np.nan)[::-1])  # oldest first
         batches.append(build_agent_batch(
             cfg, pieces, np.array([a.translation[:2] for a in agents]), np.array([a.yaw for a in agents]),
             np.array([a.label for a in agents]), np.array([a.size_wlh for a in agents]),
-            np.nan_to_num(np.array([a.velocity for a in agents])), np.array(pasts),  # unknown (NaN): 0, as the detector is taught
+            np.nan_to_num(np.array([a.velocity for a in agents])), gt_past_xy(gt.reader, agents, cfg.past_steps),  # unknown (NaN): 0, as the detector is taught
             future_xy=np.array([a.future_xy[:cfg.future_steps] for a in agents]),
             future_valid=np.array([a.future_valid[:cfg.future_steps] for a in agents]), ego_yaw=ego_yaw))
     if not batches:
