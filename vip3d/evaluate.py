@@ -81,7 +81,7 @@ class _ClassData:
     epa: EPACounts = field(default_factory=EPACounts)
 
 
-def _gt_arrays(gt, token: str, label: int, ego_xy: np.ndarray, max_range_m: float, cfg: EvalConfig):
+def gt_arrays(gt, token: str, label: int, ego_xy: np.ndarray, max_range_m: float, cfg: EvalConfig):
     """(agents, xy (G, 2)) of one class at one sample after the range and point filters."""
     agents = []
     for a in gt.agents(token):
@@ -133,7 +133,7 @@ def evaluate(results: ResultsFile, gt, split: str = "val", config: EvalConfig = 
             has_horizon = k + cfg.future_steps <= n - 1
             num_pred_samples += int(has_horizon)
             for label, name in enumerate(CLASS_NAMES):
-                agents, gt_xy = _gt_arrays(gt, token, label, ego_xy, ranges[name], cfg)
+                agents, gt_xy = gt_arrays(gt, token, label, ego_xy, ranges[name], cfg)
                 keep = (pred.labels == label) & (np.linalg.norm(pred.translation[:, :2] - ego_xy, axis=1)
                                                  < ranges[name])
                 p = pred.select(keep)
