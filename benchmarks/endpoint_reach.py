@@ -33,7 +33,10 @@ def matched_rows(results, gt, split: str, cfg: EvalConfig) -> dict[str, np.ndarr
         tokens = gt.reader.scene(name).sample_tokens
         for token in tokens[:max(len(tokens) - t, 0)]:  # samples with a full horizon
             ego_xy = gt.reader.sample(token).T_global_ego[:2, 3]
-            pred = results.samples[token]
+            pred = results.samples.get(token)
+            if pred is None:
+                raise SystemExit(f"results lack sample {token} of split {split!r}; "
+                                 "run `vip3d predict` on the same data and split")
             for label, cls in enumerate(CLASS_NAMES):
                 agents, gt_xy = gt_arrays(gt, token, label, ego_xy, ranges[cls], cfg)
                 p = pred.select((pred.labels == label) & (pred.scores >= cfg.min_pred_score)
@@ -50,14 +53,14 @@ def matched_rows(results, gt, split: str, cfg: EvalConfig) -> dict[str, np.ndarr
     return {c: np.array(r, dtype=np.float64).reshape(-1, 4) for c, r in rows.items()}
 
 
-def summary(rows: np.ndarray) -> list[dict]:
+def summary(rows: np.ndarray, hit_threshold_m: float) -> list[dict]:
     """One dict per displacement bin: count, mean minFDE, hit share, mean best / farthest reach."""
     out = []
     for lo, hi in zip(BINS_M[:-1], BINS_M[1:]):
         r = rows[(rows[:, 1] >= lo) & (rows[:, 1] < hi)]
         if len(r):
             out.append({"gt_displacement_m": [lo, hi], "n": len(r), "minFDE": r[:, 0].mean(),
-                        "hit": (r[:, 0] <= 2.0).mean(), "best_reach_m": r[:, 2].mean(),
+                        "hit": (r[:, 0] <= hit_threshold_m).mean(), "best_reach_m": r[:, 2].mean(),
                         "farthest_reach_m": r[:, 3].mean(), "gt_displacement_mean_m": r[:, 1].mean()})
     return out
 
@@ -74,7 +77,7 @@ def main() -> None:
                         args.split, cfg)
     report = {}
     for cls, r in rows.items():
-        report[cls] = summary(r)
+        report[cls] = summary(r, cfg.epa.hit_threshold_m)
         reach = f"farthest mode at most {r[:, 3].max():.1f} m" if len(r) else "no matched agents"
         print(f"{cls}: {len(r)} matched agents with a full future; {reach}")
         print("  GT 6 s displacement | n | minFDE [m] | hit | best mode's reach [m] | farthest mode's reach [m]")
