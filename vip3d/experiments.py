@@ -90,7 +90,10 @@ class GridOptions:
 
     Attributes:
         preset: an ExperimentPreset name. data: dataset root. data_hidden: the same scenes rendered
-        with cues hidden (None: no cue ablation). out: results folder. seeds: training seeds.
+        with cues hidden (None: no cue ablation). out: results folder. seeds: training seeds whose
+        cells run; the tables also gather the finished cells of the seeds of the tables already in
+        ``out`` (its experiments.json), so a run of one seed adds to them instead of replacing them
+        (``Grid.table_seeds``).
         max_steps: steps of each ViP3D training, also its schedule's length (None: the preset's).
         max_minutes: wall-clock limit of each ViP3D training [min] (None: train max_steps). A time
             limit makes a model depend on the host: the same cell, retrained on the same machine on
@@ -169,6 +172,7 @@ class Grid:
         self.tracked: dict[tuple[str, str], object] = {}
         # (model dir, dataset) -> its detector's boxes per val frame, shared by the traditional pipelines' evaluations
         self.detections: dict[tuple[str, str], dict] = {}
+        self.gathering = False  # True while run() loads the finished cells of a seed not in opts.seeds
 
     @property
     def max_steps(self) -> int | None:
@@ -192,6 +196,11 @@ class Grid:
         key = f"{kind}/{name}"
         if done.is_file():
             result = json.loads(done.read_text())
+            self.cells[key] = result
+            return result
+        if self.gathering:
+            result = {"status": "not-run", "dir": str(cell_dir),
+                      "reason": "its seed is not in this run's --seeds (only its finished cells are gathered)"}
             self.cells[key] = result
             return result
         if self.opts.only is not None and not any(s in key for s in self.opts.only):
@@ -382,6 +391,18 @@ class Grid:
                 for s in subsets}
 
     # --------------------------------------------------------------------------------- the grid
+    def table_seeds(self) -> tuple[int, ...]:
+        """The seeds of the tables: this run's, and those of the tables already in ``out`` (a dry run: this run's)."""
+        seeds = set(self.opts.seeds)
+        previous = self.opts.out / "experiments.json"
+        if previous.is_file() and not self.opts.dry_run:
+            try:
+                seeds |= {int(s) for s in json.loads(previous.read_text())["seeds"]}
+            except (ValueError, KeyError, TypeError) as err:  # tables are derived: say so and write them anew
+                self.log(f"[experiments] {previous}: not an experiments report ({type(err).__name__}: {err}); "
+                         f"its tables are written anew over --seeds {' '.join(map(str, self.opts.seeds))}")
+        return tuple(sorted(seeds))
+
     def run(self) -> dict:
         """Every cell of every seed, then the tables."""
         rows: dict[str, dict[int, dict]] = {}  # row -> seed -> eval cell
@@ -389,7 +410,9 @@ class Grid:
         def add(row: str, result: dict) -> None:  # under the loop's current seed
             rows.setdefault(row, {})[seed] = result
 
-        for seed in self.opts.seeds:
+        seeds = self.table_seeds()
+        for seed in seeds:
+            self.gathering = seed not in self.opts.seeds
             for data in self.datasets:
                 # every cell that reads the default model's checkpoint runs right after it: a checkpoint
                 # stays on the machine that trained it (git keeps the cells' records only), so a grid
@@ -414,10 +437,11 @@ class Grid:
                 for variant, row in OTHER_MODELS:
                     model = self.train_model(variant, data, seed)
                     add(f"vip3d-{row}", self.evaluate("vip3d", model, None, data, seed, f"vip3d-{row}"))
+        self.gathering = False
         if self.opts.dry_run:
             return {"cells": self.cells}
         summary = {name: summarise(list(results.values())) for name, results in rows.items()}
-        report = {"preset": self.opts.preset, "seeds": list(self.opts.seeds),
+        report = {"preset": self.opts.preset, "seeds": list(seeds), "run_seeds": list(self.opts.seeds),
                   "datasets": {t: str(r) for t, r in self.datasets.items()},
                   "max_steps": self.max_steps, "max_minutes": self.opts.max_minutes,
                   "eval_future_steps": self.opts.eval_future_steps, "frame_heading": self.opts.frame_heading,

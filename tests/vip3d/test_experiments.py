@@ -127,6 +127,22 @@ def test_tiny_grid_runs_and_resumes(tmp_path, capsys, monkeypatch):
     failed = {k for k, c in report["cells"].items() if c["status"] == "failed"}
     assert rerun <= failed
     assert "eval/vip3d-cues-s0" not in rerun and "model/allocentric-regression-cues-s0" not in rerun
+    # a run of one seed adds to the tables already in --out instead of replacing them
+    one = list(args)
+    one[one.index("--seeds") + 1:one.index("--seeds") + 3] = ["1"]
+    assert main(one) == 0
+    capsys.readouterr()
+    gathered = json.loads((out / "experiments.json").read_text())
+    assert gathered["seeds"] == [0, 1] and gathered["run_seeds"] == [1]
+    assert gathered["rows"]["vip3d"]["n"] == 2 and set(gathered["outcomes"][0]["per_seed"]) == {"0", "1"}
+    assert gathered["rows"]["vip3d"] == report["rows"]["vip3d"]
+    # a file there that is not a report: said so, and the tables are written anew over this run's seeds
+    (out / "experiments.json").write_text("{")
+    assert main(one) == 0
+    assert "experiments.json: not an experiments report" in capsys.readouterr().out
+    assert json.loads((out / "experiments.json").read_text())["rows"]["vip3d"]["n"] == 1
+    assert main(args) == 0
+    capsys.readouterr()
     # a cell finished before the cued subset existed gets it from its results file, without predicting again
     done = Path(cell["dir"]) / "done.json"
     record = json.loads(done.read_text())

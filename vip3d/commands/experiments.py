@@ -16,7 +16,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data-hidden", type=Path, default=None,
                    help="the same scenes generated with `simscenes generate --hide-cues` (cue ablation)")
     p.add_argument("--out", required=True, type=Path, help="results folder (tables.md, experiments.json, cells/)")
-    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="training seeds (default 0 1 2)")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2],
+                   help="training seeds whose cells run (default 0 1 2); the tables also gather the finished cells "
+                        "of the seeds already in --out's tables (remove its experiments.json to start them anew)")
     p.add_argument("--max-steps", type=int, default=None,
                    help="steps of each ViP3D training and its schedule's length (default: the preset's); "
                         "unlike --max-minutes, the same model on any host")
