@@ -29,7 +29,7 @@ from vip3d.metrics.prediction import fde_per_mode
 from vip3d.metrics.results_file import CLASS_NAMES, load_results
 
 BINS_M = (0.0, 2.0, 10.0, 25.0, 40.0, np.inf)  # edges of the GT 6 s displacement bins [m] (40: the heatmap grid)
-HEADING_BINS_DEG = (0.0, 30.0, 90.0, 180.0001)  # edges of the box heading error bins [deg]
+HEADING_BINS_DEG = (0.0, 30.0, 90.0, 180.0001)  # edges of the box heading error bins [deg] (the last takes 180)
 MOVED_M = 2.0  # --by heading: agents that go at least this far in 6 s (a direction to compare with)
 COLUMNS = ("minFDE", "displacement", "best_reach", "farthest_reach", "heading_error_deg", "best_direction_error_deg")
 
@@ -67,7 +67,7 @@ def matched_rows(results, gt, split: str, cfg: EvalConfig) -> dict[str, np.ndarr
                     reach = np.linalg.norm(offsets, axis=1)
                     best = fde.argmin()
                     go = a.future_xy[t - 1] - a.translation[:2]
-                    heading = box_err = best_err = np.nan
+                    box_err = best_err = np.nan
                     if np.linalg.norm(go) >= MOVED_M:
                         heading = np.arctan2(go[1], go[0])
                         box_err = _angle_deg(quaternion_yaws(p.rotation[j])[0], heading)
