@@ -115,6 +115,12 @@ class GridOptions:
             (give it its own ``out``: the tables are the last invocation's).
         dry_run: list each cell as done, to run, or blocked (it needs a file that a finished cell
             wrote and that is not here), run none, write nothing.
+        reproduce_lost: a cell to run that needs a file a finished cell wrote and that is not here
+            (a checkout on another machine) retrains that cell aside first, with the threads its
+            done.json records where it does (else ``threads``), and puts the file back if the retrain
+            gives the same weights (``weights_sha256``; records from before it: the same steps and
+            last loss); training under a step budget repeats bit for bit with the same threads on
+            the same kind of CPU. Otherwise the cell is blocked, the reason saying what differed.
     """
 
     preset: str
@@ -131,6 +137,25 @@ class GridOptions:
     frame_heading: str = "box"
     config: Path | None = None
     dry_run: bool = False
+    reproduce_lost: bool = False
+
+
+def weights_sha256(path: Path) -> str:
+    """sha256 of the weights in a checkpoint or predictor file (their names, dtypes, shapes and values),
+    not of the file, which also holds timings: a training repeated bit for bit has the same digest."""
+    import torch
+    state = torch.load(path, map_location="cpu", weights_only=False)["model"]
+    digest = hashlib.sha256()
+    for name in sorted(state):
+        t = state[name].detach().cpu().contiguous().reshape(-1)
+        digest.update(f"{name} {t.dtype} {tuple(t.shape)}\n".encode())
+        digest.update(t.view(torch.uint8).numpy().tobytes())
+    return digest.hexdigest()
+
+
+# what a retrained cell must repeat to stand for a lost one (Grid.reproduce): its weights where its record
+# has their digest, else (records from before it) these outputs of the training
+REPEATED = ("steps", "last_loss", "final_loss", "agents")
 
 
 def _hash(obj) -> str:
@@ -173,6 +198,9 @@ class Grid:
         # (model dir, dataset) -> its detector's boxes per val frame, shared by the traditional pipelines' evaluations
         self.detections: dict[tuple[str, str], dict] = {}
         self.gathering = False  # True while run() loads the finished cells of a seed not in opts.seeds
+        # cell dir -> (key, fn, needs) of every cell this run has met, finished or not (Grid.reproduce)
+        self.recipes: dict[str, tuple[str, object, tuple]] = {}
+        self.reproduced: dict[str, str | None] = {}  # lost cell dir -> None (its files are back) or why not
 
     @property
     def max_steps(self) -> int | None:
@@ -194,6 +222,7 @@ class Grid:
         cell_dir = self.opts.out / "cells" / f"{kind}-{name}-{h}"
         done = cell_dir / "done.json"
         key = f"{kind}/{name}"
+        self.recipes[str(cell_dir)] = (key, fn, needs)
         if done.is_file():
             result = json.loads(done.read_text())
             self.cells[key] = result
@@ -208,11 +237,22 @@ class Grid:
             self.cells[key] = result
             return result
         missing = [(c, p) for c, p in _artifacts(needs) if not Path(p).is_file()]
+        tried = None
+        if missing and self.opts.reproduce_lost:
+            tried = next((why for why in (self.reproduce(c) for c, _ in missing) if why is not None), None)
+            if tried is None and self.opts.dry_run:
+                result = {"status": "to-run", "dir": str(cell_dir),
+                          "reason": "after retraining " + ", ".join(sorted({c["dir"] for c, _ in missing}))
+                                    + " to put back " + ", ".join(p for _, p in missing)}
+                self.cells[key] = result
+                return result
+            missing = [(c, p) for c, p in missing if not Path(p).is_file()]
         if missing:  # a finished cell's record came with the checkout, its files did not
             lost, path = missing[0]
             stale = shlex.join(str(d) for d in [Path(lost["dir"]), *users_of(self.opts.out / "cells", lost["dir"])])
+            retrained = "" if tried is None else f" (--reproduce-lost: {tried})"
             result = {"status": "failed", "dir": str(cell_dir),
-                      "reason": f"needs {path}, which a finished cell wrote but is not here; to recompute "
+                      "reason": f"needs {path}, which a finished cell wrote but is not here{retrained}; to recompute "
                                 f"that cell and every cell that used it: rm -r {stale}"}
             if not self.opts.dry_run:  # the plan lists it
                 self.log(f"[experiments] {key} failed: {result['reason']}")
@@ -239,6 +279,59 @@ class Grid:
             self.log(f"[experiments] {key} failed: {type(err).__name__}: {err} (see {cell_dir / 'error.txt'})")
         self.cells[key] = result
         return result
+
+    def reproduce(self, lost: dict) -> str | None:
+        """Retrain a finished cell whose files are not here into ``<its dir>/reproduce`` and, if the
+        retrain repeats it (REPEATED), put its files where its record says; None when they are back (a
+        dry run: when they would be tried), else why not. Once per cell and run."""
+        where = lost["dir"]
+        if where in self.reproduced:
+            return self.reproduced[where]
+        recipe = self.recipes.get(where)
+        if recipe is None:
+            return "this grid does not compute that cell"
+        key, fn, needs = recipe
+        for c, p in _artifacts(needs):  # what it reads first (Table 2's predictors read a model)
+            if not Path(p).is_file() and (why := self.reproduce(c)) is not None:
+                self.reproduced[where] = f"it reads {p}, not reproduced either: {why}"
+                return self.reproduced[where]
+        if self.opts.dry_run:
+            return None
+        import shutil
+
+        import torch
+        scratch = Path(where) / "reproduce"
+        threads, before = int(lost.get("threads") or self.opts.threads), torch.get_num_threads()
+        self.log(f"[experiments] {key}: its files are not here; retraining it in {scratch} ({threads} threads) ...")
+        t0 = time.perf_counter()
+        torch.set_num_threads(threads)
+        try:
+            out = fn(scratch)
+        except Exception as err:  # noqa: BLE001 - the reader is blocked with the reason, the grid goes on
+            self.reproduced[where] = f"retraining it failed: {type(err).__name__}: {err}"
+            return self.reproduced[where]
+        finally:
+            torch.set_num_threads(before)
+        seconds = time.perf_counter() - t0
+        fields = ["weights_sha256"] if "weights_sha256" in lost else [k for k in REPEATED if k in lost]
+        differ = [f"{k} {out.get(k)!r} instead of {lost[k]!r}" for k in fields if out.get(k) != lost[k]]
+        if not fields or differ:
+            self.reproduced[where] = (f"retrained in {scratch} with {threads} threads, it has "
+                                      f"{'; '.join(differ) or 'nothing its record can be checked against'}: "
+                                      "another draw, not the files its readers used")
+            self.log(f"[experiments] {key}: {self.reproduced[where]}")
+            return self.reproduced[where]
+        for k in ("checkpoint", "predictor"):
+            if lost.get(k):
+                Path(out[k]).replace(lost[k])
+        shutil.rmtree(scratch)
+        lost.update({k: out[k] for k in ("threads", "weights_sha256") if k in out and k not in lost})
+        lost["reproduced"] = {"seconds": seconds, "threads": threads, "checked": fields}
+        write_json_atomic(Path(where) / "done.json", lost)
+        self.cells[key] = lost
+        self.log(f"[experiments] {key}: retrained in {seconds:.0f} s, the same {', '.join(fields)}; its files are back")
+        self.reproduced[where] = None
+        return None
 
     def skipped(self, key: str, status: str, reason: str | None) -> dict:
         """The record of a cell that cannot run because a cell it reads did not ("not-run" / "failed")."""
@@ -282,8 +375,10 @@ class Grid:
             resume = (cell_dir / CHECKPOINT).is_file()
             summary = train(TrainRun(self.datasets[data], cfg, cell_dir, seed=seed, resume=resume,
                                      max_steps=max_steps, max_minutes=opts.max_minutes))
+            import torch
             return {"checkpoint": str(cell_dir / CHECKPOINT), "steps": summary["step"],
-                    "last_loss": summary["last"].get("loss")}
+                    "last_loss": summary["last"].get("loss"), "threads": torch.get_num_threads(),
+                    "weights_sha256": weights_sha256(cell_dir / CHECKPOINT)}
 
         return self.cell("model", f"{variant}-{data}-s{seed}", spec, run)
 
@@ -324,8 +419,10 @@ class Grid:
                         True, self.preset.track_match_threshold_m, progress=self.opts.progress)}
                 batch = self.tracked[key] if use_q else replace(self.tracked[key], query=None)
             net, info = train_predictor(batch, cfg_used, self.preset.predictor_train, seed=seed)
+            import torch
             save_predictor(cell_dir / "predictor.pt", net, info)
-            return {"predictor": str(cell_dir / "predictor.pt"), **info}
+            return {"predictor": str(cell_dir / "predictor.pt"), **info, "threads": torch.get_num_threads(),
+                    "weights_sha256": weights_sha256(cell_dir / "predictor.pt")}
 
         return self.cell("predictor", f"{kind}-{data}-s{seed}", spec, run, needs=(model,))
 
@@ -460,7 +557,7 @@ def format_plan(cells: dict[str, dict]) -> str:
     by = {s: [k for k, c in cells.items() if c.get("status") == s] for s in ("done", "to-run", "failed", "not-run")}
     lines = [f"{len(by['done'])} done, {len(by['to-run'])} to run, {len(by['failed'])} blocked, "
              f"{len(by['not-run'])} not run (filtered out by --only, or reading a cell that is)"]
-    lines += [f"  to run   {k}" for k in by["to-run"]]
+    lines += [f"  to run   {k}" + (f" ({cells[k]['reason']})" if cells[k].get("reason") else "") for k in by["to-run"]]
     lines += [f"  blocked  {k}: {cells[k].get('reason')}" for k in by["failed"]]
     return "\n".join(lines)
 

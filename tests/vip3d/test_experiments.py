@@ -345,3 +345,62 @@ def test_both_table2_predictors_learn_from_one_run_over_the_train_split(tmp_path
     assert tracks["status"] == queries["status"] == "done"
     assert runs == [(32, True)]
     assert [load_predictor(c["predictor"]).cfg.query_dim for c in (tracks, queries)] == [0, 32]
+
+
+def test_reproduce_lost_retrains_a_lost_checkpoint_and_keeps_its_readers_only_if_it_repeats(tmp_path, capsys):
+    """A checkout on another machine has a finished model's record but not its checkpoint: with
+    --reproduce-lost the model is retrained aside and its file put back when the retrain has the same
+    weights (or, for a record from before the digest, the same steps and last loss), so the cell that
+    needed it runs; a retrain that differs leaves the record alone and blocks the reader, saying why."""
+    import shutil
+
+    from vip3d.cli import main
+    from vip3d.experiments import weights_sha256
+
+    out = tmp_path / "r"
+    args = ["experiments", "--preset", "cpu-tiny", "--data", str(make_fake_nuscenes(tmp_path / "cues")),
+            "--out", str(out), "--seeds", "0", "--no-progress", "--only", "model/allocentric-regression-cues-s0",
+            "eval/vip3d-cues-s0"]
+    assert main(args) == 0
+    capsys.readouterr()
+    cells = json.loads((out / "experiments.json").read_text())["cells"]
+    model, reader = cells["model/allocentric-regression-cues-s0"], cells["eval/vip3d-cues-s0"]
+    ckpt, done = Path(model["checkpoint"]), Path(model["dir"]) / "done.json"
+    assert model["threads"] == 1 and model["weights_sha256"] == weights_sha256(ckpt)
+
+    def lose(record: dict) -> None:  # the checkout of another machine: records, no files; the reader to run
+        ckpt.unlink()
+        shutil.rmtree(reader["dir"])
+        done.write_text(json.dumps(record))
+
+    # a record from before the digest: the retrain must repeat its steps and last loss
+    old = {k: v for k, v in model.items() if k not in ("threads", "weights_sha256")}
+    lose(old)
+    assert main(args + ["--dry-run"]) == 0
+    assert f"blocked  eval/vip3d-cues-s0: needs {ckpt}" in capsys.readouterr().out
+    assert main(args + ["--dry-run", "--reproduce-lost"]) == 0
+    plan = capsys.readouterr().out
+    assert f"to run   eval/vip3d-cues-s0 (after retraining {model['dir']} to put back {ckpt})" in plan
+    assert not ckpt.exists()
+    assert main(args + ["--reproduce-lost"]) == 0
+    log = capsys.readouterr().out
+    assert "model/allocentric-regression-cues-s0: retrained in" in log and "the same steps, last_loss" in log
+    assert "[experiments] model/allocentric-regression-cues-s0 ..." not in log  # its cell is not recomputed
+    back = json.loads(done.read_text())
+    assert weights_sha256(ckpt) == model["weights_sha256"] == back["weights_sha256"]
+    assert back["reproduced"]["checked"] == ["steps", "last_loss"] and back["seconds"] == model["seconds"]
+    assert not (Path(model["dir"]) / "reproduce").exists()
+    redone = json.loads((out / "experiments.json").read_text())["cells"]["eval/vip3d-cues-s0"]
+    assert redone["status"] == "done" and redone["all"]["mean"] == reader["all"]["mean"]
+
+    # a retrain that does not repeat the record (another digest): the record stays, the reader is blocked
+    other = {**back, "weights_sha256": "0" * 64}
+    lose(other)
+    assert main(args + ["--reproduce-lost"]) == 0
+    capsys.readouterr()
+    blocked = json.loads((out / "experiments.json").read_text())["cells"]["eval/vip3d-cues-s0"]
+    assert blocked["status"] == "failed"
+    assert f"weights_sha256 {model['weights_sha256']!r} instead of {'0' * 64!r}" in blocked["reason"]
+    assert "another draw" in blocked["reason"] and f"rm -r {model['dir']}" in blocked["reason"]
+    assert json.loads(done.read_text()) == other and not ckpt.exists()
+    assert (Path(model["dir"]) / "reproduce" / ckpt.name).is_file()  # the retrain is kept for a look

@@ -40,6 +40,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--dry-run", action="store_true",
                    help="list the cells done, to run, and blocked by a missing checkpoint; run and write nothing")
+    p.add_argument("--reproduce-lost", action="store_true",
+                   help="where a cell to run needs a checkpoint or predictor that a finished cell wrote and that is "
+                        "not here, retrain that cell aside and put the file back if the retrain repeats it bit for bit "
+                        "(same weights, or same steps and loss; step budgets and the same threads repeat); else block")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -56,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
                                          else None if args.only is None else tuple(args.only),
                                          progress=not args.no_progress, threads=args.threads,
                                          frame_heading=args.frame_heading, config=args.config,
-                                         dry_run=args.dry_run))
+                                         dry_run=args.dry_run, reproduce_lost=args.reproduce_lost))
     if args.dry_run:
         print(format_plan(report["cells"]))
         return 0
