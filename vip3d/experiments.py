@@ -120,7 +120,8 @@ class GridOptions:
             done.json records where it does (else ``threads``), and puts the file back if the retrain
             gives the same weights (``weights_sha256``; records from before it: the same steps and
             last loss); training under a step budget repeats bit for bit with the same threads on
-            the same kind of CPU. Otherwise the cell is blocked, the reason saying what differed.
+            the same kind of CPU. Otherwise the cell is blocked, the reason saying what differed,
+            unless no finished cell read the lost file: then the retrain replaces that cell.
     """
 
     preset: str
@@ -283,7 +284,9 @@ class Grid:
     def reproduce(self, lost: dict) -> str | None:
         """Retrain a finished cell whose files are not here into ``<its dir>/reproduce`` and, if the
         retrain repeats it (REPEATED), put its files where its record says; None when they are back (a
-        dry run: when they would be tried), else why not. Once per cell and run."""
+        dry run: when they would be tried), else why not. A cell that no finished cell read (e.g. a
+        predictor whose evaluation was blocked) has nothing to stay consistent with: a retrain that
+        differs becomes the cell, its record replaced. Once per cell and run."""
         where = lost["dir"]
         if where in self.reproduced:
             return self.reproduced[where]
@@ -315,6 +318,23 @@ class Grid:
         seconds = time.perf_counter() - t0
         fields = ["weights_sha256"] if "weights_sha256" in lost else [k for k in REPEATED if k in lost]
         differ = [f"{k} {out.get(k)!r} instead of {lost[k]!r}" for k in fields if out.get(k) != lost[k]]
+        unread = not any((d / "done.json").is_file() for d in users_of(self.opts.out / "cells", where))
+        if (not fields or differ) and unread:
+            record = {"status": "done", "dir": where, "seconds": seconds, **out,
+                      "replaced": {k: lost.get(k) for k in ("seconds", *fields)}}
+            for k in ("checkpoint", "predictor"):
+                if out.get(k):
+                    Path(out[k]).replace(Path(where) / Path(out[k]).name)
+                    record[k] = str(Path(where) / Path(out[k]).name)
+            shutil.rmtree(scratch)
+            write_json_atomic(Path(where) / "done.json", record)
+            lost.clear()
+            lost.update(record)  # the callers hold this dict: they read the new files
+            self.cells[key] = record
+            self.log(f"[experiments] {key}: retrained in {seconds:.0f} s, another draw ({'; '.join(differ)}); "
+                     "no finished cell read the lost one, so this one replaces it")
+            self.reproduced[where] = None
+            return None
         if not fields or differ:
             self.reproduced[where] = (f"retrained in {scratch} with {threads} threads, it has "
                                       f"{'; '.join(differ) or 'nothing its record can be checked against'}: "

@@ -351,7 +351,8 @@ def test_reproduce_lost_retrains_a_lost_checkpoint_and_keeps_its_readers_only_if
     """A checkout on another machine has a finished model's record but not its checkpoint: with
     --reproduce-lost the model is retrained aside and its file put back when the retrain has the same
     weights (or, for a record from before the digest, the same steps and last loss), so the cell that
-    needed it runs; a retrain that differs leaves the record alone and blocks the reader, saying why."""
+    needed it runs; a retrain that differs leaves the record alone and blocks the reader, saying why,
+    unless no finished cell read the lost file: then the retrain replaces the cell."""
     import shutil
 
     from vip3d.cli import main
@@ -360,11 +361,13 @@ def test_reproduce_lost_retrains_a_lost_checkpoint_and_keeps_its_readers_only_if
     out = tmp_path / "r"
     args = ["experiments", "--preset", "cpu-tiny", "--data", str(make_fake_nuscenes(tmp_path / "cues")),
             "--out", str(out), "--seeds", "0", "--no-progress", "--only", "model/allocentric-regression-cues-s0",
-            "eval/vip3d-cues-s0"]
+            "eval/vip3d-cues-s0", "predictor/gt-allocentric-regression-cues-s0", "eval/traditional-kf-cues-s0"]
     assert main(args) == 0
     capsys.readouterr()
     cells = json.loads((out / "experiments.json").read_text())["cells"]
     model, reader = cells["model/allocentric-regression-cues-s0"], cells["eval/vip3d-cues-s0"]
+    other = cells["eval/traditional-kf-cues-s0"]  # a finished reader of the model that stays finished
+    assert other["status"] == "done"
     ckpt, done = Path(model["checkpoint"]), Path(model["dir"]) / "done.json"
     assert model["threads"] == 1 and model["weights_sha256"] == weights_sha256(ckpt)
 
@@ -394,13 +397,25 @@ def test_reproduce_lost_retrains_a_lost_checkpoint_and_keeps_its_readers_only_if
     assert redone["status"] == "done" and redone["all"]["mean"] == reader["all"]["mean"]
 
     # a retrain that does not repeat the record (another digest): the record stays, the reader is blocked
-    other = {**back, "weights_sha256": "0" * 64}
-    lose(other)
+    tampered = {**back, "weights_sha256": "0" * 64}
+    lose(tampered)
     assert main(args + ["--reproduce-lost"]) == 0
     capsys.readouterr()
     blocked = json.loads((out / "experiments.json").read_text())["cells"]["eval/vip3d-cues-s0"]
     assert blocked["status"] == "failed"
     assert f"weights_sha256 {model['weights_sha256']!r} instead of {'0' * 64!r}" in blocked["reason"]
     assert "another draw" in blocked["reason"] and f"rm -r {model['dir']}" in blocked["reason"]
-    assert json.loads(done.read_text()) == other and not ckpt.exists()
+    assert json.loads(done.read_text()) == tampered and not ckpt.exists()
     assert (Path(model["dir"]) / "reproduce" / ckpt.name).is_file()  # the retrain is kept for a look
+
+    # with no finished reader left (the other evaluation gone too), there is nothing to stay consistent
+    # with: the retrain (here the one kept above, resumed at its last step) becomes the cell
+    shutil.rmtree(other["dir"])
+    assert main(args + ["--reproduce-lost"]) == 0
+    assert "no finished cell read the lost one, so this one replaces it" in capsys.readouterr().out
+    now = json.loads(done.read_text())
+    assert now["weights_sha256"] == weights_sha256(ckpt) == model["weights_sha256"]
+    assert now["replaced"]["weights_sha256"] == "0" * 64 and now["checkpoint"] == str(ckpt)
+    assert not (Path(model["dir"]) / "reproduce").exists()
+    final = json.loads((out / "experiments.json").read_text())["cells"]
+    assert final["eval/vip3d-cues-s0"]["status"] == final["eval/traditional-kf-cues-s0"]["status"] == "done"
