@@ -331,7 +331,7 @@ class Grid:
             lost.clear()
             lost.update(record)  # the callers hold this dict: they read the new files
             self.cells[key] = record
-            self.log(f"[experiments] {key}: retrained in {seconds:.0f} s, another draw ({'; '.join(differ)}); "
+            self.log(f"[experiments] {key}: retrained in {seconds:.0f} s, another draw ({'; '.join(differ) or 'no record to check'}); "
                      "no finished cell read the lost one, so this one replaces it")
             self.reproduced[where] = None
             return None
