@@ -18,8 +18,8 @@ traditional pipelines on its detector for Tables 1, 3 and 4, Table 2 on its trac
 model with its own evaluation. Cell records travel in git, checkpoints stay on the machine that
 trained them, so a model's readers must run beside it.
 
-Tables (numbered in the order of the seed's source, vip3d.tex), each metric averaged over vehicle and
-pedestrian, "mean ± std over seeds (n)":
+Tables (vip3d.experiment_tables; numbered in the order of the seed's source, vip3d.tex), each metric
+averaged over vehicle and pedestrian, "mean ± std over seeds (n)":
   Table 1  traditional (Kalman filter / CenterPoint trackers) vs ViP3D
   Table 2  prediction inputs: agent trajectories / trajectories + agent queries / ViP3D (queries)
   Table 3  decoders: goal-based and heatmap, traditional (CenterPoint) vs ViP3D
@@ -46,9 +46,9 @@ from vip3d.baselines.predictor import PredictorConfig, PredictorTrainConfig
 from vip3d.config import FRAME_HEADINGS, DecoderKind, PredictionFrame, changed_fields, get_preset, load_config
 from vip3d.errors import UserError
 from vip3d.evaluate import SUBSETS
+from vip3d.experiment_tables import expected_outcomes, format_tables, summarise
 from vip3d.metrics.results_file import write_json_atomic
 
-METRICS = ("minADE", "minFDE", "MR", "EPA")
 # the ViP3D models beside the default (allocentric regression) and their rows' names (Tables 3 and 4)
 OTHER_MODELS = (("allocentric-goal", "goal"), ("allocentric-heatmap", "heatmap"), ("egocentric-regression", "egocentric"))
 
@@ -618,183 +618,6 @@ def _json_safe(obj):
     if isinstance(obj, np.integer):
         return int(obj)
     return obj
-
-
-DECOMPOSITION = tuple(f"{c} {part}" for c in ("vehicle", "pedestrian")
-                      for part in ("EPA", "match", "hit", "FP penalty"))
-
-
-def epa_decomposition(metrics: dict) -> dict:
-    """Per class, EPA = match x hit - FP penalty, from the counts of one `vip3d eval` output.
-
-    match: matched GT agents with a full future / GT agents with a full future (detection and
-    tracking); hit: of those, the share whose best mode ends within the hit threshold (1 - MR: the
-    trajectories); FP penalty: alpha x unmatched predictions / all GT agents. None where undefined.
-    """
-    alpha = metrics["meta"]["config"]["epa"]["fp_penalty"]
-    out = {}
-    for c, x in metrics["per_class"].items():
-        k = x["counts"]
-        out[f"{c} EPA"] = x["EPA"]
-        out[f"{c} match"] = k["fde_count"] / k["num_gt"] if k["num_gt"] else None
-        out[f"{c} hit"] = k["num_hit"] / k["fde_count"] if k["fde_count"] else None
-        out[f"{c} FP penalty"] = alpha * k["num_fp"] / k["num_gt_all"] if k["num_gt_all"] else None
-    return out
-
-
-def summarise(results: list[dict]) -> dict:
-    """Mean and std over seeds of each metric (class-averaged) and of the EPA decomposition, per subset."""
-    out = {"n": 0, "failed": [r.get("reason") for r in results if r.get("status") == "failed"]}
-    done = [r for r in results if r.get("status") == "done"]
-    out["n"] = len(done)
-    for subset in SUBSETS:
-        scored = [r[subset] for r in done if subset in r]
-        vals = {m: [x["mean"][m] for x in scored if x["mean"].get(m) is not None] for m in (*METRICS, "AMOTA", "mAP")}
-        parts = [epa_decomposition(x) for x in scored if "per_class" in x]
-        vals.update({m: [d[m] for d in parts if d.get(m) is not None] for m in DECOMPOSITION})
-        out[subset] = {m: {"mean": float(np.mean(v)) if v else None,
-                           "std": float(np.std(v, ddof=1)) if len(v) > 1 else (0.0 if v else None), "n": len(v)}
-                       for m, v in vals.items()}
-    return out
-
-
-TRADITIONAL = (("traditional-kf", "Kalman filter"), ("traditional-centerpoint", "CenterPoint"))
-
-
-def _epa(result: dict | None, subset: str) -> float | None:
-    if result is None or result.get("status") != "done" or subset not in result:
-        return None
-    return result[subset]["mean"].get("EPA")
-
-
-def _gaps(rows: dict[str, dict[int, dict]], a: str, b: str, subset: str) -> dict[int, float]:
-    """Per seed: EPA of row ``a`` minus row ``b`` on ``subset`` (the seeds where both finished)."""
-    out = {}
-    for seed, result in rows.get(a, {}).items():
-        x, y = _epa(result, subset), _epa(rows.get(b, {}).get(seed), subset)
-        if x is not None and y is not None:
-            out[seed] = x - y
-    return out
-
-
-def _minus(a: dict[int, float], b: dict[int, float]) -> dict[int, float]:
-    return {seed: a[seed] - b[seed] for seed in a if seed in b}
-
-
-def _std(values) -> float:
-    return float(np.std(values, ddof=1)) if len(values) > 1 else 0.0
-
-
-def expected_outcomes(rows: dict[str, dict[int, dict]]) -> list[dict]:
-    """The issue's three expected outcomes, as EPA differences paired within each seed.
-
-    Within a seed both pipelines run the seed's detector, so the difference of the two EPAs is what
-    the trajectory side (and tracking) changes. Per traditional pipeline:
-      1. ViP3D - traditional on all agents
-      2. that gap on ambiguous (and on cued) agents minus on all agents (a larger gap where cues matter)
-      3. that gap with cues shown minus with cues hidden, on all, ambiguous and cued agents (it shrinks)
-    An outcome holds when its mean over seeds is positive and above the seed-to-seed spread: the
-    largest sample std over the paired seeds of the difference itself and of every EPA that enters
-    it (so a gap must beat what one training to the next changes); fewer than two seeds cannot tell.
-    """
-    out = []
-    for trad, name in TRADITIONAL:
-        gaps = {(sfx, s): _gaps(rows, f"vip3d{sfx}", f"{trad}{sfx}", s) for sfx in ("", "@hidden") for s in SUBSETS}
-        shown_all = ("", "all")
-        for outcome, a, b in (
-                ("1. ViP3D - traditional, all agents", shown_all, None),
-                ("2. gap on ambiguous agents - gap on all", ("", "ambiguous"), shown_all),
-                ("2. gap on cued agents - gap on all", ("", "cued"), shown_all),
-                ("3. gap with cues shown - hidden, all agents", shown_all, ("@hidden", "all")),
-                ("3. gap with cues shown - hidden, ambiguous agents", ("", "ambiguous"), ("@hidden", "ambiguous")),
-                ("3. gap with cues shown - hidden, cued agents", ("", "cued"), ("@hidden", "cued"))):
-            values = gaps[a] if b is None else _minus(gaps[a], gaps[b])
-            seeds = sorted(values)
-            v = [values[s] for s in seeds]
-            epas = [[_epa(rows[f"{r}{sfx}"][seed], subset) for seed in seeds]
-                    for sfx, subset in (a,) + (() if b is None else (b,)) for r in ("vip3d", trad)] if v else []
-            mean = float(np.mean(v)) if v else None
-            spread = max(_std(x) for x in [v, *epas]) if v else None
-            holds = None if len(v) < 2 else bool(mean > 0 and mean > spread)
-            out.append({"outcome": outcome, "traditional": name, "per_seed": {s: values[s] for s in seeds},
-                        "mean": mean, "std": _std(v) if v else None, "spread": spread, "holds": holds})
-    return out
-
-
-def _outcomes_table(outcomes: list[dict]) -> str:
-    lines = ["### Expected outcomes: EPA differences paired within a seed", "",
-             "Both pipelines of a seed run that seed's detector. Holds: the mean over seeds is positive and "
-             "above the seed-to-seed spread (the largest std over the seeds of the difference and of each EPA "
-             "in it); it cannot be told from fewer than two seeds.", "",
-             "| outcome | traditional | per seed | mean ± std | spread | holds |", "|---|---|---|---:|---:|---|"]
-    for o in outcomes:
-        seeds = ", ".join(f"s{s} {v:+.3f}" for s, v in o["per_seed"].items()) or "–"
-        if o["mean"] is None:
-            stats, spread = "–", "–"
-        else:
-            stats, spread = f"{o['mean']:+.3f} ± {o['std']:.3f}", f"{o['spread']:.3f}"
-        holds = {None: "cannot tell", True: "yes", False: "no"}[o["holds"]]
-        lines.append(f"| {o['outcome']} | {o['traditional']} | {seeds} | {stats} | {spread} | {holds} |")
-    return "\n".join(lines) + "\n"
-
-
-def _cell(summary: dict | None, metric: str, subset: str = "all") -> str:
-    if summary is None or summary["n"] == 0:
-        return "failed" if summary and summary["failed"] else "–"
-    s = summary[subset][metric]
-    if s["mean"] is None:
-        return "–"
-    digits = 2 if metric in ("minADE", "minFDE") else 3
-    return f"{s['mean']:.{digits}f} ± {s['std']:.{digits}f} ({s['n']})"
-
-
-def _table(title: str, rows: list[tuple[str, str]], summary: dict, metrics=METRICS, subset: str = "all") -> str:
-    lines = [f"### {title}", "", "| pipeline | " + " | ".join(metrics) + " |", "|---|" + "---:|" * len(metrics)]
-    for label, key in rows:
-        lines.append(f"| {label} | " + " | ".join(_cell(summary.get(key), m, subset) for m in metrics) + " |")
-    return "\n".join(lines) + "\n"
-
-
-def format_tables(summary: dict, report: dict) -> str:
-    """The Markdown of Tables 1-4 and the cue ablation."""
-    head = (f"# ViP3D on SimScenes: preset {report['preset']}, seeds {report['seeds']}\n\n"
-            "Each cell: mean ± std over seeds (number of seeds that finished); metrics averaged over vehicle "
-            f"and pedestrian; horizon {report['eval_future_steps']} keyframes; EPA with alpha 0.5 and 2 m "
-            "thresholds; MR: minFDE > 2 m on matched agents.\n\n")
-    t1 = _table("Table 1: traditional pipeline vs ViP3D",
-                [("Traditional (detector -> Kalman filter -> predictor)", "traditional-kf"),
-                 ("Traditional (detector -> CenterPoint tracker -> predictor)", "traditional-centerpoint"),
-                 ("ViP3D (queries)", "vip3d")], summary, (*METRICS, "AMOTA", "mAP"))
-    t2 = _table("Table 2: prediction inputs",
-                [("Agent trajectories (not differentiable)", "trajectories"),
-                 ("Agent trajectories + agent queries (not differentiable)", "trajectories+queries"),
-                 ("ViP3D: agent queries (differentiable)", "vip3d")], summary)
-    t3 = _table("Table 3: trajectory decoders",
-                [("Goal (TNT): traditional", "traditional-goal"), ("Goal (TNT): ViP3D", "vip3d-goal"),
-                 ("Heatmap (HOME): traditional", "traditional-heatmap"), ("Heatmap (HOME): ViP3D", "vip3d-heatmap")],
-                summary)
-    t4 = _table("Table 4: view of trajectory prediction",
-                [("Egocentric: traditional", "traditional-egocentric"), ("Egocentric: ViP3D", "vip3d-egocentric"),
-                 ("Allocentric: traditional", "traditional-centerpoint"), ("Allocentric: ViP3D", "vip3d")], summary)
-    where = _table("Where EPA comes from: EPA = match x hit - FP penalty, per class (Table 1's pipelines, all agents)",
-                   [("Traditional (Kalman filter)", "traditional-kf"),
-                    ("Traditional (CenterPoint)", "traditional-centerpoint"), ("ViP3D", "vip3d")],
-                   summary, DECOMPOSITION)
-    where += ("\nmatch: matched agents / GT agents with a full future (detection and tracking); hit: of those, "
-              "the share whose best mode ends within 2 m (1 - MR: the trajectories); FP penalty: alpha x unmatched "
-              "predictions / GT agents.\n")
-    cue_rows = [("cues shown: traditional", "traditional-centerpoint"), ("cues shown: ViP3D", "vip3d"),
-                ("cues hidden: traditional", "traditional-centerpoint@hidden"), ("cues hidden: ViP3D", "vip3d@hidden")]
-    cues = _table("Cue ablation: all agents", cue_rows, summary)
-    amb = _table("Cue ablation: agents whose intent is ambiguous from motion", cue_rows, summary, subset="ambiguous")
-    cued = _table("Cue ablation: ambiguous agents that show a cue (turn signal on, pedestrian head yaw)", cue_rows,
-                  summary, subset="cued")
-    failed = sorted({f"- {k}: {v.get('reason')}" for k, v in report["cells"].items() if v.get("status") == "failed"})
-    tail = ("\n### Cells that did not finish\n\n" + "\n".join(failed) + "\n") if failed else ""
-    parts = [t1 + "\n" + where, t2, t3, t4, cues, amb, cued]
-    if report.get("outcomes"):
-        parts.append(_outcomes_table(report["outcomes"]))
-    return head + "\n".join(parts) + tail
 
 
 def run_experiments(opts: GridOptions) -> dict:

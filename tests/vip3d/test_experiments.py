@@ -8,7 +8,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent))
 from fake_nuscenes import make_fake_nuscenes  # noqa: E402
 
-from vip3d.experiments import _outcomes_table, epa_decomposition, expected_outcomes, summarise  # noqa: E402
+from vip3d.experiment_tables import _outcomes_table, epa_decomposition, expected_outcomes, summarise  # noqa: E402
 
 
 def test_summarise_mean_and_std_over_seeds():
