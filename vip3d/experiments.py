@@ -120,8 +120,9 @@ class GridOptions:
             done.json records where it does (else ``threads``), and puts the file back if the retrain
             gives the same weights (``weights_sha256``; records from before it: the same steps and
             last loss); training under a step budget repeats bit for bit with the same threads on
-            the same kind of CPU. Otherwise the cell is blocked, the reason saying what differed,
-            unless no finished cell read the lost file: then the retrain replaces that cell.
+            the same kind of CPU. Otherwise the cell is blocked, the reason saying what differed and
+            which readers of the old draw to remove (the retrain is kept), unless no finished cell read
+            the lost file: then the retrain replaces that cell.
     """
 
     preset: str
@@ -202,6 +203,7 @@ class Grid:
         # cell dir -> (key, fn, needs) of every cell this run has met, finished or not (Grid.reproduce)
         self.recipes: dict[str, tuple[str, object, tuple]] = {}
         self.reproduced: dict[str, str | None] = {}  # lost cell dir -> None (its files are back) or why not
+        self.redrawn: set[str] = set()  # lost cell dirs whose retrain finished and differs (kept in reproduce/)
 
     @property
     def max_steps(self) -> int | None:
@@ -250,11 +252,16 @@ class Grid:
             missing = [(c, p) for c, p in missing if not Path(p).is_file()]
         if missing:  # a finished cell's record came with the checkout, its files did not
             lost, path = missing[0]
-            stale = shlex.join(str(d) for d in [Path(lost["dir"]), *users_of(self.opts.out / "cells", lost["dir"])])
+            readers = [str(d) for d in users_of(self.opts.out / "cells", lost["dir"])]
+            if lost["dir"] in self.redrawn:  # its retrain is there: keep it, it becomes the cell
+                todo = (f"to take the retrain as that cell's new draw and recompute every cell that used the "
+                        f"old one: rm -r {shlex.join(readers)}, then run again with --reproduce-lost")
+            else:
+                stale = shlex.join([lost["dir"], *readers])
+                todo = f"to recompute that cell and every cell that used it: rm -r {stale}"
             retrained = "" if tried is None else f" (--reproduce-lost: {tried})"
             result = {"status": "failed", "dir": str(cell_dir),
-                      "reason": f"needs {path}, which a finished cell wrote but is not here{retrained}; to recompute "
-                                f"that cell and every cell that used it: rm -r {stale}"}
+                      "reason": f"needs {path}, which a finished cell wrote but is not here{retrained}; {todo}"}
             if not self.opts.dry_run:  # the plan lists it
                 self.log(f"[experiments] {key} failed: {result['reason']}")
             self.cells[key] = result
@@ -336,6 +343,7 @@ class Grid:
             self.reproduced[where] = None
             return None
         if not fields or differ:
+            self.redrawn.add(where)
             self.reproduced[where] = (f"retrained in {scratch} with {threads} threads, it has "
                                       f"{'; '.join(differ) or 'nothing its record can be checked against'}: "
                                       "another draw, not the files its readers used")
@@ -398,6 +406,7 @@ class Grid:
             import torch
             return {"checkpoint": str(cell_dir / CHECKPOINT), "steps": summary["step"],
                     "last_loss": summary["last"].get("loss"), "threads": torch.get_num_threads(),
+                    "train_seconds": summary["elapsed_s"],  # "seconds" is this run's: a resume's is short
                     "weights_sha256": weights_sha256(cell_dir / CHECKPOINT)}
 
         return self.cell("model", f"{variant}-{data}-s{seed}", spec, run)

@@ -188,7 +188,8 @@ def _closing(bar: tqdm):
 
 
 def train(run: TrainRun) -> dict:
-    """Train until max_steps or max_minutes; returns a summary (steps, last loss, timings)."""
+    """Train until max_steps or max_minutes; returns a summary (steps, last loss, timings; ``elapsed_s``
+    counts the runs before a resume, as far as their checkpoints say)."""
     started = time.monotonic()
     out = Path(run.out_dir)
     ckpt_path, metrics_path = out / CHECKPOINT, out / METRICS
@@ -304,4 +305,5 @@ def train(run: TrainRun) -> dict:
                 epoch, batch_index = epoch + 1, 0
     steps_here = max(1, step - (resume_payload["step"] if resume_payload else 0))
     return {"step": step, "last": last, "mean_step_s": step_s_total / steps_here,
-            "data_share": data_s_total / max(step_s_total, 1e-9), "checkpoint": str(ckpt_path)}
+            "data_share": data_s_total / max(step_s_total, 1e-9), "checkpoint": str(ckpt_path),
+            "elapsed_s": time.monotonic() - started}  # with a resumed run's time before the resume

@@ -404,12 +404,16 @@ def test_reproduce_lost_retrains_a_lost_checkpoint_and_keeps_its_readers_only_if
     blocked = json.loads((out / "experiments.json").read_text())["cells"]["eval/vip3d-cues-s0"]
     assert blocked["status"] == "failed"
     assert f"weights_sha256 {model['weights_sha256']!r} instead of {'0' * 64!r}" in blocked["reason"]
-    assert "another draw" in blocked["reason"] and f"rm -r {model['dir']}" in blocked["reason"]
+    assert "another draw" in blocked["reason"]
     assert json.loads(done.read_text()) == tampered and not ckpt.exists()
     assert (Path(model["dir"]) / "reproduce" / ckpt.name).is_file()  # the retrain is kept for a look
+    # the recipe it gives removes the readers of the old draw, not the model (its retrain stays)
+    recipe = blocked["reason"].split("rm -r ")[1]
+    assert recipe.endswith("then run again with --reproduce-lost")
+    assert recipe.split(",")[0].split() == [other["dir"]]
 
-    # with no finished reader left (the other evaluation gone too), there is nothing to stay consistent
-    # with: the retrain (here the one kept above, resumed at its last step) becomes the cell
+    # with no finished reader left (the other evaluation gone too, as the recipe says), there is nothing
+    # to stay consistent with: the retrain (here the one kept above, resumed at its last step) becomes the cell
     shutil.rmtree(other["dir"])
     assert main(args + ["--reproduce-lost"]) == 0
     assert "no finished cell read the lost one, so this one replaces it" in capsys.readouterr().out

@@ -98,6 +98,9 @@ def test_resume_after_kill_gives_the_uninterrupted_losses(data, tmp_path):
     # resuming the finished run trains nothing and reports its last step's loss terms
     again = train(TrainRun(ds, cfg, killed, resume=True, max_steps=6))
     assert again["step"] == 6 and _rows(killed) == resumed
+    # its time is the runs' before it, as the checkpoint counts them, not the moment this call took
+    counted = torch.load(killed / "checkpoint.pt", weights_only=False)["elapsed_s"]
+    assert counted > 0 and again["elapsed_s"] >= counted
     assert {k: again["last"][k] for k in ("loss", "cls", "box", "traj_reg")} == {
         k: resumed[-1][k] for k in ("loss", "cls", "box", "traj_reg")}
     assert not {"step", "lr", "grad_norm", "step_s"} & again["last"].keys()

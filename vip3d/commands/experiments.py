@@ -43,8 +43,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--reproduce-lost", action="store_true",
                    help="where a cell to run needs a checkpoint or predictor that a finished cell wrote and that is "
                         "not here, retrain that cell aside and put the file back if the retrain repeats it bit for bit "
-                        "(same weights, or same steps and loss; step budgets and the same threads repeat); else block, unless "
-                        "no finished cell read that file (then the retrain replaces it)")
+                        "(same weights, or same steps and loss; step budgets and the same threads repeat); else block, naming "
+                        "the readers of the old draw to remove, unless no finished cell read that file (then the "
+                        "retrain, kept, replaces it)")
 
 
 def run(args: argparse.Namespace) -> int:
