@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import shlex
 import time
 import traceback
@@ -252,6 +253,10 @@ class Grid:
             missing = [(c, p) for c, p in missing if not Path(p).is_file()]
         if missing:  # a finished cell's record came with the checkout, its files did not
             lost, path = missing[0]
+            if (holder := holder_of(Path(lost["dir"]))) is not None:  # another run is retraining it
+                result = self.elsewhere(key, Path(lost["dir"]), holder)
+                self.cells[key] = result
+                return result
             readers = [str(d) for d in users_of(self.opts.out / "cells", lost["dir"])]
             if lost["dir"] in self.redrawn:  # its retrain is there: keep it, it becomes the cell
                 todo = (f"to take the retrain as that cell's new draw and recompute every cell that used the "
@@ -270,7 +275,14 @@ class Grid:
             result = {"status": "to-run", "dir": str(cell_dir)}
             self.cells[key] = result
             return result
-        cell_dir.mkdir(parents=True, exist_ok=True)
+        if (holder := claim(cell_dir)) is not None:
+            result = self.elsewhere(key, cell_dir, holder)
+            self.cells[key] = result
+            return result
+        if done.is_file():  # the other process finished it just before we claimed it
+            release(cell_dir)
+            self.cells[key] = json.loads(done.read_text())
+            return self.cells[key]
         write_json_atomic(cell_dir / "cell.json", {"kind": kind, "name": name, "spec": spec})
         self.log(f"[experiments] {key} ...")
         t0 = time.perf_counter()
@@ -285,8 +297,17 @@ class Grid:
             (cell_dir / "error.txt").write_text(traceback.format_exc())
             result = {"status": "failed", "dir": str(cell_dir), "reason": f"{type(err).__name__}: {err}"}
             self.log(f"[experiments] {key} failed: {type(err).__name__}: {err} (see {cell_dir / 'error.txt'})")
+        finally:
+            release(cell_dir)
         self.cells[key] = result
         return result
+
+    def elsewhere(self, key: str, cell_dir: Path, holder: int) -> dict:
+        """The record of a cell that another live process is computing (its ``running.pid``)."""
+        reason = (f"another process (pid {holder}) is computing {cell_dir}: this run leaves it, "
+                  "a run after that one ends finds it finished")
+        self.log(f"[experiments] {key} not run: {reason}")
+        return {"status": "not-run", "dir": str(cell_dir), "reason": reason}
 
     def reproduce(self, lost: dict) -> str | None:
         """Retrain a finished cell whose files are not here into ``<its dir>/reproduce`` and, if the
@@ -311,6 +332,8 @@ class Grid:
 
         import torch
         scratch = Path(where) / "reproduce"
+        if claim(Path(where)) is not None:  # the reader finds the holder and leaves it (Grid.cell)
+            return "another process is retraining it"
         threads, before = int(lost.get("threads") or self.opts.threads), torch.get_num_threads()
         self.log(f"[experiments] {key}: its files are not here; retraining it in {scratch} ({threads} threads) ...")
         t0 = time.perf_counter()
@@ -322,6 +345,7 @@ class Grid:
             return self.reproduced[where]
         finally:
             torch.set_num_threads(before)
+            release(Path(where))
         seconds = time.perf_counter() - t0
         fields = ["weights_sha256"] if "weights_sha256" in lost else [k for k in REPEATED if k in lost]
         differ = [f"{k} {out.get(k)!r} instead of {lost[k]!r}" for k in fields if out.get(k) != lost[k]]
@@ -585,7 +609,7 @@ def format_plan(cells: dict[str, dict]) -> str:
     """A dry run's cells: how many are done, then each one to run or blocked (with what blocks it)."""
     by = {s: [k for k, c in cells.items() if c.get("status") == s] for s in ("done", "to-run", "failed", "not-run")}
     lines = [f"{len(by['done'])} done, {len(by['to-run'])} to run, {len(by['failed'])} blocked, "
-             f"{len(by['not-run'])} not run (filtered out by --only, or reading a cell that is)"]
+             f"{len(by['not-run'])} not run (filtered out by --only, computed by another process, or reading a cell that is)"]
     lines += [f"  to run   {k}" + (f" ({cells[k]['reason']})" if cells[k].get("reason") else "") for k in by["to-run"]]
     lines += [f"  blocked  {k}: {cells[k].get('reason')}" for k in by["failed"]]
     return "\n".join(lines)
@@ -595,6 +619,64 @@ def _artifacts(cells: tuple[dict | None, ...]) -> list[tuple[dict, str]]:
     """(cell, file) of the files finished ``cells`` wrote for later cells (checkpoint, predictor)."""
     return [(c, c[k]) for c in cells if c is not None and c.get("status") == "done"
             for k in ("checkpoint", "predictor") if c.get(k)]
+
+
+LOCK = "running.pid"  # in a cell directory while a process computes it (or retrains it aside)
+
+
+def holder_of(cell_dir: Path) -> int | None:
+    """The pid of a live process other than this one that holds ``cell_dir``'s lock, else None. A
+    lock still empty (its holder between creating and writing it) counts as held for a minute."""
+    lock = Path(cell_dir) / LOCK
+    try:
+        text, age = lock.read_text().strip(), time.time() - lock.stat().st_mtime
+    except OSError:
+        return None
+    if not text:
+        return -1 if age < 60 else None
+    try:
+        pid = int(text)
+    except ValueError:
+        return None
+    if pid == os.getpid():
+        return None
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return None  # its process is gone (killed, or a session's end): stale
+    except PermissionError:
+        pass  # alive, another user's
+    return pid
+
+
+def claim(cell_dir: Path) -> int | None:
+    """Take ``cell_dir``'s lock for this process: None when taken, else the live holder's pid. A
+    stale lock (its process gone) is taken over, so a killed run never blocks the next one."""
+    cell_dir = Path(cell_dir)
+    cell_dir.mkdir(parents=True, exist_ok=True)
+    lock = cell_dir / LOCK
+    for _ in range(3):
+        try:
+            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            if (holder := holder_of(cell_dir)) is not None:
+                return holder
+            lock.unlink(missing_ok=True)
+            continue
+        with os.fdopen(fd, "w") as f:
+            f.write(str(os.getpid()))
+        return None
+    return holder_of(cell_dir) or -1
+
+
+def release(cell_dir: Path) -> None:
+    """Drop this process's lock on ``cell_dir`` (not another's)."""
+    lock = Path(cell_dir) / LOCK
+    try:
+        if lock.read_text().strip() == str(os.getpid()):
+            lock.unlink()
+    except OSError:
+        pass
 
 
 def users_of(cells_root: Path, cell_dir: str) -> list[Path]:

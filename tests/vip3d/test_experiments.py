@@ -227,7 +227,8 @@ def test_dry_run_plan_lists_every_cell_of_the_grid_once(tmp_path, capsys):
             "--seeds", "0", "--no-progress", "--dry-run"]
     assert main(args) == 0
     assert capsys.readouterr().out.splitlines()[0] == "0 done, 26 to run, 0 blocked, 0 not run " \
-                                                      "(filtered out by --only, or reading a cell that is)"
+                                                      "(filtered out by --only, computed by another process, " \
+                                                      "or reading a cell that is)"
     assert main(args + ["--only", "model/allocentric-goal", "eval/vip3d-hidden"]) == 0
     plan = capsys.readouterr().out.splitlines()
     # the hidden ViP3D evaluation reads the hidden model, which --only leaves out: neither runs
@@ -423,3 +424,44 @@ def test_reproduce_lost_retrains_a_lost_checkpoint_and_keeps_its_readers_only_if
     assert not (Path(model["dir"]) / "reproduce").exists()
     final = json.loads((out / "experiments.json").read_text())["cells"]
     assert final["eval/vip3d-cues-s0"]["status"] == final["eval/traditional-kf-cues-s0"]["status"] == "done"
+
+
+def test_a_cell_another_live_process_computes_is_left_to_it_and_a_dead_ones_lock_is_taken_over(tmp_path, capsys):
+    """Two `vip3d experiments` over one --out (two seeds side by side, or a rerun started while the
+    first still runs) must not compute the same cell at once: a cell whose running.pid names a live
+    process is left to it (not run, saying who), a lock whose process is gone is taken over."""
+    import signal
+    import subprocess
+
+    from vip3d.cli import main
+    from vip3d.experiments import LOCK
+
+    out = tmp_path / "r"
+    args = ["experiments", "--preset", "cpu-tiny", "--data", str(make_fake_nuscenes(tmp_path / "cues")),
+            "--out", str(out), "--seeds", "0", "--no-progress", "--only", "predictor/gt-allocentric-regression-cues-s0"]
+    assert main(args) == 0
+    capsys.readouterr()
+    key = "predictor/gt-allocentric-regression-cues-s0"
+    first = json.loads((out / "experiments.json").read_text())["cells"][key]
+    cell = Path(first["dir"])
+    assert first["status"] == "done" and not (cell / LOCK).exists()  # released when done
+
+    other = subprocess.Popen(["sleep", "60"])  # a live process that holds the cell
+    try:
+        (cell / "done.json").unlink()
+        (cell / LOCK).write_text(str(other.pid))
+        assert main(args) == 0
+        log = capsys.readouterr().out
+        left = json.loads((out / "experiments.json").read_text())["cells"][key]
+        assert left["status"] == "not-run" and f"pid {other.pid}" in left["reason"]
+        assert f"[experiments] {key} not run: another process (pid {other.pid})" in log
+        assert not (cell / "done.json").exists() and (cell / LOCK).read_text() == str(other.pid)
+    finally:
+        other.send_signal(signal.SIGKILL)
+        other.wait()
+    # its holder is gone (a killed run): the next run takes the lock over and computes the cell
+    assert main(args) == 0
+    assert f"[experiments] {key} ..." in capsys.readouterr().out
+    again = json.loads((cell / "done.json").read_text())
+    assert again["status"] == "done" and again["final_loss"] == first["final_loss"]
+    assert not (cell / LOCK).exists()
