@@ -272,7 +272,9 @@ class Grid:
             self.cells[key] = result
             return result
         if self.opts.dry_run:  # its dependencies are done or to run before it
-            result = {"status": "to-run", "dir": str(cell_dir)}
+            holder = holder_of(cell_dir)
+            result = {"status": "to-run", "dir": str(cell_dir)} if holder is None else \
+                self.elsewhere(key, cell_dir, holder)
             self.cells[key] = result
             return result
         if (holder := claim(cell_dir)) is not None:

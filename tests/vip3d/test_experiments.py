@@ -456,6 +456,9 @@ def test_a_cell_another_live_process_computes_is_left_to_it_and_a_dead_ones_lock
         assert left["status"] == "not-run" and f"pid {other.pid}" in left["reason"]
         assert f"[experiments] {key} not run: another process (pid {other.pid})" in log
         assert not (cell / "done.json").exists() and (cell / LOCK).read_text() == str(other.pid)
+        assert main(args + ["--dry-run"]) == 0  # the plan counts it as not run, not as to run
+        plan = capsys.readouterr().out
+        assert "0 to run, 0 blocked" in plan and f"{key} not run: another process (pid {other.pid})" in plan
     finally:
         other.send_signal(signal.SIGKILL)
         other.wait()
