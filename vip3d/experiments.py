@@ -254,7 +254,7 @@ class Grid:
         if missing:  # a finished cell's record came with the checkout, its files did not
             lost, path = missing[0]
             if (holder := holder_of(Path(lost["dir"]))) is not None:  # another run is retraining it
-                result = self.elsewhere(key, Path(lost["dir"]), holder)
+                result = self.elsewhere(key, cell_dir, holder, busy=Path(lost["dir"]))
                 self.cells[key] = result
                 return result
             readers = [str(d) for d in users_of(self.opts.out / "cells", lost["dir"])]
@@ -304,9 +304,10 @@ class Grid:
         self.cells[key] = result
         return result
 
-    def elsewhere(self, key: str, cell_dir: Path, holder: int) -> dict:
-        """The record of a cell that another live process is computing (its ``running.pid``)."""
-        reason = (f"another process (pid {holder}) is computing {cell_dir}: this run leaves it, "
+    def elsewhere(self, key: str, cell_dir: Path, holder: int, busy: Path | None = None) -> dict:
+        """The record of a cell that another live process is computing (its ``running.pid``), or whose
+        dependency ``busy`` it is retraining."""
+        reason = (f"another process (pid {holder}) is computing {busy or cell_dir}: this run leaves it, "
                   "a run after that one ends finds it finished")
         self.log(f"[experiments] {key} not run: {reason}")
         return {"status": "not-run", "dir": str(cell_dir), "reason": reason}

@@ -355,9 +355,10 @@ def test_reproduce_lost_retrains_a_lost_checkpoint_and_keeps_its_readers_only_if
     needed it runs; a retrain that differs leaves the record alone and blocks the reader, saying why,
     unless no finished cell read the lost file: then the retrain replaces the cell."""
     import shutil
+    import subprocess
 
     from vip3d.cli import main
-    from vip3d.experiments import weights_sha256
+    from vip3d.experiments import LOCK, weights_sha256
 
     out = tmp_path / "r"
     args = ["experiments", "--preset", "cpu-tiny", "--data", str(make_fake_nuscenes(tmp_path / "cues")),
@@ -386,7 +387,19 @@ def test_reproduce_lost_retrains_a_lost_checkpoint_and_keeps_its_readers_only_if
     plan = capsys.readouterr().out
     assert f"to run   eval/vip3d-cues-s0 (after retraining {model['dir']} to put back {ckpt})" in plan
     assert not ckpt.exists()
-    assert main(args + ["--reproduce-lost"]) == 0
+    # while another live process retrains it (its lock in the model's dir), this run leaves it
+    holder = subprocess.Popen(["sleep", "60"])
+    try:
+        (Path(model["dir"]) / LOCK).write_text(str(holder.pid))
+        assert main(args + ["--reproduce-lost"]) == 0
+        log = capsys.readouterr().out
+        assert "retraining it" not in log and not ckpt.exists()
+        left = json.loads((out / "experiments.json").read_text())["cells"]["eval/vip3d-cues-s0"]
+        assert left["status"] == "not-run" and f"(pid {holder.pid}) is computing {model['dir']}" in left["reason"]
+    finally:
+        holder.kill()
+        holder.wait()
+    assert main(args + ["--reproduce-lost"]) == 0  # its holder gone: the lock is taken over
     log = capsys.readouterr().out
     assert "model/allocentric-regression-cues-s0: retrained in" in log and "the same steps, last_loss" in log
     assert "[experiments] model/allocentric-regression-cues-s0 ..." not in log  # its cell is not recomputed
