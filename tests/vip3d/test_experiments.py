@@ -357,8 +357,9 @@ def test_reproduce_lost_retrains_a_lost_checkpoint_and_keeps_its_readers_only_if
     import shutil
     import subprocess
 
+    from vip3d.cell_lock import LOCK
     from vip3d.cli import main
-    from vip3d.experiments import LOCK, weights_sha256
+    from vip3d.experiments import weights_sha256
 
     out = tmp_path / "r"
     args = ["experiments", "--preset", "cpu-tiny", "--data", str(make_fake_nuscenes(tmp_path / "cues")),
@@ -446,8 +447,8 @@ def test_a_cell_another_live_process_computes_is_left_to_it_and_a_dead_ones_lock
     import signal
     import subprocess
 
+    from vip3d.cell_lock import LOCK
     from vip3d.cli import main
-    from vip3d.experiments import LOCK
 
     out = tmp_path / "r"
     args = ["experiments", "--preset", "cpu-tiny", "--data", str(make_fake_nuscenes(tmp_path / "cues")),
