@@ -1,5 +1,7 @@
 """`vip3d experiments` on cpu-tiny and the fake dataset: the grid runs, tables come out, reruns resume."""
 import json
+import os
+import subprocess
 import sys
 from pathlib import Path
 
@@ -348,6 +350,19 @@ def test_both_table2_predictors_learn_from_one_run_over_the_train_split(tmp_path
     assert [load_predictor(c["predictor"]).cfg.query_dim for c in (tracks, queries)] == [0, 32]
 
 
+def hold_lock(path: Path) -> subprocess.Popen:
+    """Another process that holds the cell lock at ``path`` (an exclusive flock, its pid written) until killed."""
+    code = ("import fcntl, os, sys, time\n"
+            "fd = os.open(sys.argv[1], os.O_RDWR | os.O_CREAT)\n"
+            "fcntl.flock(fd, fcntl.LOCK_EX)\n"
+            "os.write(fd, str(os.getpid()).encode())\n"
+            "print('held', flush=True)\n"
+            "time.sleep(120)\n")
+    proc = subprocess.Popen([sys.executable, "-c", code, str(path)], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "held"
+    return proc
+
+
 def test_reproduce_lost_retrains_a_lost_checkpoint_and_keeps_its_readers_only_if_it_repeats(tmp_path, capsys):
     """A checkout on another machine has a finished model's record but not its checkpoint: with
     --reproduce-lost the model is retrained aside and its file put back when the retrain has the same
@@ -355,7 +370,6 @@ def test_reproduce_lost_retrains_a_lost_checkpoint_and_keeps_its_readers_only_if
     needed it runs; a retrain that differs leaves the record alone and blocks the reader, saying why,
     unless no finished cell read the lost file: then the retrain replaces the cell."""
     import shutil
-    import subprocess
 
     from vip3d.cell_lock import LOCK
     from vip3d.cli import main
@@ -389,9 +403,8 @@ def test_reproduce_lost_retrains_a_lost_checkpoint_and_keeps_its_readers_only_if
     assert f"to run   eval/vip3d-cues-s0 (after retraining {model['dir']} to put back {ckpt})" in plan
     assert not ckpt.exists()
     # while another live process retrains it (its lock in the model's dir), this run leaves it
-    holder = subprocess.Popen(["sleep", "60"])
+    holder = hold_lock(Path(model["dir"]) / LOCK)
     try:
-        (Path(model["dir"]) / LOCK).write_text(str(holder.pid))
         assert main(args + ["--reproduce-lost"]) == 0
         log = capsys.readouterr().out
         assert "retraining it" not in log and not ckpt.exists()
@@ -445,7 +458,6 @@ def test_a_cell_another_live_process_computes_is_left_to_it_and_a_dead_ones_lock
     first still runs) must not compute the same cell at once: a cell whose running.pid names a live
     process is left to it (not run, saying who), a lock whose process is gone is taken over."""
     import signal
-    import subprocess
 
     from vip3d.cell_lock import LOCK
     from vip3d.cli import main
@@ -460,10 +472,13 @@ def test_a_cell_another_live_process_computes_is_left_to_it_and_a_dead_ones_lock
     cell = Path(first["dir"])
     assert first["status"] == "done" and not (cell / LOCK).exists()  # released when done
 
-    other = subprocess.Popen(["sleep", "60"])  # a live process that holds the cell
+    (cell / "done.json").unlink()
+    # a file that names a live pid but is not locked (a dead run's pid reused) holds nothing
+    (cell / LOCK).write_text(str(os.getppid()))
+    assert main(args + ["--dry-run"]) == 0
+    assert "0 done, 1 to run" in capsys.readouterr().out
+    other = hold_lock(cell / LOCK)  # a live process that holds the cell
     try:
-        (cell / "done.json").unlink()
-        (cell / LOCK).write_text(str(other.pid))
         assert main(args) == 0
         log = capsys.readouterr().out
         left = json.loads((out / "experiments.json").read_text())["cells"][key]
