@@ -13,7 +13,9 @@ COMMANDS = {
     "predict": ("vip3d.commands.predict", "run a checkpoint online over a split and write results JSON"),
     "eval": ("vip3d.commands.eval", "EPA, minADE/minFDE/MR, AMOTA/IDS and mAP of a results file"),
     "experiments": ("vip3d.commands.experiments", "train and evaluate the paper's tables and the cue ablation"),
+    "probe": ("vip3d.commands.probe", "linear probes of the cues and intents on the agent queries of matched tracks"),
     "visualize": ("vip3d.commands.visualize", "rerun recording and pictures of predictions vs ground truth"),
+    "export-weights": ("vip3d.commands.export_weights", "write a perception run's weights (for --init) with its sha256"),
 }
 
 

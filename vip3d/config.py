@@ -58,6 +58,13 @@ class PredictionFrame(enum.Enum):
     EGOCENTRIC = "egocentric"  # ego frame, offsets from the agent's centre
 
 
+class Stage(enum.Enum):
+    """What `vip3d train` trains."""
+
+    FULL = "full"  # ViP3D end to end: detection, tracking and trajectories over clips
+    PERCEPTION = "perception"  # a single-frame detector: backbone, FPN, image head, DETR3D head (perception_stage)
+
+
 #: the heading of an allocentric frame: the box's yaw or the track's direction of motion
 #: (PredictionConfig.frame_heading; the traditional pipelines' PredictRun.frame_heading)
 FRAME_HEADINGS = ("box", "motion")
@@ -122,6 +129,13 @@ class HeadConfig:
             traditional pipelines' input) pass a class-wise circle NMS of this ground-plane radius
             [m] (``boxes.circle_nms``; 0: every query's box is reported). ViP3D's own tracks have the
             tracker's birth rules instead.
+        cue_head: a branch on the last layer's queries predicting each box's cue attributes
+            (indicator lit, brake lit, a pedestrian's head; vip3d/data/cues.py), trained with
+            ``LossConfig.cue`` on SimScenes' cue tables.
+        keypoints: each query samples the image at its box's centre, its four lamp corners and its
+            top (a pedestrian's head), from the previous layer's box, instead of its centre alone.
+        learned_keypoints: points per query at learned offsets from its box (in box units, as
+            Sparse4D's keypoints), sampled besides the fixed ones (with ``keypoints``).
     """
 
     hidden_dim: int = 256
@@ -137,6 +151,9 @@ class HeadConfig:
     num_proposals: int = 0
     quality_branch: bool = False
     nms_radius_m: float = 0.0
+    cue_head: bool = False
+    keypoints: bool = False
+    learned_keypoints: int = 2
 
     def __post_init__(self):
         if self.hidden_dim % self.num_heads:
@@ -150,6 +167,8 @@ class HeadConfig:
             raise ValueError(f"HeadConfig.nms_radius_m must be >= 0 m, got {self.nms_radius_m}")
         if self.num_proposals < 0 or (self.num_proposals and not self.image_aux):
             raise ValueError("HeadConfig: num_proposals must be >= 0 and needs image_aux")
+        if self.learned_keypoints < 0:
+            raise ValueError(f"HeadConfig.learned_keypoints must be >= 0, got {self.learned_keypoints}")
 
     @property
     def num_newborn(self) -> int:
@@ -391,6 +410,7 @@ class LossConfig:
         quality: weight of the quality branch's binary cross-entropy (used when model.head.quality_branch).
         quality_scale_m: a matched query's quality target is exp(-d / this), d its box centre's
             ground-plane distance to its agent [m] (1 m: 0.61 at 0.5 m, 0.14 at 2 m).
+        cue: weight of the cue head's class-weighted cross-entropy (used when model.head.cue_head).
     """
 
     cls: float = 2.0
@@ -408,6 +428,7 @@ class LossConfig:
     image_offset: float = 1.0
     quality: float = 1.0
     quality_scale_m: float = 1.0
+    cue: float = 1.0
 
     def __post_init__(self):
         if not self.quality_scale_m > 0:
@@ -453,6 +474,7 @@ class TrainConfig:
             tracks 10+ keyframes old, 16% were more than 5 m from any vehicle (the Kalman filter's
             on the same detector: 2%).
         loss: loss weights.
+        stage: what is trained (``perception_stage`` makes a config a single-frame detector's).
     """
 
     batch_size: int = 1
@@ -470,8 +492,12 @@ class TrainConfig:
     track_erase: float = 0.0
     track_insert: float = 0.0
     loss: LossConfig = field(default_factory=LossConfig)
+    stage: Stage = Stage.FULL
 
     def __post_init__(self):
+        if self.stage is Stage.PERCEPTION and (self.history_frames or self.track_erase or self.track_insert):
+            raise ValueError("TrainConfig: the perception stage trains a single-frame detector: "
+                             "history_frames, track_erase and track_insert must be 0")
         if self.history_frames < 0:
             raise ValueError(f"TrainConfig.history_frames must be >= 0, got {self.history_frames}")
         if not 0 <= self.track_erase < 1:
@@ -498,6 +524,9 @@ class ViP3DConfig:
             raise ValueError(f"prediction.future_steps {self.model.prediction.future_steps} != data.future_steps {self.data.future_steps}")
         if self.model.head.num_classes != len(self.data.classes):
             raise ValueError(f"head.num_classes {self.model.head.num_classes} != len(data.classes) {len(self.data.classes)}")
+        if self.train.stage is Stage.PERCEPTION and self.data.clip_len != 1:
+            raise ValueError(f"the perception stage trains on single frames: data.clip_len must be 1, "
+                             f"got {self.data.clip_len}")
         h, w = self.data.image_hw
         stride = 4 * 2 ** self.model.backbone.out_stages[-1]
         if h < stride or w < stride:
@@ -574,6 +603,18 @@ PAPER = ViP3DConfig(
 )
 
 PRESETS: dict[str, ViP3DConfig] = {c.name: c for c in (CPU_TINY, CPU_SMALL, PAPER)}
+
+
+def perception_stage(cfg: ViP3DConfig) -> ViP3DConfig:
+    """``cfg`` as a single-frame detector's run (``vip3d train --stage perception``): clips of one
+    keyframe, as many frames per step as a clip of ``cfg`` holds, no tracking augmentations; the
+    model is ``cfg``'s (its tracker, map encoder and decoder stay untrained)."""
+    if cfg.train.stage is Stage.PERCEPTION:
+        return cfg
+    frames = cfg.train.batch_size * cfg.data.clip_len
+    return replace(cfg, data=replace(cfg.data, clip_len=1),
+                   train=replace(cfg.train, stage=Stage.PERCEPTION, batch_size=frames, history_frames=0,
+                                 track_erase=0.0, track_insert=0.0))
 
 
 def get_preset(name: str) -> ViP3DConfig:

@@ -24,6 +24,10 @@ dataset every query collapsed to one image-independent offset (box loss rising 2
     quality   binary cross-entropy of the quality branch on matched queries towards
               exp(-|centre_xy - agent_xy| / quality_scale_m), the distance taken without gradient
               (the branch learns to rate boxes, not to move them); averaged over layers like box
+    cue       the cue head's cross-entropy per attribute (vip3d/data/cues.py) on the matched queries
+              whose agent has that attribute, class-weighted (``cue_class_weights``: a lit indicator
+              is rare), summed over the attributes
+A frame decoded without prediction (the perception stage) has no trajectory terms.
 """
 from __future__ import annotations
 
@@ -34,6 +38,7 @@ import torch.nn.functional as F
 
 from vip3d.config import LossConfig
 from vip3d.data.batch import ClipBatch, FrameBatch
+from vip3d.data.cues import CUE_ATTRIBUTES, cue_logit_slices
 from vip3d.matcher import HungarianMatcher, build_matcher
 from vip3d.model.boxes import encode_boxes
 from vip3d.model.decoders import TrajectoryDecoder, TrajectoryTarget
@@ -60,18 +65,21 @@ class ClipLoss:
 class ViP3DCriterion:
     """Assignment + one method per loss term + an explicit weight table."""
 
-    def __init__(self, cfg: LossConfig, matcher: HungarianMatcher, decoder: TrajectoryDecoder, num_classes: int):
+    def __init__(self, cfg: LossConfig, matcher: HungarianMatcher, decoder: TrajectoryDecoder, num_classes: int,
+                 cue_class_weights: list[torch.Tensor] | None = None):
         self.cfg = cfg
         self.matcher = matcher
         self.decoder = decoder
         self.num_classes = num_classes
         self.box_weights = torch.tensor(cfg.box_component_weights)
+        # per cue attribute, (classes,) weights of its cross-entropy (None: all 1)
+        self.cue_class_weights = cue_class_weights or [torch.ones(len(c)) for c in CUE_ATTRIBUTES.values()]
 
     def weight(self, term: str) -> float:
         """The weight table: cls, box, traj_mode, and every other decoder term under traj."""
         table = {"cls": self.cfg.cls, "box": self.cfg.box, "traj_mode": self.cfg.traj_mode,
                  "image_heat": self.cfg.image_heat, "image_depth": self.cfg.image_depth,
-                 "image_offset": self.cfg.image_offset, "quality": self.cfg.quality}
+                 "image_offset": self.cfg.image_offset, "quality": self.cfg.quality, "cue": self.cfg.cue}
         return table.get(term, self.cfg.traj if term.startswith("traj_") else 0.0)
 
     @torch.no_grad()
@@ -154,6 +162,20 @@ class ViP3DCriterion:
         target = quality_target(codes[bi, qi, :2].detach(), gt_xy, self.cfg.quality_scale_m)
         return F.binary_cross_entropy_with_logits(quality[bi, qi], target)
 
+    def loss_cue(self, cues: torch.Tensor, frame: FrameBatch, a: TrackAssignment) -> torch.Tensor:
+        """Class-weighted cross-entropy of (B, Q, NUM_CUE_LOGITS) cue logits of matched queries, per
+        attribute over the agents it applies to, summed over attributes."""
+        bi, qi = torch.nonzero(a.matched, as_tuple=True)
+        mi = a.target_index[bi, qi]
+        target, known = frame.gt_cues[bi, mi], frame.gt_cues_valid[bi, mi]  # (A, 3)
+        total = cues.new_zeros(())
+        for k, (part, weights) in enumerate(zip(cue_logit_slices(), self.cue_class_weights)):
+            rows = known[:, k]
+            if rows.any():
+                total = total + F.cross_entropy(cues[bi[rows], qi[rows], part], target[rows, k],
+                                                weight=weights.to(cues))
+        return total
+
     def loss_traj(self, out: FrameOutput, frame: FrameBatch, a: TrackAssignment) -> dict[str, torch.Tensor]:
         """The decoder's terms on matched queries whose agent has at least one future step."""
         bi, qi = torch.nonzero(a.matched, as_tuple=True)
@@ -173,7 +195,11 @@ class ViP3DCriterion:
         per_layer = [(l, self.layer_assignment(out, frame, a, l)) for l in layers]
         cls = torch.stack([self.loss_cls(out.logits[l], out, frame, al) for l, al in per_layer]).mean()
         box = torch.stack([self.loss_box(out.codes[l], frame, al) for l, al in per_layer]).mean()
-        terms = {"cls": cls, "box": box, **self.loss_traj(out, frame, a), **self.loss_image(out, frame)}
+        terms = {"cls": cls, "box": box, **self.loss_image(out, frame)}
+        if out.agents is not None:
+            terms.update(self.loss_traj(out, frame, a))
+        if out.cues is not None:
+            terms["cue"] = self.loss_cue(out.cues, frame, a)
         if out.quality is not None:
             terms["quality"] = torch.stack([self.loss_quality(out.quality[l], out.codes[l], frame, al)
                                             for l, al in per_layer]).mean()
@@ -200,14 +226,15 @@ class ViP3DCriterion:
         return ClipLoss(total=total, terms=terms, num_matched=matched)
 
     def __call__(self, model: ViP3D, clip: ClipBatch, history: int = 0, erase: float = 0.0,
-                 insert: float = 0.0) -> ClipLoss:
+                 insert: float = 0.0, predict: bool = True) -> ClipLoss:
         """Run ``model`` over ``clip`` with this criterion's assignment and return the loss of its
         frames after the first ``history`` (those run without gradient and only carry tracks);
         ``erase`` and ``insert`` are the track query erasing and false-positive insertion
-        probabilities (ViP3D.forward_clip)."""
+        probabilities (ViP3D.forward_clip); without ``predict`` no trajectory terms (a detector's)."""
         if not 0 <= history < clip.num_frames:
             raise ValueError(f"history {history} must leave at least one of the clip's {clip.num_frames} frames")
-        results = model.forward_clip(clip, self.assign, history=history, erase=erase, insert=insert)
+        results = model.forward_clip(clip, self.assign, history=history, erase=erase, insert=insert,
+                                     predict=predict)
         return self.clip_loss(results[history:], ClipBatch(clip.frames[history:]))
 
 
@@ -216,7 +243,8 @@ def quality_target(pred_xy: torch.Tensor, gt_xy: torch.Tensor, scale_m: float) -
     return torch.exp(-(pred_xy - gt_xy).norm(dim=-1) / scale_m)
 
 
-def build_criterion(cfg: LossConfig, model: ViP3D) -> ViP3DCriterion:
-    """The criterion for ``model`` (its decoder supplies the trajectory terms)."""
+def build_criterion(cfg: LossConfig, model: ViP3D, cue_class_weights: list[torch.Tensor] | None = None) -> ViP3DCriterion:
+    """The criterion for ``model`` (its decoder supplies the trajectory terms; ``cue_class_weights``
+    weigh the cue head's classes, ``vip3d.data.cues.cue_class_weights``)."""
     matcher = build_matcher(cfg.match_cls, cfg.match_box, cfg.box_component_weights, cfg.focal_alpha, cfg.focal_gamma)
-    return ViP3DCriterion(cfg, matcher, model.decoder, model.cfg.head.num_classes)
+    return ViP3DCriterion(cfg, matcher, model.decoder, model.cfg.head.num_classes, cue_class_weights)

@@ -28,7 +28,7 @@ from typing import Protocol
 
 import numpy as np
 
-from vip3d.config import FRAME_HEADINGS
+from vip3d.config import FRAME_HEADINGS, Stage
 from vip3d.data.geometry import matrix_to_quat
 from vip3d.errors import UserError
 from vip3d.metrics.results_file import ResultsFile, SamplePredictions, save_results
@@ -211,6 +211,10 @@ def predict(run: PredictRun) -> dict:
 
     t_start = time.perf_counter()
     model, cfg = load_checkpoint(run.checkpoint, run.device)
+    if cfg.train.stage is Stage.PERCEPTION and run.method in ("vip3d", "trajectories", "trajectories+queries"):
+        raise UserError(f"{run.checkpoint}: a perception-stage detector has no trained tracker or trajectory "
+                        f"head, so method {run.method!r} means nothing; use --method detections or a traditional "
+                        f"pipeline, or fine-tune it first (vip3d train --init {run.checkpoint})")
     reader = NuScenesReader(run.data_dir)
     scenes = list(run.scenes) if run.scenes is not None else split_scene_names(reader, run.split)
     pipeline = build_pipeline(run, model, cfg, reader)

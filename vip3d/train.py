@@ -28,15 +28,18 @@ import torch
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
-from vip3d.config import ViP3DConfig, from_dict, to_dict
+from vip3d.config import Stage, ViP3DConfig, from_dict, to_dict
 from vip3d.criterion import ViP3DCriterion, build_criterion
 from vip3d.data.batch import ClipBatch
+from vip3d.data.cues import balanced_weights, cue_class_counts
 from vip3d.data.dataset import ClipDataset, collate_clips
 from vip3d.errors import UserError
 from vip3d.model import ViP3D, build_model
+from vip3d.weights import WEIGHTS_FORMAT, init_from_perception
 
 CHECKPOINT = "checkpoint.pt"
 METRICS = "metrics.jsonl"
+INIT = "init.json"  # what a run started from (``TrainRun.init``): path, sha256, tensors loaded
 
 
 class NonFiniteError(UserError):
@@ -58,6 +61,8 @@ class TrainRun:
             all: a resumed run counts the time up to its checkpoint (kept in it), so a run killed and
             resumed stops where an uninterrupted one would; None: no limit.
         device: torch device name.
+        init: a perception checkpoint or weights file whose perception part (backbone, FPN, image
+            head, DETR3D head) the new run starts from (vip3d/weights.py); None: random weights.
     """
 
     data_dir: Path
@@ -68,6 +73,7 @@ class TrainRun:
     max_steps: int | None = None
     max_minutes: float | None = None
     device: str = "cpu"
+    init: Path | None = None
 
 
 def learning_rate_factor(step: int, warmup_steps: int, max_steps: int, min_ratio: float) -> float:
@@ -126,7 +132,8 @@ def save_checkpoint(path: Path, model, optimizer, scheduler, cfg: ViP3DConfig, s
 
 
 def load_checkpoint(path: str | Path, device: str = "cpu") -> tuple[ViP3D, ViP3DConfig]:
-    """The trained model (eval mode, on ``device``) and its configuration."""
+    """The trained model (eval mode, on ``device``) and its configuration; a perception weights
+    file (vip3d/weights.py) gives a model whose tracker, map encoder and decoder are untrained."""
     path = Path(path)
     if not path.is_file():
         raise UserError(f"{path}: checkpoint not found")
@@ -135,6 +142,11 @@ def load_checkpoint(path: str | Path, device: str = "cpu") -> tuple[ViP3D, ViP3D
         cfg = from_dict(payload["config"])
     except (KeyError, ValueError, RuntimeError, EOFError) as err:
         raise UserError(f"{path}: not a vip3d checkpoint ({err})") from None
+    if payload.get("format") == WEIGHTS_FORMAT:  # perception weights: the rest of the model stays untrained
+        torch.manual_seed(0)
+        model = build_model(cfg.model).to(device)
+        init_from_perception(model, path)
+        return model.eval(), cfg
     model = build_model(cfg.model).to(device)
     try:
         model.load_state_dict(payload["model"])
@@ -166,12 +178,12 @@ def last_logged_loss(path: Path) -> dict[str, float]:
 
 @torch.no_grad()
 def validation_loss(model: ViP3D, criterion: ViP3DCriterion, clips: list[ClipBatch], device: str,
-                    history: int = 0) -> dict[str, float]:
+                    history: int = 0, predict: bool = True) -> dict[str, float]:
     """Mean loss terms over fixed validation clips (eval mode; no RNG is consumed)."""
     model.eval()
     sums: dict[str, float] = {}
     for clip in clips:
-        loss = criterion(model, clip.to(device), history)
+        loss = criterion(model, clip.to(device), history, predict=predict)
         for k, v in {"val_loss": float(loss.total.detach()), **{f"val_{n}": v for n, v in loss.terms.items()}}.items():
             sums[k] = sums.get(k, 0.0) + v
     model.train()
@@ -195,6 +207,9 @@ def train(run: TrainRun) -> dict:
     ckpt_path, metrics_path = out / CHECKPOINT, out / METRICS
     cfg, seed = run.cfg, run.seed
     resume_payload = None
+    if run.resume and run.init is not None:
+        raise UserError("--init starts a new run from perception weights; a resumed run already holds its "
+                        "weights: drop --init")
     if run.resume:
         if not ckpt_path.is_file():
             raise UserError(f"{ckpt_path}: nothing to resume (no checkpoint); drop --resume to start a new run")
@@ -229,7 +244,15 @@ def train(run: TrainRun) -> dict:
     # --- model, loss, optimiser, schedule
     torch.manual_seed(seed)
     model = build_model(cfg.model).to(run.device).train()
-    criterion = build_criterion(tc.loss, model)
+    if run.init is not None and resume_payload is None:
+        info = init_from_perception(model, run.init)
+        (out / INIT).write_text(json.dumps(info, indent=1) + "\n")
+    cue_weights = None
+    if cfg.model.head.cue_head:  # balanced over the train split's agents (a lit indicator is rare)
+        counts = cue_class_counts(train_set.reader, train_set.scene_names)
+        cue_weights = [torch.tensor(balanced_weights(c), dtype=torch.float32) for c in counts]
+    criterion = build_criterion(tc.loss, model, cue_weights)
+    predict = tc.stage is Stage.FULL  # the perception stage trains a detector: no trajectory terms
     optimizer = torch.optim.AdamW(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
     scheduler = torch.optim.lr_scheduler.LambdaLR(
         optimizer, lambda s: learning_rate_factor(s, tc.warmup_steps, tc.max_steps, tc.min_lr_ratio))
@@ -264,7 +287,7 @@ def train(run: TrainRun) -> dict:
                 check_finite_inputs(clip)
                 clip = clip.to(run.device)
 
-                loss = criterion(model, clip, tc.history_frames, tc.track_erase, tc.track_insert)
+                loss = criterion(model, clip, tc.history_frames, tc.track_erase, tc.track_insert, predict)
                 if not torch.isfinite(loss.total):
                     bad = [k for k, v in loss.terms.items() if not math.isfinite(v)] or ["total"]
                     raise NonFiniteError(f"non-finite loss term '{bad[0]}' at step {step + 1} "
@@ -285,7 +308,7 @@ def train(run: TrainRun) -> dict:
                 row = {"step": step, "epoch": epoch, "lr": lr, **last,
                        "num_matched": loss.num_matched, "grad_norm": float(grad_norm), "data_s": data_s, "step_s": step_s}
                 if val_clips and step % tc.val_every == 0:
-                    row.update(validation_loss(model, criterion, val_clips, run.device, tc.history_frames))
+                    row.update(validation_loss(model, criterion, val_clips, run.device, tc.history_frames, predict))
                 log.write(json.dumps(row) + "\n")
                 log.flush()
                 bar.update(1)

@@ -322,3 +322,45 @@ def test_quality_branch_trains_and_rescales_the_reported_score():
         out = plain.forward_frame(clip.frames[0], plain.tracker.initial_state(1, torch.device("cpu")))
     assert out.quality is None and torch.equal(out.detection_scores, out.scores)
 
+
+
+def test_cue_term_by_hand_on_the_matched_queries_with_known_attributes():
+    """Per attribute, class-weighted cross-entropy over the matched queries whose agent has it, summed."""
+    import torch.nn.functional as F
+
+    from vip3d.data.cues import NUM_CUE_LOGITS
+    crit, model = _criterion()
+    frame, state = _two_agents_and_tracks(model, [3, 9])
+    out = _output([100.0, 19.0, 0.0, 20.0, 40.0], num_tracks=2)
+    a = crit.assign(out, frame, state)  # slot 0 holds agent 3 (gt row 1), query 3 agent 7 (row 0)
+    frame.gt_cues[0, 0] = torch.tensor([2, 1, 0])  # agent 7: right lit, braking
+    frame.gt_cues[0, 1] = torch.tensor([0, 0, 0])
+    frame.gt_cues_valid[0, :2] = torch.tensor([[True, True, False], [True, False, False]])  # agent 3: brake unknown
+    crit.cue_class_weights = [torch.tensor([1.0, 4.0, 4.0, 4.0]), torch.tensor([1.0, 3.0]), torch.ones(3)]
+    logits = torch.randn(1, 5, NUM_CUE_LOGITS, generator=torch.Generator().manual_seed(1), requires_grad=True)
+    loss = crit.loss_cue(logits, frame, a)
+    ind = logits[0, [0, 3], :4]  # slot 0 (agent 3, none), query 3 (agent 7, right)
+    lp = F.log_softmax(ind, -1)
+    indicator = -(1.0 * lp[0, 0] + 4.0 * lp[1, 2]) / (1.0 + 4.0)  # weighted mean, as torch's weight= does
+    brake = -F.log_softmax(logits[0, 3, 4:6], -1)[1]  # only agent 7 has a known brake state
+    assert abs(loss.item() - (indicator + brake).item()) < 1e-5
+    loss.backward()
+    assert logits.grad[0, [1, 2, 4]].abs().max() == 0  # unmatched queries are not supervised
+    assert logits.grad[0, :, 6:].abs().max() == 0  # no pedestrian: no head term
+    assert abs(crit.weight("cue") - LossConfig().cue) < 1e-12
+
+
+def test_cue_head_trains_through_the_queries_and_the_perception_pass_has_no_trajectories():
+    from dataclasses import replace
+    cfg = replace(CPU_TINY.model, head=replace(CPU_TINY.model.head, cue_head=True, keypoints=True))
+    torch.manual_seed(0)
+    model = build_model(cfg)
+    crit = build_criterion(LossConfig(), model)
+    clip = make_clip(0, 1)
+    loss = crit(model, clip, predict=False)
+    assert set(loss.terms) == {"cls", "box", "image_heat", "image_depth", "image_offset", "cue"}
+    loss.total.backward()
+    assert model.head.cue_branch[-1].weight.grad.abs().sum() > 0
+    assert model.head.layers[0].self_attn.in_proj_weight.grad.abs().sum() > 0  # the cue term reaches the decoder
+    assert all(p.grad is None for p in model.decoder.parameters())  # nothing of the trajectory head ran
+    assert "traj_reg" in crit(model, make_clip(0, 2)).terms

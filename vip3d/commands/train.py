@@ -4,7 +4,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from vip3d.config import PRESETS, get_preset, load_config
+from vip3d.config import PRESETS, Stage, get_preset, load_config, perception_stage
 from vip3d.errors import UserError
 
 
@@ -15,6 +15,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", type=Path, help="JSON or TOML file overriding preset fields")
     parser.add_argument("--out", required=True, type=Path, help="run directory (checkpoint.pt, metrics.jsonl)")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out exactly")
+    parser.add_argument("--stage", default="full", choices=[s.value for s in Stage],
+                        help="full: ViP3D end to end (default); perception: the preset's backbone, FPN, image "
+                             "head and DETR3D head as a single-frame detector (no tracking or trajectory losses; "
+                             "as many frames per step as one of the preset's clips)")
+    parser.add_argument("--init", type=Path,
+                        help="start the perception part from this perception checkpoint or weights file "
+                             "(e.g. weights/perception-cpu-small-cues.pt); the rest from scratch")
     parser.add_argument("--seed", type=int, default=0, help="seed of weights, data order and flips")
     parser.add_argument("--max-steps", type=int, help="total optimiser steps (also the schedule length)")
     parser.add_argument("--max-minutes", type=float,
@@ -40,11 +47,17 @@ def run(args: argparse.Namespace) -> int:
     cfg = get_preset(args.preset)
     if args.config is not None:
         cfg = load_config(args.config, cfg)
+    if Stage(args.stage) is Stage.PERCEPTION:
+        try:
+            cfg = perception_stage(cfg)
+        except ValueError as err:
+            raise UserError(f"--stage perception: {err}") from None
     if args.threads < 1:
         raise UserError(f"--threads must be >= 1, got {args.threads}")
     torch.set_num_threads(args.threads)
     summary = train(TrainRun(data_dir=args.data, cfg=cfg, out_dir=args.out, seed=args.seed, resume=args.resume,
-                             max_steps=args.max_steps, max_minutes=args.max_minutes, device=args.device))
+                             max_steps=args.max_steps, max_minutes=args.max_minutes, device=args.device,
+                             init=args.init))
     print(f"vip3d train: {summary['step']} steps, loss {summary['last'].get('loss', float('nan')):.4f}, "
           f"{summary['mean_step_s']:.3f} s/step ({100 * summary['data_share']:.1f}% data), "
           f"checkpoint {summary['checkpoint']}")

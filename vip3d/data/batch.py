@@ -42,6 +42,9 @@ class FrameBatch:
         gt_future_valid: (B, M, T) bool, False after the agent's annotation chain ends.
         gt_past: (B, M, Tp, 2) float32, past centre xy at -2 s .. -0.5 s, oldest first.
         gt_past_valid: (B, M, Tp) bool.
+        gt_cues: (B, M, 3) int64, the class of each cue attribute now (indicator, brake, head;
+            vip3d/data/cues.py), from a SimScenes dataset's cue tables.
+        gt_cues_valid: (B, M, 3) bool, whether the attribute applies and is known (none on nuScenes).
         map_polylines: (B, P, S, F) float32, VectorNet vectors (see vip3d/data/maps.py for F).
         map_valid: (B, P, S) bool, per vector.
         sample_token: list[str] of length B.
@@ -62,6 +65,8 @@ class FrameBatch:
     gt_future_valid: torch.Tensor
     gt_past: torch.Tensor
     gt_past_valid: torch.Tensor
+    gt_cues: torch.Tensor
+    gt_cues_valid: torch.Tensor
     map_polylines: torch.Tensor
     map_valid: torch.Tensor
     sample_token: list[str]

@@ -25,6 +25,7 @@ from torch.utils.data import DataLoader, Dataset, Sampler
 
 from vip3d.data.batch import ClipBatch, FrameBatch
 from vip3d.data.config import DataConfig
+from vip3d.data.cues import cue_classes, mirror_cues
 from vip3d.data.geometry import apply, apply_xy, invert
 from vip3d.data.images import (MIRROR_CAMERA, MIRROR_Y, ego_to_image, flip_camera, load_image,
                                normalise, scale_intrinsics, to_channels_first)
@@ -91,7 +92,7 @@ class FrameBuilder:
         """The FrameBatch (B = 1) of keyframe ``sample_token``; ``flip`` mirrors it left/right."""
         a = self.arrays(sample_token)
         images, K, T, T_global_ego = a["images"], a["K"], a["T"], a["T_global_ego"]
-        boxes, future, past, polylines = a["boxes"], a["future"], a["past"], a["polylines"]
+        boxes, future, past, polylines, cues = a["boxes"], a["future"], a["past"], a["polylines"], a["cues"]
         if flip:
             if min(self._mirror) < 0:
                 raise UserError(f"flip augmentation needs mirrored camera pairs; cameras are {self.cfg.cameras}")
@@ -105,6 +106,7 @@ class FrameBuilder:
                 arr[..., 1] *= -1
             boxes[:, [6, 8]] *= -1
             polylines[..., [1, 3]] *= -1
+            cues = mirror_cues(cues)
         f32 = lambda x: torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))[None]  # noqa: E731
         ok = lambda x: torch.from_numpy(np.ascontiguousarray(x, dtype=bool))[None]  # noqa: E731
         return FrameBatch(
@@ -117,6 +119,7 @@ class FrameBuilder:
             gt_instance=torch.from_numpy(a["instance"].copy())[None], gt_valid=ok(a["valid"]),
             gt_future=f32(future), gt_future_valid=ok(a["future_valid"]),
             gt_past=f32(past), gt_past_valid=ok(a["past_valid"]),
+            gt_cues=torch.from_numpy(np.ascontiguousarray(cues))[None], gt_cues_valid=ok(a["cues_valid"]),
             map_polylines=f32(polylines), map_valid=ok(a["map_valid"]),
             sample_token=[sample_token], scene_name=[a["scene_name"]])
 
@@ -138,10 +141,12 @@ class FrameBuilder:
         out = {"boxes": np.zeros((m, 9)), "labels": np.zeros(m, dtype=np.int64),
                "instance": np.zeros(m, dtype=np.int64), "valid": np.zeros(m, dtype=bool),
                "future": np.zeros((m, t, 2)), "future_valid": np.zeros((m, t), dtype=bool),
-               "past": np.zeros((m, tp, 2)), "past_valid": np.zeros((m, tp), dtype=bool)}
+               "past": np.zeros((m, tp, 2)), "past_valid": np.zeros((m, tp), dtype=bool),
+               "cues": np.zeros((m, 3), dtype=np.int64), "cues_valid": np.zeros((m, 3), dtype=bool)}
         for i, (_, ann, centre, yaw, vel) in enumerate(rows[:m]):
             out["boxes"][i] = [*centre, *ann.size_wlh, yaw, vel[0], vel[1]]
             out["labels"][i], out["instance"][i], out["valid"][i] = ann.label, ann.instance_index, True
+            out["cues"][i], out["cues_valid"][i] = cue_classes(self.reader.cues.get(ann.token), ann.label, ann.yaw)
             z = float(ann.translation[2])
             fut, fut_ok = self.reader.trajectory(ann.token, t, forward=True)
             out["future"][i] = apply_xy(T_ego_global, fut, z) * fut_ok[:, None]

@@ -13,6 +13,14 @@ Per decoder layer l, for each query with reference point r (ego frame [m]):
 
 ``pos`` is an MLP of the normalised reference point, so a track query's position embedding moves
 with its propagated reference point.
+
+With ``HeadConfig.keypoints`` a query samples K points instead of its centre r: the fixed
+``BOX_KEYPOINTS`` of the previous layer's box (centre, the four lamp corners, the top) and
+``learned_keypoints`` offsets it predicts itself (Sparse4D's learnable keypoints), all in box units
+(x along the length, y along the width, z up) rotated by the box's yaw; the K sampled features are
+concatenated before W_o, so that which point saw what (the left or the right lamp) survives. The
+first layer has no box yet: its points all lie on r. Why: the lamps sit 1.5-2.5 m from a car's
+centre, 2-3 px at 20 m on a 400 px camera, and a pedestrian's head well above its centre.
 """
 from __future__ import annotations
 
@@ -23,6 +31,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from vip3d.config import HeadConfig
+from vip3d.data.cues import NUM_CUE_LOGITS
 from vip3d.model.boxes import CODE_DIM
 
 #: points closer than this to the camera plane are "behind" it [m].
@@ -50,6 +59,28 @@ def project_points(points_ego: torch.Tensor, ego_to_image: torch.Tensor) -> tupl
     depth = cam[..., 2]
     uv = cam[..., :2] / depth.clamp_min(MIN_DEPTH_M).unsqueeze(-1)
     return uv, depth
+
+
+#: fixed keypoints in box units (x along the length, y along the width, z along the height, from the
+#: centre): the centre, the four corners at lamp height (indicators, brake and tail lights), the top.
+BOX_KEYPOINTS = ((0.0, 0.0, 0.0), (0.5, 0.5, -0.1), (0.5, -0.5, -0.1), (-0.5, 0.5, -0.1), (-0.5, -0.5, -0.1),
+                 (0.0, 0.0, 0.4))
+
+
+def box_keypoints(centre: torch.Tensor, codes: torch.Tensor | None, units: torch.Tensor) -> torch.Tensor:
+    """(B, Q, K, 3) ego points [m] of keypoints ``units`` (B, Q, K, 3) [box units] of each query's box.
+
+    ``centre`` (B, Q, 3) [m]; ``codes`` (B, Q, 10) give the size and yaw (None: a box of size 0, every
+    point on its centre).
+    """
+    if codes is None:
+        return centre.unsqueeze(2).expand(-1, -1, units.shape[2], -1)
+    w, l, h = codes[..., 3:6].clamp(-3.0, 3.0).exp().unbind(-1)  # (B, Q) each; an untrained log size can be huge
+    yaw = torch.atan2(codes[..., 6], codes[..., 7])
+    lx, ly, lz = units[..., 0] * l[..., None], units[..., 1] * w[..., None], units[..., 2] * h[..., None]
+    cos, sin = yaw.cos()[..., None], yaw.sin()[..., None]
+    offset = torch.stack([cos * lx - sin * ly, sin * lx + cos * ly, lz], dim=-1)
+    return centre.unsqueeze(2) + offset
 
 
 def sample_multiview(
@@ -93,19 +124,41 @@ class DecoderLayer(nn.Module):
         self.self_attn = nn.MultiheadAttention(c, cfg.num_heads, dropout=cfg.dropout, batch_first=True)
         self.norm1 = nn.LayerNorm(c)
         self.level_weights = nn.Linear(c, num_levels)
-        self.out_proj = nn.Linear(c, c)
+        self.num_learned = cfg.learned_keypoints if cfg.keypoints else 0
+        self.num_points = len(BOX_KEYPOINTS) + self.num_learned if cfg.keypoints else 1
+        if cfg.keypoints:
+            self.register_buffer("fixed_keypoints", torch.tensor(BOX_KEYPOINTS), persistent=False)
+        if self.num_learned:
+            self.keypoint_offsets = nn.Linear(c, 3 * self.num_learned)
+            nn.init.zeros_(self.keypoint_offsets.weight)
+            with torch.no_grad():  # spread over the box at the start, as Sparse4D's
+                self.keypoint_offsets.bias.copy_(torch.linspace(-1.0, 1.0, 3 * self.num_learned))
+        self.out_proj = nn.Linear(c * self.num_points, c)
         self.pos_enc = nn.Sequential(nn.Linear(3, c), nn.LayerNorm(c), nn.ReLU(), nn.Linear(c, c))
         self.norm2 = nn.LayerNorm(c)
         self.ffn = nn.Sequential(nn.Linear(c, cfg.ffn_dim), nn.ReLU(), nn.Linear(cfg.ffn_dim, c))
         self.norm3 = nn.LayerNorm(c)
 
-    def forward(self, query, query_pos, ref_norm, ref_ego, features, ego_to_image, image_hw, pad_mask):
-        """(B, Q, C) queries -> (B, Q, C); ``pad_mask`` (B, Q) True marks padded (ignored) slots."""
+    def forward(self, query, query_pos, ref_norm, ref_ego, features, ego_to_image, image_hw, pad_mask, box_codes=None):
+        """(B, Q, C) queries -> (B, Q, C); ``pad_mask`` (B, Q) True marks padded (ignored) slots;
+        ``box_codes`` (B, Q, 10): the previous layer's boxes, where keypoints are sampled (None: none yet)."""
         qk = query + query_pos
         attn, _ = self.self_attn(qk, qk, query, key_padding_mask=pad_mask, need_weights=False)
         query = self.norm1(query + attn)
         weights = self.level_weights(query).sigmoid()  # (B, Q, L)
-        sampled = sample_multiview(features, ref_ego, ego_to_image, image_hw, weights)
+        b, q = query.shape[:2]
+        if self.num_points == 1:
+            sampled = sample_multiview(features, ref_ego, ego_to_image, image_hw, weights)
+        else:
+            units = self.fixed_keypoints.expand(b, q, -1, -1)
+            if self.num_learned:
+                learned = torch.tanh(self.keypoint_offsets(query)).view(b, q, self.num_learned, 3)
+                units = torch.cat([units, learned], dim=2)
+            points = box_keypoints(ref_ego, box_codes, units)  # (B, Q, K, 3)
+            k = points.shape[2]
+            sampled = sample_multiview(features, points.reshape(b, q * k, 3), ego_to_image, image_hw,
+                                       weights.repeat_interleave(k, dim=1))
+            sampled = sampled.reshape(b, q, k * sampled.shape[-1])  # (B, Q, K*C): each point its own channels
         query = self.norm2(query + self.out_proj(sampled) + self.pos_enc(ref_norm))
         return self.norm3(query + self.ffn(query))
 
@@ -120,6 +173,8 @@ class HeadOutput:
         query: (B, Q, C) last layer's query features (the agent queries).
         ref_ego: (B, Q, 3) last layer's refined centre [m], detached (the next frame's reference).
         quality: (L, B, Q) localisation-quality logits per layer (``HeadConfig.quality_branch``), else None.
+        cues: (B, Q, NUM_CUE_LOGITS) cue-attribute logits of the last layer (``HeadConfig.cue_head``;
+            vip3d/data/cues.py says which slice is which attribute), else None.
     """
 
     logits: torch.Tensor
@@ -127,6 +182,7 @@ class HeadOutput:
     query: torch.Tensor
     ref_ego: torch.Tensor
     quality: torch.Tensor | None = None
+    cues: torch.Tensor | None = None
 
 
 class DETR3DHead(nn.Module):
@@ -148,6 +204,7 @@ class DETR3DHead(nn.Module):
         self.quality_branches = nn.ModuleList(
             nn.Sequential(nn.Linear(c, c), nn.ReLU(), nn.Linear(c, 1)) for _ in range(cfg.num_layers)
         ) if cfg.quality_branch else None
+        self.cue_branch = nn.Sequential(nn.Linear(c, c), nn.ReLU(), nn.Linear(c, NUM_CUE_LOGITS)) if cfg.cue_head else None
         prior = 0.01  # focal-loss prior: start every query as "probably background"
         for branch in self.cls_branches:
             nn.init.constant_(branch[-1].bias, -torch.log(torch.tensor((1 - prior) / prior)).item())
@@ -178,7 +235,9 @@ class DETR3DHead(nn.Module):
         ref_norm = self.normalise(ref_ego).detach()
         for i, (layer, cls_branch, reg_branch) in enumerate(zip(self.layers, self.cls_branches, self.reg_branches)):
             ref_ego_l = self.denormalise(ref_norm)
-            query = layer(query, self.query_pos(ref_norm), ref_norm, ref_ego_l, features, ego_to_image, image_hw, pad_mask)
+            box = codes[-1].detach() if codes else None  # the previous layer's box, for its keypoints
+            query = layer(query, self.query_pos(ref_norm), ref_norm, ref_ego_l, features, ego_to_image, image_hw,
+                          pad_mask, box)
             delta = reg_branch(query)
             centre_norm = torch.sigmoid(inverse_sigmoid(ref_norm) + delta[..., :3])
             codes.append(torch.cat([self.denormalise(centre_norm), delta[..., 3:]], dim=-1))
@@ -187,7 +246,8 @@ class DETR3DHead(nn.Module):
                 quality.append(self.quality_branches[i](query)[..., 0])
             ref_norm = centre_norm.detach()
         return HeadOutput(torch.stack(logits), torch.stack(codes), query, self.denormalise(ref_norm),
-                          torch.stack(quality) if quality else None)
+                          torch.stack(quality) if quality else None,
+                          self.cue_branch(query) if self.cue_branch is not None else None)
 
 
 def grid_reference_points(num_queries: int, cfg: HeadConfig) -> torch.Tensor:

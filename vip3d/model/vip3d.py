@@ -47,12 +47,14 @@ class FrameOutput:
             the pose it predicts from, the map). The decoder is not run here: training runs it on the
             matched queries only (the criterion), inference on the reported tracks
             (``ViP3D.trajectories``), since the goal and heatmap decoders cost most of a frame on all Q.
+            None when decoded without prediction (the perception stage).
         image: the image auxiliary head's centre heatmaps, depth and offsets (model/image_aux.py);
             None without it.
         quality: (L, B, Q) localisation-quality logits per decoder layer (``HeadConfig.quality_branch``);
             None without the branch.
         snapped: (B, Qt) bool, the track queries whose reference point snapped to a proposal
             (``TrackerConfig.snap_radius_m``); None without heatmap proposals.
+        cues: (B, Q, NUM_CUE_LOGITS) cue-attribute logits (``HeadConfig.cue_head``), else None.
     """
 
     logits: torch.Tensor
@@ -60,10 +62,11 @@ class FrameOutput:
     query: torch.Tensor
     valid: torch.Tensor
     num_track_slots: int
-    agents: AgentContext
+    agents: AgentContext | None
     image: ImageAuxOutput | None = None
     quality: torch.Tensor | None = None
     snapped: torch.Tensor | None = None
+    cues: torch.Tensor | None = None
 
     @property
     def agent_centre(self) -> torch.Tensor:
@@ -122,13 +125,16 @@ def with_newborns(out: FrameOutput, alone: FrameOutput) -> FrameOutput:
     def join(a: torch.Tensor, b: torch.Tensor, dim: int) -> torch.Tensor:
         return torch.cat([a.narrow(dim, 0, qt), b], dim=dim)
 
-    agents = replace(out.agents, features=join(out.agents.features, alone.agents.features, 1),
-                     centre_xy=join(out.agents.centre_xy, alone.agents.centre_xy, 1),
-                     yaw=join(out.agents.yaw, alone.agents.yaw, 1))  # the map is the same frame's
+    agents = None
+    if out.agents is not None:
+        agents = replace(out.agents, features=join(out.agents.features, alone.agents.features, 1),
+                         centre_xy=join(out.agents.centre_xy, alone.agents.centre_xy, 1),
+                         yaw=join(out.agents.yaw, alone.agents.yaw, 1))  # the map is the same frame's
     return FrameOutput(
         join(out.logits, alone.logits, 2), join(out.codes, alone.codes, 2), join(out.query, alone.query, 1),
         join(out.valid, alone.valid, 1), qt, agents, out.image,
-        None if out.quality is None else join(out.quality, alone.quality, 2), out.snapped)
+        None if out.quality is None else join(out.quality, alone.quality, 2), out.snapped,
+        None if out.cues is None else join(out.cues, alone.cues, 1))
 
 
 #: assigner(frame output, frame, state before the frame) -> assignment (the criterion provides it).
@@ -179,9 +185,10 @@ class ViP3D(nn.Module):
             levels = self.fpn(self.backbone(images.flatten(0, 1).contiguous(memory_format=torch.channels_last)))
         return [f.float().reshape(b, n, *f.shape[1:]) for f in levels]
 
-    def forward_frame(self, frame: FrameBatch, state: TrackState) -> FrameOutput:
-        """Detect, track and predict on one frame given the tracks carried from the previous one."""
-        return self.decode(frame, state, self.encode(frame))
+    def forward_frame(self, frame: FrameBatch, state: TrackState, predict: bool = True) -> FrameOutput:
+        """Detect, track and predict (unless not ``predict``) on one frame given the tracks carried
+        from the previous one."""
+        return self.decode(frame, state, self.encode(frame), predict)
 
     def encode(self, frame: FrameBatch) -> FrameEncoding:
         """What a frame's queries decode from: image features, the image head, its proposals."""
@@ -200,9 +207,10 @@ class ViP3D(nn.Module):
             det_ref, det_query = torch.cat([det_ref, proposals[0]], 1), torch.cat([det_query, proposals[1]], 1)
         return FrameEncoding(features, image_hw, det_query, det_ref, image, proposals)
 
-    def decode(self, frame: FrameBatch, state: TrackState, enc: FrameEncoding) -> FrameOutput:
+    def decode(self, frame: FrameBatch, state: TrackState, enc: FrameEncoding, predict: bool = True) -> FrameOutput:
         """The decoder, the tracker's propagation and the prediction over [track queries of
-        ``state``, detection queries of ``enc``] (``encode`` of the same frame)."""
+        ``state``, detection queries of ``enc``] (``encode`` of the same frame); without ``predict``
+        the agents are not prepared for the trajectory decoder (no map encoding: a detector's pass)."""
         b = frame.batch_size
         features, image_hw, det_query, det_ref, image = enc.features, enc.image_hw, enc.det_query, enc.det_ref, enc.image
         track_ref = self.tracker.propagate(state, frame.T_global_ego, frame.timestamp_s)  # (B, Qt, 3)
@@ -214,6 +222,9 @@ class ViP3D(nn.Module):
         ref = torch.cat([track_ref, det_ref], dim=1)
         valid = torch.cat([state.valid, state.valid.new_ones(b, det_ref.shape[1])], dim=1)
         head = self.head(query, ref, features, frame.ego_to_image, image_hw, ~valid)
+        if not predict:
+            return FrameOutput(head.logits, head.codes, head.query, valid, state.num_slots, None, image,
+                               head.quality, snapped, head.cues)
 
         last = head.codes[-1]
         centre, yaw = last[..., :2], code_yaw(last)
@@ -234,7 +245,7 @@ class ViP3D(nn.Module):
         agents = self.agent_map(agents, centre, yaw, map_feat, map_valid)
         ctx = AgentContext(agents, centre, yaw, map_feat, map_valid, frame.map_polylines, frame.map_valid)
         return FrameOutput(head.logits, head.codes, head.query, valid, state.num_slots, ctx, image, head.quality,
-                           snapped)
+                           snapped, head.cues)
 
     def trajectories(self, out: FrameOutput, batch_index: torch.Tensor,
                      query_index: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -295,7 +306,7 @@ class ViP3D(nn.Module):
         return fake
 
     def forward_clip(self, clip: ClipBatch, assigner: Assigner, history: int = 0, erase: float = 0.0,
-                     insert: float = 0.0) -> list[tuple[FrameOutput, TrackAssignment]]:
+                     insert: float = 0.0, predict: bool = True) -> list[tuple[FrameOutput, TrackAssignment]]:
         """Run a training clip frame by frame; the criterion's ``assigner`` decides what is carried.
 
         The first ``history`` frames run without gradient: they only carry track queries (assigned
@@ -303,13 +314,14 @@ class ViP3D(nn.Module):
         agent is dropped before the next frame with that probability, so that frame supervises a
         detection query as the agent's newborn while other tracks are alive (TrainConfig.track_erase);
         with ``insert`` > 0 false-positive tracks join them (TrainConfig.track_insert, ``carry_training``).
+        Without ``predict`` the frames are only detected (the perception stage).
         """
         state = self.tracker.initial_state(clip.batch_size, clip.frames[0].images.device)
         results = []
         grad = torch.is_grad_enabled()
         for t, frame in enumerate(clip.frames):
             with torch.set_grad_enabled(grad and t >= history):
-                out = self.forward_frame(frame, state)
+                out = self.forward_frame(frame, state, predict)
             assignment = assigner(out, frame, state)
             if t + 1 < len(clip.frames):
                 state = self.carry_training(state, out, frame, assignment, erase, insert)

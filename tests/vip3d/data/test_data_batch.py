@@ -16,7 +16,8 @@ def _frame(b=1, n=6, h=4, w=5, m=3, p=2, s=4, f=8, token="t"):
         gt_labels=torch.ones(b, m, dtype=torch.long), gt_instance=torch.arange(b * m).view(b, m),
         gt_valid=torch.ones(b, m, dtype=torch.bool), gt_future=r(b, m, 12, 2),
         gt_future_valid=torch.zeros(b, m, 12, dtype=torch.bool), gt_past=r(b, m, 4, 2),
-        gt_past_valid=torch.ones(b, m, 4, dtype=torch.bool), map_polylines=r(b, p, s, f),
+        gt_past_valid=torch.ones(b, m, 4, dtype=torch.bool), gt_cues=torch.zeros(b, m, 3, dtype=torch.long),
+        gt_cues_valid=torch.zeros(b, m, 3, dtype=torch.bool), map_polylines=r(b, p, s, f),
         map_valid=torch.ones(b, p, s, dtype=torch.bool),
         sample_token=[f"{token}{i}" for i in range(b)], scene_name=["scene"] * b)
 

@@ -55,6 +55,8 @@ def make_frame(k: int, hw=(64, 112), agents=AGENTS, ego_speed_mps: float = 2.0, 
     valid = torch.zeros(max_agents, dtype=torch.bool)
     fut = torch.zeros(max_agents, future_steps, 2)
     fut_ok = torch.zeros(max_agents, future_steps, dtype=torch.bool)
+    cues = torch.zeros(max_agents, 3, dtype=torch.long)  # vehicles: indicator iid % 4, brake iid % 2
+    cues_valid = torch.zeros(max_agents, 3, dtype=torch.bool)
     row = 0
     for iid, (label, x0, y0, yaw, vx, vy, present) in agents.items():
         if present is not None and k not in present:
@@ -63,6 +65,11 @@ def make_frame(k: int, hw=(64, 112), agents=AGENTS, ego_speed_mps: float = 2.0, 
         boxes[row] = torch.tensor([x, y, 0.8, 1.9 if label == 0 else 0.6, 4.5 if label == 0 else 0.7,
                                    1.6, yaw, vx - 0.0, vy])
         labels[row], inst[row], valid[row] = label, iid, True
+        if label == 0:
+            cues[row, :2] = torch.tensor([iid % 4, iid % 2])
+            cues_valid[row, :2] = True
+        else:
+            cues_valid[row, 2] = True  # head ahead
         steps = torch.arange(1, future_steps + 1, dtype=torch.float32) * dt_s
         fut[row, :, 0] = x + vx * steps
         fut[row, :, 1] = y + vy * steps
@@ -81,6 +88,7 @@ def make_frame(k: int, hw=(64, 112), agents=AGENTS, ego_speed_mps: float = 2.0, 
         gt_boxes=boxes[None], gt_labels=labels[None], gt_instance=inst[None], gt_valid=valid[None],
         gt_future=fut[None], gt_future_valid=fut_ok[None],
         gt_past=torch.zeros(1, max_agents, 4, 2), gt_past_valid=torch.zeros(1, max_agents, 4, dtype=torch.bool),
+        gt_cues=cues[None], gt_cues_valid=cues_valid[None],
         map_polylines=torch.stack(lanes)[None], map_valid=torch.ones(1, 2, 10, dtype=torch.bool),
         sample_token=[f"tok{k}"], scene_name=["synthetic"])
 
