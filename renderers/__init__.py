@@ -9,5 +9,6 @@ Modules (import what you need; nothing here imports pyrender, so `renderers.rig`
     gl_fixes     numpy-2 / PyOpenGL / OSMesa shader-cache fixes for pyrender 0.1.45
     shading      Lambert lit shader installed into pyrender's shader cache
     visibility   visibility_fractions, visibility_token (nuScenes bins "1".."4"), boxes_2d
+    cue_pixels   cue_masks: which pixels of a frame show an agent's lamps / head (from ids + depth)
     sample_world a small hand-made town and agent set for tests, benchmarks and previews
 """

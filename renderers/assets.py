@@ -7,6 +7,9 @@ Lamps are vertex groups of the vehicle mesh; the renderer recolours them from `L
 lamp's colour is above 1, so that after lighting it saturates like a light source whichever way it
 faces; an unlit lamp is dark. Pedestrians carry a separate head mesh that the renderer turns by
 `head_yaw`; its visible facing is a face with a nose and a cap whose brim points forward.
+`cue_scale` (build_agent_asset) enlarges the cue parts, so that a user can sweep how many pixels a
+cue covers: each cue lamp about its own centre, a pedestrian's whole head about its base (it stays
+on the neck); everything else is untouched, and at 1 the meshes are the realistic ones bit for bit.
 Vehicles are deliberately asymmetric front/back (bonnet and slanted windscreen at the front of a
 car, truck cab at the front, bus windscreen and door at the front), because a detector cannot
 learn heading from a symmetric box.
@@ -22,6 +25,9 @@ from renderers.rig import yaw_rotation
 from renderers.types import AgentKind, AgentVisual, LampState
 
 LAMP_GROUPS = ("headlight", "tail", "brake", "indicator_left", "indicator_right")
+# Lamps that cue_scale enlarges: the cue lamps and the tail lights they share a cluster with
+# (headlights are always on and tell nothing).
+CUE_LAMP_GROUPS = ("tail", "brake", "indicator_left", "indicator_right")
 
 # group -> (lit colour, unlit colour), linear RGB; lit values > 1 saturate (emissive look).
 LAMP_COLORS = {
@@ -44,6 +50,7 @@ class TriangleSoup:
     Attributes:
         groups: lamp group name -> (K,) vertex indices, for recolouring.
         parts: (start, stop) vertex ranges of the convex non-lamp parts (for silhouettes).
+        lamp_parts: (start, stop, group) vertex ranges of the single lamps (one box each).
     """
 
     positions: np.ndarray
@@ -51,6 +58,7 @@ class TriangleSoup:
     colors: np.ndarray
     groups: dict[str, np.ndarray] = field(default_factory=dict)
     parts: list[tuple[int, int]] = field(default_factory=list)
+    lamp_parts: list[tuple[int, int, str]] = field(default_factory=list)
 
 
 class SoupBuilder:
@@ -59,6 +67,7 @@ class SoupBuilder:
     def __init__(self):
         self._pos, self._nrm, self._col, self.groups, self._n = [], [], [], {}, 0
         self.parts: list[tuple[int, int]] = []
+        self.lamp_parts: list[tuple[int, int, str]] = []
 
     def add(self, mesh: trimesh.Trimesh, color, group: str | None = None) -> None:
         """Add `mesh` with one colour (RGB, linear); `group` marks lamp vertices."""
@@ -68,6 +77,7 @@ class SoupBuilder:
         self._pos.append(tri), self._nrm.append(nrm), self._col.append(col)
         if group is not None:
             self.groups.setdefault(group, []).append(np.arange(self._n, self._n + len(tri)))
+            self.lamp_parts.append((self._n, self._n + len(tri), group))
         else:
             self.parts.append((self._n, self._n + len(tri)))
         self._n += len(tri)
@@ -76,7 +86,8 @@ class SoupBuilder:
         """The accumulated soup (float32 arrays)."""
         cat = lambda xs, d: np.concatenate(xs).astype(np.float32) if xs else np.zeros((0, d), np.float32)
         groups = {g: np.concatenate(ix) for g, ix in self.groups.items()}
-        return TriangleSoup(cat(self._pos, 3), cat(self._nrm, 3), cat(self._col, 4), groups, list(self.parts))
+        return TriangleSoup(cat(self._pos, 3), cat(self._nrm, 3), cat(self._col, 4), groups, list(self.parts),
+                            list(self.lamp_parts))
 
 
 def box(x0, x1, y0, y1, z0, z1) -> trimesh.Trimesh:
@@ -278,11 +289,49 @@ _VEHICLE_BUILDERS = {
 }
 
 
-def build_agent_asset(kind: AgentKind, size_wlh, color) -> AgentAsset:
-    """The mesh(es) of one agent of `kind` and box size (w, l, h) [m], inside that box."""
+def _scaled_about(points: np.ndarray, centre: np.ndarray, s: float) -> np.ndarray:
+    """(N, 3) float32 points scaled by `s` about `centre` (3,)."""
+    return ((points.astype(np.float64) - centre) * s + centre).astype(np.float32)
+
+
+def scale_cue_lamps(soup: TriangleSoup, s: float) -> TriangleSoup:
+    """A copy of `soup` with every CUE_LAMP_GROUPS lamp scaled by `s` about its own box centre."""
+    positions = soup.positions.copy()
+    for start, stop, group in soup.lamp_parts:
+        if group in CUE_LAMP_GROUPS:
+            p = soup.positions[start:stop]
+            positions[start:stop] = _scaled_about(p, (p.min(axis=0) + p.max(axis=0)) / 2.0, s)
+    return TriangleSoup(positions, soup.normals, soup.colors, soup.groups, soup.parts, soup.lamp_parts)
+
+
+def scale_head(head: TriangleSoup, s: float) -> TriangleSoup:
+    """A copy of the head soup scaled by `s` about its base (on the neck axis, at its lowest point)."""
+    # About the base, not the sphere centre: a larger head grows upwards and stays on the neck
+    # instead of sinking into the torso.
+    base = np.array([0.0, 0.0, float(head.positions[:, 2].min())])
+    return TriangleSoup(_scaled_about(head.positions, base, s), head.normals, head.colors, head.groups,
+                        head.parts, head.lamp_parts)
+
+
+def build_agent_asset(kind: AgentKind, size_wlh, color, cue_scale: float = 1.0) -> AgentAsset:
+    """The mesh(es) of one agent of `kind` and box size (w, l, h) [m]; cue parts scaled by `cue_scale`."""
     w, l, h = (float(v) for v in size_wlh)
     if min(w, l, h) <= 0:
         raise ValueError(f"agent box size must be positive, got {size_wlh}")
+    if not (np.isfinite(cue_scale) and cue_scale > 0):
+        raise ValueError(f"cue_scale must be a finite number > 0, got {cue_scale}")
+    asset = _realistic_asset(kind, w, l, h, color)
+    if cue_scale == 1.0:  # the realistic meshes, untouched (bit for bit)
+        return asset
+    # Scaled after fitting into the box, so that a larger cue never shrinks the rest of the agent;
+    # it may stick out of the box instead.
+    if asset.head is not None:
+        return AgentAsset(body=asset.body, head=scale_head(asset.head, cue_scale), head_pivot=asset.head_pivot)
+    return AgentAsset(body=scale_cue_lamps(asset.body, cue_scale))
+
+
+def _realistic_asset(kind: AgentKind, w: float, l: float, h: float, color) -> AgentAsset:
+    """The agent's meshes at their realistic size, inside the box (w, l, h) [m]."""
     if kind is AgentKind.PEDESTRIAN:
         body, head, pivot = pedestrian_soups(w, l, h, color)
         body = _fit_to_box(body, w, l, h)

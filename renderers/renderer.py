@@ -103,16 +103,26 @@ def _primitive_mesh(soup: TriangleSoup, colors: np.ndarray, material) -> "pyrend
 _ASSETS: dict[tuple, AgentAsset] = {}
 
 
-def _cached_asset(agent: AgentVisual) -> AgentAsset:
-    """Agent meshes are pure functions of kind, size and colour: build each once per process."""
+def _cached_asset(agent: AgentVisual, cue_scale: float) -> AgentAsset:
+    """Agent meshes are pure functions of kind, size, colour and cue scale: build each once per process."""
     key = (agent.kind, tuple(np.round(np.asarray(agent.size_wlh, dtype=float), 4)),
-           tuple(np.round(np.asarray(agent.color, dtype=float), 4)))
+           tuple(np.round(np.asarray(agent.color, dtype=float), 4)), float(cue_scale))
     asset = _ASSETS.get(key)
     if asset is None:
         if len(_ASSETS) > 4096:  # bounded: a long run with ever-new sizes must not grow without end
             _ASSETS.clear()
-        asset = _ASSETS[key] = build_agent_asset(agent.kind, agent.size_wlh, agent.color)
+        asset = _ASSETS[key] = build_agent_asset(agent.kind, agent.size_wlh, agent.color, cue_scale)
     return asset
+
+
+def _extent_m(asset: AgentAsset) -> float:
+    """Largest distance [m] of the agent's vertices from its box centre, for any head yaw."""
+    r = float(np.linalg.norm(asset.body.positions, axis=1).max(initial=0.0))
+    if asset.head is not None:
+        p = asset.head.positions.astype(np.float64)
+        r = max(r, float(np.hypot(np.linalg.norm(p[:, :2], axis=1) + np.linalg.norm(asset.head_pivot[:2]),
+                                  p[:, 2] + asset.head_pivot[2]).max()))
+    return r
 
 
 class _AgentNodes:
@@ -124,11 +134,13 @@ class _AgentNodes:
     per vertex) is rewritten with one glBufferSubData.
     """
 
-    def __init__(self, agent: AgentVisual, scene, material):
+    def __init__(self, agent: AgentVisual, scene, material, cue_scale: float = 1.0):
         self.kind = agent.kind
         self.size_wlh = np.asarray(agent.size_wlh, dtype=float)
-        self.radius_m = 0.5 * float(np.linalg.norm(self.size_wlh))
-        self.asset: AgentAsset = _cached_asset(agent)
+        self.asset: AgentAsset = _cached_asset(agent, cue_scale)
+        # The box's bounding sphere, widened where scaled cues stick out of the box (at cue_scale 1
+        # every vertex is inside the box, so this is the box's half diagonal).
+        self.radius_m = max(0.5 * float(np.linalg.norm(self.size_wlh)), _extent_m(self.asset))
         self.lamps = effective_lamps(agent, hide_cues=False)
         body = self.asset.body
         self._colors: dict[LampState, np.ndarray] = {}
@@ -172,14 +184,22 @@ class _AgentNodes:
 
 
 class SixCameraRenderer:
-    """Renders the six cameras of a rig with pyrender under OSMesa (one instance per process)."""
+    """Renders the six cameras of a rig with pyrender under OSMesa (one instance per process).
 
-    def __init__(self, rig: CameraRig, znear_m: float = 0.1, zfar_m: float = 200.0, lighting: Lighting = DAY):
+    `cue_scale` enlarges the cue lamps and pedestrians' heads of every agent it draws
+    (assets.build_agent_asset); 1 = realistic.
+    """
+
+    def __init__(self, rig: CameraRig, znear_m: float = 0.1, zfar_m: float = 200.0, lighting: Lighting = DAY,
+                 cue_scale: float = 1.0):
         sizes = {(c.width, c.height) for c in rig}
         if len(sizes) != 1:
             raise ValueError(f"all cameras of the rig must share one image size, got {sizes}")
+        if not (math.isfinite(cue_scale) and cue_scale > 0):
+            raise ValueError(f"cue_scale must be a finite number > 0, got {cue_scale}")
         self.rig = rig
         self.znear_m, self.zfar_m, self.lighting = znear_m, zfar_m, lighting
+        self.cue_scale = float(cue_scale)
         (self.width, self.height), = sizes
         self._gl = pyrender.OffscreenRenderer(self.width, self.height)
         if not hasattr(self._gl, "_platform") or not hasattr(self._gl, "_renderer"):
@@ -229,7 +249,7 @@ class SixCameraRenderer:
         scene.add(pyrender.DirectionalLight(color=np.ones(3), intensity=self.lighting.sun_intensity), pose=T_sun)
         self._agents = {}
         for a in agents:
-            nodes = _AgentNodes(a, scene, self._material)
+            nodes = _AgentNodes(a, scene, self._material, self.cue_scale)
             self._agents[a.instance_id] = nodes
             for n in nodes.nodes:
                 self._seg_map[n] = id_to_color(a.instance_id)

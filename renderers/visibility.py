@@ -12,9 +12,10 @@ polygon equals its area. Vectorised with shapely; a few ms per agent.
 Error of the choice (measured on single unoccluded agents, tests/renderers/test_visibility.py):
 cars, trucks, buses and bicycles read 0.99-1.0 out to 60 m; thin objects (pedestrians, cones,
 barriers) at 40-60 m cover 5-20 pixels, where pixel-centre sampling noise is 10-25 % (a fully
-visible pedestrian at 60 m can read ~0.8). Lamps (protruding 3-5 cm) are left out of the
-silhouette; fractions are clipped to 1. Camera overlaps count in both numerator and denominator,
-as in nuScenes ("fraction of the annotation visible in all six images").
+visible pedestrian at 60 m can read ~0.8). Lamps (protruding 3-5 cm, more at a cue_scale above 1)
+are left out of the silhouette; fractions are clipped to 1. Heads are in it at the renderer's
+cue_scale, so the counter must be given the same one. Camera overlaps count in both numerator and
+denominator, as in nuScenes ("fraction of the annotation visible in all six images").
 """
 from __future__ import annotations
 
@@ -84,10 +85,13 @@ def _unique_part_points(positions: np.ndarray, parts: list[tuple[int, int]]) -> 
 
 
 class SilhouetteCounter:
-    """Unoccluded silhouette areas of agents [px], with part geometry cached by (kind, size)."""
+    """Unoccluded silhouette areas of agents [px], with part geometry cached by (kind, size).
 
-    def __init__(self, rig: CameraRig, znear_m: float = 0.1):
-        self.rig, self.znear_m = rig, znear_m
+    `cue_scale` must be the renderer's (assets.build_agent_asset): it sizes pedestrians' heads.
+    """
+
+    def __init__(self, rig: CameraRig, znear_m: float = 0.1, cue_scale: float = 1.0):
+        self.rig, self.znear_m, self.cue_scale = rig, znear_m, float(cue_scale)
         self._cache: dict[tuple, tuple] = {}
         self._T_cam_ego = [np.linalg.inv(c.T_ego_cam) for c in rig]
         self._image = [shapely.box(0, 0, c.width, c.height) for c in rig]
@@ -95,7 +99,7 @@ class SilhouetteCounter:
     def _geometry(self, a: AgentVisual):
         key = (a.kind, tuple(np.round(np.asarray(a.size_wlh, dtype=float), 4)))
         if key not in self._cache:
-            asset: AgentAsset = build_agent_asset(a.kind, a.size_wlh, a.color)
+            asset: AgentAsset = build_agent_asset(a.kind, a.size_wlh, a.color, self.cue_scale)
             body = _unique_part_points(asset.body.positions, asset.body.parts)
             head = None if asset.head is None else _unique_part_points(asset.head.positions, asset.head.parts)
             self._cache[key] = (asset, body, head)

@@ -14,6 +14,7 @@ import dataclasses
 import enum
 import hashlib
 import json
+import math
 import os
 import shutil
 import time
@@ -47,6 +48,8 @@ class GenerateConfig:
         workers: processes (each with its own renderer); 1 = in this process.
         version: table folder name, "v1.0-<version>" (default: the preset name).
         rig_scale: camera resolution as a share of 1600x900.
+        cue_scale: size of the cue parts (cue lamps, pedestrians' heads) about their own centres;
+            1 = realistic.
         world_overrides: fields of the preset's WorldConfig to replace (e.g. a shorter scene in tests).
         writer: writer settings.
         progress: show a progress bar.
@@ -60,6 +63,7 @@ class GenerateConfig:
     workers: int = 1
     version: str | None = None
     rig_scale: float = 0.25
+    cue_scale: float = 1.0
     world_overrides: tuple[tuple[str, object], ...] = ()
     writer: WriterConfig = field(default_factory=WriterConfig)
     progress: bool = True
@@ -73,6 +77,8 @@ class GenerateConfig:
             raise UserError(f"--seed must be >= 0, got {self.seed}")
         if not 0.0 < self.rig_scale <= 4.0:
             raise UserError(f"--camera-scale must be in (0, 4], got {self.rig_scale}")
+        if not (math.isfinite(self.cue_scale) and self.cue_scale > 0):
+            raise UserError(f"--cue-scale must be a number > 0 (1 = realistic lamps and heads), got {self.cue_scale}")
 
     @property
     def version_dir(self) -> str:
@@ -137,9 +143,14 @@ def keyframe_override(preset: str, keyframes: int) -> tuple[tuple[str, object], 
 
 def config_record(cfg: GenerateConfig) -> dict:
     """Everything that determines the dataset's bytes except the number of scenes."""
-    return {"generator_version": GENERATOR_VERSION, "preset": cfg.preset, "seed": cfg.seed,
-            "hide_cues": cfg.hide_cues, "version": cfg.version_dir, "rig_scale": cfg.rig_scale,
-            "world": _jsonable(world_config(cfg)), "writer": _jsonable(cfg.writer)}
+    record = {"generator_version": GENERATOR_VERSION, "preset": cfg.preset, "seed": cfg.seed,
+              "hide_cues": cfg.hide_cues, "version": cfg.version_dir, "rig_scale": cfg.rig_scale,
+              "world": _jsonable(world_config(cfg)), "writer": _jsonable(cfg.writer)}
+    # Recorded only when not realistic (absent = 1.0): datasets made before the option existed keep
+    # their config hash, so they still resume and their bytes stay the same.
+    if cfg.cue_scale != 1.0:
+        record["cue_scale"] = float(cfg.cue_scale)
+    return record
 
 
 def config_hash(record: dict) -> str:
@@ -147,16 +158,17 @@ def config_hash(record: dict) -> str:
     return hashlib.md5(json.dumps(record, sort_keys=True).encode()).hexdigest()
 
 
-_PROCESS_RENDERER = {}  # one SixCameraRenderer per process and rig scale
+_PROCESS_RENDERER = {}  # one SixCameraRenderer per process, rig scale and cue scale
 
 
-def _renderer(scale: float):
-    if scale not in _PROCESS_RENDERER:
+def _renderer(scale: float, cue_scale: float = 1.0):
+    key = (scale, cue_scale)
+    if key not in _PROCESS_RENDERER:
         from renderers.renderer import SixCameraRenderer
         from renderers.rig import nuscenes_rig
 
-        _PROCESS_RENDERER[scale] = SixCameraRenderer(nuscenes_rig(scale))
-    return _PROCESS_RENDERER[scale]
+        _PROCESS_RENDERER[key] = SixCameraRenderer(nuscenes_rig(scale), cue_scale=cue_scale)
+    return _PROCESS_RENDERER[key]
 
 
 def _town_for_scene(wcfg, dataset_seed: int, index: int):
@@ -166,16 +178,18 @@ def _town_for_scene(wcfg, dataset_seed: int, index: int):
     return town_for_scene(wcfg, dataset_seed, index)
 
 
-_PROCESS_SILHOUETTES = {}  # one silhouette counter (asset cache) per process and rig scale
+_PROCESS_SILHOUETTES = {}  # one silhouette counter (asset cache) per process, rig scale and cue scale
 
 
 def _visibility(cfg: GenerateConfig, frames, T_global_ego, visuals, hide_cues: bool) -> dict[int, float]:
     """Visible fraction per instance id from the instance masks, for agents the writer may annotate."""
     from renderers.visibility import SilhouetteCounter, visibility_fractions
 
-    renderer = _renderer(cfg.rig_scale)
-    if cfg.rig_scale not in _PROCESS_SILHOUETTES:
-        _PROCESS_SILHOUETTES[cfg.rig_scale] = SilhouetteCounter(renderer.rig, znear_m=renderer.znear_m)
+    renderer = _renderer(cfg.rig_scale, cfg.cue_scale)
+    key = (cfg.rig_scale, cfg.cue_scale)
+    if key not in _PROCESS_SILHOUETTES:
+        _PROCESS_SILHOUETTES[key] = SilhouetteCounter(renderer.rig, znear_m=renderer.znear_m,
+                                                      cue_scale=cfg.cue_scale)
     seen = set()
     for f in frames:
         seen.update(np.unique(f.instance).tolist())
@@ -185,7 +199,7 @@ def _visibility(cfg: GenerateConfig, frames, T_global_ego, visuals, hide_cues: b
     near = [a for a in visuals if a.instance_id in seen and
             np.hypot(*(np.asarray(a.translation)[:2] - ego_xy)) <= cfg.writer.annotate_range_m]
     return visibility_fractions(frames, renderer.rig, T_global_ego, near, hide_cues=hide_cues,
-                                counter=_PROCESS_SILHOUETTES[cfg.rig_scale])
+                                counter=_PROCESS_SILHOUETTES[key])
 
 
 # ---- one scene ----
@@ -208,7 +222,7 @@ def generate_scene(cfg: GenerateConfig, index: int) -> dict[str, float]:
         town = _town_for_scene(wcfg, cfg.seed, index)
         record = simulate_scene(wcfg, town, seed)
         t_sim, cpu_sim = time.perf_counter(), time.process_time()
-        renderer = _renderer(cfg.rig_scale)
+        renderer = _renderer(cfg.rig_scale, cfg.cue_scale)
         writer = SceneWriter(scene_name=name, scene_seed=seed, town_name=town.name, rig=renderer.rig,
                              cfg=cfg.writer, staging_dir=staging,
                              description=f"{town.name}, seed {seed}")

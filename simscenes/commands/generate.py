@@ -1,4 +1,4 @@
-"""`simscenes generate --out DIR --scenes N --seed S [--preset P] [--hide-cues] [--workers W]`."""
+"""`simscenes generate --out DIR --scenes N --seed S [--preset P] [--hide-cues] [--cue-scale S] [--workers W]`."""
 from __future__ import annotations
 
 import argparse
@@ -13,6 +13,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--preset", default="mini", help="world preset: mini, small, default (default mini)")
     parser.add_argument("--hide-cues", action="store_true",
                         help="render with cues hidden (lamps dark, heads fixed); behaviour unchanged")
+    parser.add_argument("--cue-scale", type=float, default=1.0,
+                        help="scale of the cue lamps (indicators, brake and tail lights) and pedestrians' "
+                             "heads about their own centres, to sweep cue visibility (default 1: realistic)")
     parser.add_argument("--workers", type=int, default=1, help="processes, each with its own renderer")
     parser.add_argument("--version", default=None,
                         help="table folder v1.0-NAME (default: the preset name)")
@@ -30,7 +33,7 @@ def run(args: argparse.Namespace) -> int:
     overrides = keyframe_override(args.preset, args.keyframes) if args.keyframes is not None else ()
     cfg = GenerateConfig(out_dir=args.out, scenes=args.scenes, seed=args.seed, preset=args.preset,
                          hide_cues=args.hide_cues, workers=args.workers, version=args.version,
-                         rig_scale=args.camera_scale, world_overrides=overrides,
+                         rig_scale=args.camera_scale, cue_scale=args.cue_scale, world_overrides=overrides,
                          progress=not args.no_progress)
     summary = generate_dataset(cfg)
     c = summary["counts"]

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from renderers.assets import LAMP_COLORS, build_agent_asset, lamp_colors
+from renderers.assets import CUE_LAMP_GROUPS, LAMP_COLORS, build_agent_asset, lamp_colors
 from renderers.rig import yaw_rotation
 from renderers.sample_world import SIZES, sample_town
 from renderers.static_mesh import DASH_M, GAP_M, STRIPE_M, _dashes, _zebra, static_world_soup
@@ -64,6 +64,47 @@ def test_lamp_colors_lit_vs_unlit():
     np.testing.assert_allclose(off[il, :3], np.tile(LAMP_COLORS["indicator_left"][1], (len(il), 1)))
     assert on[br, 0].min() > 1.0 and off[br, 0].max() < 0.2 and off[hl, 0].max() < 0.5
     assert np.array_equal(on[body.groups["indicator_right"]], off[body.groups["indicator_right"]])
+
+
+@pytest.mark.parametrize("kind", VEHICLES)
+def test_cue_scale_grows_each_cue_lamp_about_its_own_centre(kind):
+    """At cue_scale 2 every cue lamp box doubles about its centre; every other vertex is untouched."""
+    a1 = build_agent_asset(kind, SIZES[kind], (0.5, 0.5, 0.5)).body
+    a2 = build_agent_asset(kind, SIZES[kind], (0.5, 0.5, 0.5), cue_scale=2.0).body
+    cue = np.zeros(len(a1.positions), bool)
+    for start, stop, group in a1.lamp_parts:
+        if group not in CUE_LAMP_GROUPS:
+            continue
+        cue[start:stop] = True
+        p1, p2 = a1.positions[start:stop], a2.positions[start:stop]
+        np.testing.assert_allclose(p2.min(0) + p2.max(0), p1.min(0) + p1.max(0), atol=1e-6)  # same centre
+        np.testing.assert_allclose(p2.max(0) - p2.min(0), 2 * (p1.max(0) - p1.min(0)), atol=1e-6)
+    # 2 tail + 2 or 3 brake + 2 left + 2 right indicators
+    assert sum(g in CUE_LAMP_GROUPS for *_, g in a1.lamp_parts) == (9 if kind is AgentKind.CAR else 8)
+    assert np.array_equal(a1.positions[~cue], a2.positions[~cue])  # body, wheels, glass, headlights
+    assert np.array_equal(a1.normals, a2.normals) and np.array_equal(a1.colors, a2.colors)
+
+
+def test_cue_scale_grows_the_head_about_its_base():
+    """A pedestrian's head (with nose, cap and brim) doubles upwards from its base; the body stays."""
+    kind = AgentKind.PEDESTRIAN
+    a1 = build_agent_asset(kind, SIZES[kind], (0.5, 0.5, 0.5))
+    a2 = build_agent_asset(kind, SIZES[kind], (0.5, 0.5, 0.5), cue_scale=2.0)
+    assert np.array_equal(a1.body.positions, a2.body.positions)
+    assert np.array_equal(a1.head_pivot, a2.head_pivot)
+    p1, p2 = a1.head.positions, a2.head.positions
+    assert p1[:, 2].min() == pytest.approx(0.02) and p2[:, 2].min() == pytest.approx(0.02)  # still on the neck
+    np.testing.assert_allclose(p2.max(0) - p2.min(0), 2 * (p1.max(0) - p1.min(0)), atol=1e-6)
+    np.testing.assert_allclose(p2[:, :2], 2 * p1[:, :2], atol=1e-6)  # about the neck axis
+
+
+def test_cue_scale_one_is_the_realistic_mesh_and_must_be_positive():
+    a = build_agent_asset(AgentKind.CAR, SIZES[AgentKind.CAR], (0.5, 0.5, 0.5))
+    b = build_agent_asset(AgentKind.CAR, SIZES[AgentKind.CAR], (0.5, 0.5, 0.5), cue_scale=1.0)
+    assert np.array_equal(a.body.positions, b.body.positions)
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="cue_scale must be a finite number > 0"):
+            build_agent_asset(AgentKind.CAR, SIZES[AgentKind.CAR], (0.5, 0.5, 0.5), cue_scale=bad)
 
 
 def test_dashes_and_zebra():

@@ -1,10 +1,13 @@
-"""Cue visibility: lamps change only their own pixels, clearly; hidden-cue mode erases every cue."""
+"""Cue visibility: lamps change only their own pixels, clearly; hidden-cue mode erases every cue;
+cue_scale grows a cue's pixels by its square and changes nothing else."""
 import math
 
 import numpy as np
 import pytest
+import shapely
 
-from renderers.assets import agent_pose, build_agent_asset
+from renderers.assets import CUE_LAMP_GROUPS, agent_pose, build_agent_asset, head_pose
+from renderers.cue_pixels import cue_masks
 from renderers.sample_world import make_agent
 from renderers.types import AgentKind, LampState
 
@@ -108,3 +111,81 @@ def test_lamp_switch_between_keyframes_in_one_scene(renderer, flat_world):
     assert changed(f0, f1).sum() >= 20 and np.array_equal(f0.rgb, f2.rgb)
     fresh = _render(renderer, flat_world, on)[0]
     assert np.array_equal(fresh.rgb, f1.rgb)
+
+
+# ---- cue_scale ----
+
+@pytest.fixture(scope="module")
+def renderer_x2(rig):
+    from renderers.renderer import SixCameraRenderer
+
+    r = SixCameraRenderer(rig, cue_scale=2.0)
+    yield r
+    r.close()
+
+
+def cue_region(cam, agent, cue_scale):
+    """Union of the projected convex hulls of the agent's cue parts (cue lamps, head) at `cue_scale`."""
+    asset = build_agent_asset(agent.kind, agent.size_wlh, agent.color, cue_scale)
+    T = agent_pose(agent)
+    parts = [(asset.body.positions[a:b], T) for a, b, g in asset.body.lamp_parts if g in CUE_LAMP_GROUPS]
+    if asset.head is not None:
+        parts.append((asset.head.positions, head_pose(T, asset.head_pivot, agent, False)))
+    hulls = []
+    for p, Tp in parts:
+        uv, z = cam.project_ego(p @ Tp[:3, :3].T + Tp[:3, 3])
+        assert (z > 0.1).all() or (z <= 0).all(), "a cue part straddles the camera plane"
+        if (z > 0.1).all():
+            hulls.append(shapely.MultiPoint(uv).convex_hull)
+    return shapely.union_all(hulls) if hulls else shapely.Polygon()
+
+
+def test_cue_scale_multiplies_a_lit_indicator_by_its_square(renderer, renderer_x2, flat_world, rig):
+    """The lit-minus-unlit pixels (exactly the indicator's cue mask) grow 4x at cue_scale 2."""
+    on = make_agent(1, AgentKind.CAR, 10.0, 1.0, 0.0, lamps=LampState(left_indicator_lit=True))
+    off = make_agent(1, AgentKind.CAR, 10.0, 1.0, 0.0, lamps=LampState())
+    counts = {}
+    for s, r in ((1.0, renderer), (2.0, renderer_x2)):
+        f_on, f_off = _render(r, flat_world, on)[0], _render(r, flat_world, off)[0]
+        diff = changed(f_on, f_off)
+        mask = cue_masks(f_on, rig.cameras[0], EGO, on, build_agent_asset(on.kind, on.size_wlh, on.color, s))
+        lit = mask["indicator_left"]
+        assert not (diff & ~lit).any() and (lit & ~diff).sum() <= 0.01 * lit.sum() + 1  # the mask is the lamp
+        counts[s] = int(diff.sum())
+    assert counts[1.0] >= 50  # rear indicator at 6 m from the camera: ~8 x 8 px
+    assert 0.8 * 4 <= counts[2.0] / counts[1.0] <= 1.2 * 4, counts
+
+
+def test_cue_scale_multiplies_a_head_by_its_square(renderer, renderer_x2, flat_world, rig):
+    ped = make_agent(1, AgentKind.PEDESTRIAN, 6.0, 0.0, math.pi / 2)  # side on: nose and brim in profile
+    counts = {}
+    for s, r in ((1.0, renderer), (2.0, renderer_x2)):
+        f = _render(r, flat_world, ped)[0]
+        head = cue_masks(f, rig.cameras[0], EGO, ped, build_agent_asset(ped.kind, ped.size_wlh, ped.color, s))["head"]
+        ys = np.nonzero(f.instance == 1)[0]
+        assert np.nonzero(head)[0].max() < ys.min() + 0.3 * (ys.max() - ys.min())  # the top of the figure
+        counts[s] = int(head.sum())
+    assert counts[1.0] >= 150
+    assert 0.8 * 4 <= counts[2.0] / counts[1.0] <= 1.2 * 4, counts
+
+
+def test_cue_scale_changes_no_pixel_away_from_the_cues(renderer, renderer_x2, flat_world, rig):
+    """Every pixel (RGB, depth or id) that differs between cue_scale 1 and 2, in any camera, lies within
+    1.5 px of a cue part's projection (at either scale)."""
+    agents = [make_agent(1, AgentKind.CAR, 10.0, 1.0, 0.3, lamps=LampState(left_indicator_lit=True, brake_lit=True)),
+              make_agent(2, AgentKind.TRUCK, 16.0, -5.0, 0.0, lamps=LampState(right_indicator_lit=True)),
+              make_agent(3, AgentKind.PEDESTRIAN, 7.0, -2.5, math.pi / 2, head_yaw=0.8)]
+    renderer.set_scene(flat_world, agents)
+    renderer_x2.set_scene(flat_world, agents)
+    f1, f2 = renderer.render(EGO, agents), renderer_x2.render(EGO, agents)
+    total = 0
+    for cam, a, b in zip(rig.cameras, f1, f2):
+        diff = changed(a, b) | (a.depth != b.depth) | (a.instance != b.instance)
+        if not diff.any():
+            continue
+        region = shapely.union_all([cue_region(cam, ag, s) for ag in agents for s in (1.0, 2.0)]).buffer(1.5)
+        ys, xs = np.nonzero(diff)
+        inside = shapely.contains_xy(region, xs + 0.5, ys + 0.5)
+        assert inside.all(), f"{cam.name}: {(~inside).sum()} changed pixels away from the cues"
+        total += len(xs)
+    assert total >= 300  # the cues did grow

@@ -170,6 +170,36 @@ def test_hide_cues_changes_pixels_only(dataset, tmp_path):
     assert gen["hide_cues"] is True
 
 
+def test_cue_scale_is_recorded_and_changes_pixels_only(dataset, tmp_path, capsys):
+    """--cue-scale: same behaviour and cue ground truth, recorded in the generator config (absent at 1,
+    so older datasets keep their hash), a resume with another scale refused, a bad value one line."""
+    from simscenes.cli import main
+
+    root, _ = dataset
+    gen = lambda r: json.loads((r / "v1.0-mini" / "simscenes_generator.json").read_text())
+    assert "cue_scale" not in gen(root)["config"]
+    out = tmp_path / "big"
+    generate_dataset(GenerateConfig(out_dir=out, scenes=1, seed=SEED, preset="mini", rig_scale=SCALE,
+                                    cue_scale=2.0, world_overrides=keyframe_override("mini", KEYFRAMES),
+                                    progress=False))
+    assert gen(out)["config"]["cue_scale"] == 2.0
+    part = lambda r: json.loads((r / ".simscenes" / "scenes" / "scene-0000.json").read_text())
+    plain, big = part(root), part(out)
+    assert plain["config_hash"] != big["config_hash"]
+    for table in ("sample", "ego_pose", "simscenes_cues", "simscenes_intents"):
+        assert plain["tables"][table] == big["tables"][table], table
+    args = ["generate", "--out", str(out), "--scenes", "1", "--seed", str(SEED), "--preset", "mini",
+            "--keyframes", str(KEYFRAMES), "--camera-scale", str(SCALE), "--no-progress"]
+    assert main(args + ["--cue-scale", "3"]) == 2
+    assert "different configuration (differs in: cue_scale)" in capsys.readouterr().err
+    assert main(args + ["--cue-scale", "2"]) == 0  # the same scale resumes (nothing left to do)
+    capsys.readouterr()
+    assert main(["generate", "--out", str(tmp_path / "bad"), "--scenes", "1", "--cue-scale", "0"]) == 2
+    err = capsys.readouterr().err
+    assert "--cue-scale must be a number > 0" in err and "Traceback" not in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "bad").exists()
+
+
 def test_validator_reports_corruption_of_a_generated_copy(dataset, tmp_path):
     import shutil
 
