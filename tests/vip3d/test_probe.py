@@ -353,6 +353,15 @@ def test_probe_errors_are_one_line(generated, tmp_path, capsys):
     assert "unknown split 'test'" in capsys.readouterr().err
     assert main(base + ["--checkpoint", str(ckpt), "--data", str(root), "--split-eval", "train"]) == 2
     assert "share scene" in capsys.readouterr().err
+    # a perception-stage detector: its queries through --source detections only
+    assert main(["train", "--data", str(root), "--preset", "cpu-tiny", "--stage", "perception",
+                 "--out", str(tmp_path / "perception"), "--max-steps", "1"]) == 0
+    perception = ["--checkpoint", str(tmp_path / "perception" / "checkpoint.pt"), "--data", str(root)]
+    assert main(base + perception) == 2
+    assert "perception-stage detector has no trained tracker" in capsys.readouterr().err
+    assert main(base + perception + ["--source", "detections", "--min-score", "0", "--max-scenes", "1"]) == 0
+    _check_structure(json.loads((tmp_path / "p.json").read_text()))
+    (tmp_path / "p.json").unlink()
     with pytest.raises(UserError, match="unknown --source"):
         ProbeRun(ckpt, root, source="lidar")
     assert not (tmp_path / "p.json").exists()

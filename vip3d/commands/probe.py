@@ -13,6 +13,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from vip3d.config import Stage
 from vip3d.errors import UserError
 from vip3d.predict import DETECTION_MIN_SCORE
 from vip3d.probe import (BANDS, BOX_FEATURES, CLASS_NAMES, COUNTS, MATCH_THRESHOLD_M, MAX_RANGE_M, SOURCES, FrameBoxes,
@@ -122,6 +123,9 @@ def run_probe(run: ProbeRun) -> dict:
                         f"{sorted(shared)[0]!r}; probes must be scored on scenes they were not fitted on")
     watch_rad, watch_source = watch_traffic_rad(reader.meta_dir)
     model, cfg = load_checkpoint(run.checkpoint, run.device)
+    if cfg.train.stage is Stage.PERCEPTION and run.source == "tracks":
+        raise UserError(f"{run.checkpoint}: a perception-stage detector has no trained tracker, so its tracks mean "
+                        f"nothing; use --source detections")
     gt = GroundTruth(reader, future_steps=1)
     bar = None
     if run.progress:
