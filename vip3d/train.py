@@ -35,7 +35,7 @@ from vip3d.data.cues import balanced_weights, cue_class_counts
 from vip3d.data.dataset import ClipDataset, collate_clips
 from vip3d.errors import UserError
 from vip3d.model import ViP3D, build_model
-from vip3d.weights import WEIGHTS_FORMAT, init_from_perception
+from vip3d.weights import WEIGHTS_FORMAT, init_from_perception, read_weights
 
 CHECKPOINT = "checkpoint.pt"
 METRICS = "metrics.jsonl"
@@ -62,7 +62,8 @@ class TrainRun:
             resumed stops where an uninterrupted one would; None: no limit.
         device: torch device name.
         init: a perception checkpoint or weights file whose perception part (backbone, FPN, image
-            head, DETR3D head) the new run starts from (vip3d/weights.py); None: random weights.
+            head, DETR3D head) the new run starts from, architecture and weights (``with_perception_of``,
+            vip3d/weights.py); None: random weights.
     """
 
     data_dir: Path
@@ -74,6 +75,19 @@ class TrainRun:
     max_minutes: float | None = None
     device: str = "cpu"
     init: Path | None = None
+
+
+def with_perception_of(cfg: ViP3DConfig, perception: ViP3DConfig) -> ViP3DConfig:
+    """``cfg`` with the perception architecture of ``perception`` (a perception checkpoint's config):
+    its backbone, DETR3D head and image precision, all but the cue head, which stays ``cfg``'s (a
+    fine-tuned ViP3D drops a cue head unless its own config asks for one)."""
+    head = replace(perception.model.head, cue_head=cfg.model.head.cue_head)
+    model = replace(cfg.model, backbone=perception.model.backbone, head=head,
+                    image_precision=perception.model.image_precision)
+    try:
+        return replace(cfg, model=model)
+    except ValueError as err:
+        raise UserError(f"the perception weights' backbone and head do not fit this config: {err}") from None
 
 
 def learning_rate_factor(step: int, warmup_steps: int, max_steps: int, min_ratio: float) -> float:
@@ -218,6 +232,8 @@ def train(run: TrainRun) -> dict:
         started -= resume_payload.get("elapsed_s", 0.0)  # a checkpoint from before the field: no time counted
     elif ckpt_path.exists():
         raise UserError(f"{out} already holds a checkpoint; pass --resume to continue it or choose another --out")
+    if run.init is not None and resume_payload is None:
+        cfg = with_perception_of(cfg, read_weights(run.init)[1])
     if run.max_steps is not None:
         cfg = replace(cfg, train=replace(cfg.train, max_steps=run.max_steps))
     out.mkdir(parents=True, exist_ok=True)

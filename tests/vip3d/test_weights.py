@@ -14,7 +14,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # fake_nuscenes
 from fake_nuscenes import make_fake_nuscenes  # noqa: E402
 
 from vip3d.cli import main  # noqa: E402
-from vip3d.config import CPU_TINY, Stage  # noqa: E402
+from vip3d.config import CPU_TINY, Stage, to_dict  # noqa: E402
 from vip3d.data.dataset import scene_frames  # noqa: E402
 from vip3d.errors import UserError  # noqa: E402
 from vip3d.model import build_model  # noqa: E402
@@ -97,12 +97,26 @@ def test_mismatched_weights_are_one_line_naming_the_keys(perception, tmp_path, c
                                                              quality_branch=True)))
     with pytest.raises(UserError, match=r"missing head\.quality_branches\.0"):
         init_from_perception(wider, perception / "shipped" / "tiny.pt")
-    # through the command: exit 2, one line on stderr
-    assert main(["train", "--data", str(perception / "ds"), "--preset", "cpu-small", "--init",
-                 str(perception / "shipped" / "tiny.pt"), "--out", str(tmp_path / "bad"), "--max-steps", "1"]) == 2
+    # through the command: a run asking for a cue head from weights without one; exit 2, one line on stderr
+    plain = replace(CPU_TINY, model=replace(CPU_TINY.model, head=replace(CPU_TINY.model.head, keypoints=True)))
+    torch.save({"model": build_model(plain.model).state_dict(), "config": to_dict(plain)}, tmp_path / "plain.pt")
+    assert main(["train", "--data", str(perception / "ds"), "--preset", "cpu-tiny", "--config",
+                 str(perception / "fast.json"), "--init", str(tmp_path / "plain.pt"), "--out", str(tmp_path / "bad"),
+                 "--max-steps", "1"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "do not fit this model" in err[0] and "backbone." in err[0]
+    assert len(err) == 1 and "do not fit this model (missing head.cue_branch.0.bias" in err[0]
     assert not (tmp_path / "bad" / "checkpoint.pt").exists()
+
+
+def test_init_takes_the_weights_architecture_and_drops_their_cue_head(perception, tmp_path):
+    """cpu-small's preset starts from cpu-tiny weights: backbone and head are the weights', the rest the preset's."""
+    from vip3d.config import CPU_SMALL
+    from vip3d.train import with_perception_of
+    _, wcfg = load_checkpoint(perception / "shipped" / "tiny.pt")
+    cfg = with_perception_of(CPU_SMALL, wcfg)
+    assert cfg.model.backbone == CPU_TINY.model.backbone and cfg.model.head.keypoints
+    assert not cfg.model.head.cue_head and cfg.model.tracker == CPU_SMALL.model.tracker
+    init_from_perception(build_model(cfg.model), perception / "shipped" / "tiny.pt")  # it fits
 
 
 def test_a_damaged_shipped_file_is_refused_by_its_sha256(perception, tmp_path):
