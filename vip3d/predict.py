@@ -169,24 +169,34 @@ class DetectionPipeline:
     def reset(self) -> None:
         """Nothing is remembered between frames."""
 
-    def step(self, frame, T_global_ego: np.ndarray) -> SamplePredictions:
-        """The queries of this frame scoring at least ``min_score`` that HeadConfig.nms_radius_m keeps."""
+    def detect(self, frame, trajectories: bool = True):
+        """The queries of this frame (B = 1) scoring at least ``min_score`` that HeadConfig.nms_radius_m
+        keeps, as a FramePrediction in the ego frame (track ids are query indices; without
+        ``trajectories`` the decoder does not run and they are empty)."""
         import torch
         from vip3d.inference import FramePrediction
         from vip3d.model.boxes import circle_nms, decode_boxes
 
         frame = frame.to(next(self.model.parameters()).device)
-        out = self.model.forward_frame(frame, self.model.tracker.initial_state(1, frame.images.device))
+        out = self.model.forward_frame(frame, self.model.tracker.initial_state(1, frame.images.device),
+                                       predict=trajectories)
         scores, labels = out.detection_scores[0], out.logits[-1][0].argmax(-1)
         keep = (scores >= self.min_score) & out.valid[0]
         keep &= circle_nms(out.codes[-1][0, :, :2], torch.where(keep, scores, -1.0), labels,
                            self.model.cfg.head.nms_radius_m)
         sel = torch.nonzero(keep).squeeze(1)
-        trajectories, mode_logits = self.model.trajectories(out, torch.zeros_like(sel), sel)
-        pred = FramePrediction(
+        if trajectories:
+            traj, mode_logits = self.model.trajectories(out, torch.zeros_like(sel), sel)
+            traj_scores = mode_logits.softmax(-1)
+        else:
+            traj = traj_scores = torch.zeros(len(sel), 0)
+        return FramePrediction(
             boxes=decode_boxes(out.codes[-1][0, sel]), scores=scores[sel], labels=labels[sel], track_ids=sel,
-            trajectories=trajectories, traj_scores=mode_logits.softmax(-1), query_features=out.query[0, sel])
-        return frame_prediction_to_global(pred, T_global_ego)
+            trajectories=traj, traj_scores=traj_scores, query_features=out.query[0, sel])
+
+    def step(self, frame, T_global_ego: np.ndarray) -> SamplePredictions:
+        """``detect`` with trajectories, in the global frame."""
+        return frame_prediction_to_global(self.detect(frame), T_global_ego)
 
 
 def build_pipeline(run: PredictRun, model, cfg, reader) -> Pipeline:

@@ -36,7 +36,8 @@ from pathlib import Path
 
 import numpy as np
 
-from vip3d.data.cues import CUE_ATTRIBUTES, indicator_class
+from vip3d.data.cues import CUE_ATTRIBUTES, HEAD_TURNED_RAD, indicator_class
+from vip3d.data.cues import head_class as cue_head_class
 from vip3d.metrics.epa import match_agents
 from vip3d.metrics.results_file import CLASS_NAMES  # vehicle, pedestrian: vip3d labels 0, 1
 
@@ -46,8 +47,9 @@ HISTORY = 4  # past keyframes in the box features (2 s at 2 Hz)
 BOX_FEATURES = 3 * HISTORY + 6  # (dx, dy, valid) per past keyframe, sin, cos, w, l, h, speed
 BANDS = (("0-20", 0.0, 20.0), ("20-30", 20.0, 30.0), ("30-50", 30.0, 50.0), ("all", 0.0, 50.0))
 MAX_RANGE_M = 50.0
-#: SimScenes' turn of a waiting pedestrian's head towards traffic when the dataset does not say [rad].
-DEFAULT_WATCH_TRAFFIC_RAD = 0.8
+#: SimScenes' turn of a waiting pedestrian's head towards traffic when the dataset does not say [rad]
+#: (its default; the cue head's classes turn at half of it)
+DEFAULT_WATCH_TRAFFIC_RAD = 2 * HEAD_TURNED_RAD
 
 
 @dataclass(frozen=True)
@@ -77,15 +79,11 @@ TASKS: dict[str, ProbeTask] = {
 
 # ----------------------------------------------------------------------------------------- labels
 
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % (2 * math.pi) - math.pi
-
-
 def watch_traffic_rad(meta_dir: Path) -> tuple[float, str]:
     """How far a waiting SimScenes pedestrian turns its head towards traffic [rad], and where from.
 
     Read from ``simscenes_generator.json`` (config.world.cues.wait_head_yaw_rad) when the dataset
-    has it; otherwise DEFAULT_WATCH_TRAFFIC_RAD (0.8 rad) is assumed. The head probe calls a head
+    has it; otherwise DEFAULT_WATCH_TRAFFIC_RAD (1.3 rad) is assumed. The head probe calls a head
     "ahead" when it is turned less than half this angle from the body.
     """
     path = Path(meta_dir) / "simscenes_generator.json"
@@ -97,16 +95,11 @@ def watch_traffic_rad(meta_dir: Path) -> tuple[float, str]:
 
 
 def head_class(cue: dict, body_yaw: float, watch_rad: float) -> int | None:
-    """ahead (0) / left (1) / right (2) of a pedestrian's head relative to its body yaw [rad, global].
-
-    Ahead when |rel| < watch_rad / 2; None when the record has no head yaw.
-    """
+    """ahead (0) / left (1) / right (2) of a pedestrian's head relative to its body yaw [rad, global]
+    (``vip3d.data.cues.head_class``, turned from half ``watch_rad`` on); None when the record has no head yaw."""
     if cue.get("head_yaw") is None:
         return None
-    rel = _wrap(float(cue["head_yaw"]) - body_yaw)
-    if abs(rel) < 0.5 * watch_rad:
-        return 0
-    return 1 if rel > 0 else 2
+    return cue_head_class(float(cue["head_yaw"]), body_yaw, 0.5 * watch_rad)
 
 
 def intent_task(category: str, intent: str, location: str) -> str | None:

@@ -132,7 +132,7 @@ def test_intent_labels_only_where_ambiguous():
 
 
 def test_watch_traffic_angle_from_the_generator_config(tmp_path):
-    assert watch_traffic_rad(tmp_path)[0] == 0.8  # assumed without the config
+    assert watch_traffic_rad(tmp_path)[0] == 1.3  # assumed without the config: SimScenes' default
     (tmp_path / "simscenes_generator.json").write_text(json.dumps(
         {"config": {"world": {"cues": {"wait_head_yaw_rad": 1.1}}}}))
     assert watch_traffic_rad(tmp_path) == (1.1, str(tmp_path / "simscenes_generator.json"))

@@ -54,23 +54,11 @@ class ProbeRun:
 
 
 def detect(model, frame, min_score: float):
-    """The detector alone on one frame (B = 1), as ``vip3d predict --method detections`` runs it:
-    the queries scoring >= min_score that class-wise circle NMS keeps, with their query features
-    (a ``FramePrediction`` without trajectories; track ids are query indices)."""
-    import torch
+    """The detector alone on one frame (B = 1), as ``vip3d predict --method detections`` runs it,
+    without trajectories (``DetectionPipeline.detect``)."""
+    from vip3d.predict import DetectionPipeline
 
-    from vip3d.inference import FramePrediction
-    from vip3d.model.boxes import circle_nms, decode_boxes
-
-    frame = frame.to(next(model.parameters()).device)
-    out = model.forward_frame(frame, model.tracker.initial_state(1, frame.images.device))
-    scores, labels = out.detection_scores[0], out.logits[-1][0].argmax(-1)
-    keep = (scores >= min_score) & out.valid[0]
-    keep &= circle_nms(out.codes[-1][0, :, :2], torch.where(keep, scores, -1.0), labels, model.cfg.head.nms_radius_m)
-    sel = torch.nonzero(keep).squeeze(1)
-    empty = torch.zeros(len(sel), 0)
-    return FramePrediction(boxes=decode_boxes(out.codes[-1][0, sel]), scores=scores[sel], labels=labels[sel],
-                           track_ids=sel, trajectories=empty, traj_scores=empty, query_features=out.query[0, sel])
+    return DetectionPipeline(model, min_score).detect(frame, trajectories=False)
 
 
 def collect_samples(run: ProbeRun, model, cfg, reader, gt, scenes: list[str], watch_rad: float, bar=None):

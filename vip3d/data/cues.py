@@ -55,12 +55,13 @@ def indicator_class(record: dict) -> int:
     return {"left": 1, "right": 2, "hazard": 3}.get(signal, 0)
 
 
-def head_class(head_yaw: float, body_yaw: float) -> int:
-    """ahead (0), left (1) or right (2): the head's yaw relative to the body, both [rad] in one frame."""
+def head_class(head_yaw: float, body_yaw: float, turned_rad: float = HEAD_TURNED_RAD) -> int:
+    """ahead (0), left (1) or right (2): the head's yaw relative to the body, both [rad] in one frame,
+    turned from ``turned_rad`` on."""
     rel = (head_yaw - body_yaw + math.pi) % (2 * math.pi) - math.pi
-    if rel > HEAD_TURNED_RAD:
+    if rel >= turned_rad:
         return 1
-    if rel < -HEAD_TURNED_RAD:
+    if rel <= -turned_rad:
         return 2
     return 0
 
