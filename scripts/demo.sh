@@ -10,7 +10,8 @@
 # on the training time: a 7-minute cap left a slow host's model with 166 steps, none of its boxes
 # scoring above the birth score), DEMO_WORKERS (2), DEMO_THREADS (2, torch
 # threads of training and prediction: the demo expects the machine to itself), DEMO_SEED (0),
-# DEMO_OUT (runs/demo).
+# DEMO_INIT (weights/perception-cpu-small-cues.pt, the shipped perception weights the model starts
+# from; "none" trains from scratch), DEMO_OUT (runs/demo).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export PYOPENGL_PLATFORM=${PYOPENGL_PLATFORM:-osmesa}
@@ -24,6 +25,7 @@ STEPS=${DEMO_STEPS:-400}
 WORKERS=${DEMO_WORKERS:-2}
 THREADS=${DEMO_THREADS:-2}
 SEED=${DEMO_SEED:-0}
+INIT=${DEMO_INIT:-weights/perception-cpu-small-cues.pt}
 DATA=$OUT/data
 RUN=$OUT/train
 RESULTS=$OUT/results.json
@@ -34,7 +36,7 @@ mkdir -p "$OUT"
 START=$(date +%s)
 
 # Finished stages are only reused under the settings that made them.
-SETTINGS="scenes=$SCENES preset=$PRESET minutes=$MINUTES steps=$STEPS seed=$SEED"
+SETTINGS="scenes=$SCENES preset=$PRESET minutes=$MINUTES steps=$STEPS seed=$SEED init=$INIT"
 if [ -f "$OUT/.settings" ] && [ "$(cat "$OUT/.settings")" != "$SETTINGS" ]; then
   echo "demo: error: $OUT was made with '$(cat "$OUT/.settings")', not '$SETTINGS'; rm -r $OUT or set DEMO_OUT" >&2
   exit 2
@@ -51,17 +53,18 @@ if ! done_already generate; then
   finished generate
 fi
 
-echo "[demo] 2/5 train $PRESET for $STEPS steps (at most $MINUTES min) -> $RUN"
+echo "[demo] 2/5 train $PRESET for $STEPS steps (at most $MINUTES min) from ${INIT} -> $RUN"
 if ! done_already train; then
-  resume=()
-  [ -f "$RUN/checkpoint.pt" ] && resume=(--resume)
+  start=()  # a new run starts from the perception weights; an interrupted one resumes
+  [ "$INIT" != none ] && start=(--init "$INIT")
+  [ -f "$RUN/checkpoint.pt" ] && start=(--resume)
   # The presets' warm-up (200 steps for cpu-small) is sized for long runs; no validation passes.
   # A few minutes' model scores below cpu-small's birth score (0.45 on sqrt(class x quality); the
   # demo's model peaks near 0.3): lower birth / miss scores let its tracks into the recording.
   echo "{\"train\": {\"warmup_steps\": $(( STEPS / 10 )), \"val_every\": 0}," \
     "\"model\": {\"tracker\": {\"birth_score\": 0.25, \"miss_score\": 0.2}}}" > "$OUT/train_overrides.json"
   vip3d train --data "$DATA" --preset "$PRESET" --config "$OUT/train_overrides.json" --out "$RUN" \
-    --seed "$SEED" --max-steps "$STEPS" --max-minutes "$MINUTES" --threads "$THREADS" "${resume[@]}"
+    --seed "$SEED" --max-steps "$STEPS" --max-minutes "$MINUTES" --threads "$THREADS" "${start[@]}"
   finished train
 fi
 
