@@ -17,8 +17,8 @@ Tasks (``TASKS``), each a set of classes on the agents it applies to:
         ``simscenes/stats.py``: junction vehicles left / straight / right, vehicles of an arterial
         town lane_change_left / straight / lane_change_right, pedestrians cross / wait.
 
-Each task is probed per range band of the agent's distance to the ego (``BANDS``; "all" is 0-50 m,
-farther agents are left out) by a multinomial logistic regression fitted on the fit split's samples
+Each task is probed per range band of the agent's distance to the ego (``BANDS``: the first three
+partition "all", 0-50 m, farther agents are left out; "0-30" is the issue's "within 30 m") by a multinomial logistic regression fitted on the fit split's samples
 and scored by balanced accuracy (mean per-class recall over the classes present) on the eval split's.
 
 Sources: "tracks" runs ``vip3d.inference.StreamingInference`` (the track id keys the box history);
@@ -45,7 +45,7 @@ SOURCES = ("tracks", "detections")
 MATCH_THRESHOLD_M = 2.0
 HISTORY = 4  # past keyframes in the box features (2 s at 2 Hz)
 BOX_FEATURES = 3 * HISTORY + 6  # (dx, dy, valid) per past keyframe, sin, cos, w, l, h, speed
-BANDS = (("0-20", 0.0, 20.0), ("20-30", 20.0, 30.0), ("30-50", 30.0, 50.0), ("all", 0.0, 50.0))
+BANDS = (("0-20", 0.0, 20.0), ("20-30", 20.0, 30.0), ("30-50", 30.0, 50.0), ("0-30", 0.0, 30.0), ("all", 0.0, 50.0))
 MAX_RANGE_M = 50.0
 #: SimScenes' turn of a waiting pedestrian's head towards traffic when the dataset does not say [rad]
 #: (its default; the cue head's classes turn at half of it)

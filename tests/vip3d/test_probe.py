@@ -234,7 +234,8 @@ def _check_structure(report):
             assert sum(r["fit_counts"].values()) == r["fit_n"] and sum(r["eval_counts"].values()) == r["eval_n"]
             assert (r["skipped"] is None) == (r["queries"] is not None) == (r["box"] is not None)
         for key in ("fit_n", "eval_n"):
-            assert sum(task["bands"][b][key] for b, _, _ in BANDS[:-1]) == task["bands"]["all"][key]
+            assert sum(task["bands"][b][key] for b, _, _ in BANDS[:3]) == task["bands"]["all"][key]
+            assert sum(task["bands"][b][key] for b, _, _ in BANDS[:2]) == task["bands"]["0-30"][key]
 
 
 def test_probe_command_on_tracks(generated, capsys):
