@@ -78,14 +78,16 @@ class TrainRun:
 
 
 def with_perception_of(cfg: ViP3DConfig, perception: ViP3DConfig) -> ViP3DConfig:
-    """``cfg`` with the perception architecture of ``perception`` (a perception checkpoint's config):
-    its backbone, DETR3D head and image precision, all but the cue head, which stays ``cfg``'s (a
-    fine-tuned ViP3D drops a cue head unless its own config asks for one)."""
+    """``cfg`` with the perception part of ``perception`` (a perception checkpoint's config): its
+    backbone, DETR3D head, image precision and the images it learned on (size, rows kept), all but
+    the cue head, which stays ``cfg``'s (a fine-tuned ViP3D drops a cue head unless its own config
+    asks for one)."""
     head = replace(perception.model.head, cue_head=cfg.model.head.cue_head)
     model = replace(cfg.model, backbone=perception.model.backbone, head=head,
                     image_precision=perception.model.image_precision)
+    data = replace(cfg.data, image_hw=perception.data.image_hw, crop_rows=perception.data.crop_rows)
     try:
-        return replace(cfg, model=model)
+        return replace(cfg, model=model, data=data)
     except ValueError as err:
         raise UserError(f"the perception weights' backbone and head do not fit this config: {err}") from None
 

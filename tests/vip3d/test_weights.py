@@ -115,6 +115,7 @@ def test_init_takes_the_weights_architecture_and_drops_their_cue_head(perception
     _, wcfg = load_checkpoint(perception / "shipped" / "tiny.pt")
     cfg = with_perception_of(CPU_SMALL, wcfg)
     assert cfg.model.backbone == CPU_TINY.model.backbone and cfg.model.head.keypoints
+    assert cfg.data.image_hw == wcfg.data.image_hw != CPU_SMALL.data.image_hw  # the images it learned on
     assert not cfg.model.head.cue_head and cfg.model.tracker == CPU_SMALL.model.tracker
     init_from_perception(build_model(cfg.model), perception / "shipped" / "tiny.pt")  # it fits
 
