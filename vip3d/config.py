@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import enum
 import json
+import math
 import tomllib
 import typing
 from dataclasses import dataclass, field, fields, is_dataclass, replace
@@ -632,6 +633,10 @@ def load_config(path: str | Path, base: ViP3DConfig) -> ViP3DConfig:
         overrides = tomllib.loads(text.decode()) if path.suffix == ".toml" else json.loads(text)
     except FileNotFoundError:
         raise UserError(f"{path}: config file not found") from None
+    except IsADirectoryError:
+        raise UserError(f"{path}: is a folder; give a .json or .toml config file") from None
+    except OSError as err:
+        raise UserError(f"{path}: cannot read the config file ({err.strerror})") from None
     except (json.JSONDecodeError, tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         raise UserError(f"{path}: not valid {'TOML' if path.suffix == '.toml' else 'JSON'}: {err}") from None
     if not isinstance(overrides, dict):
@@ -678,7 +683,11 @@ def _coerce(value, hint, path: str):
         args = typing.get_args(hint)
         item = args[0] if args else object
         return tuple(_coerce(v, item, path) for v in value)
-    if hint is float and isinstance(value, int | float) and not isinstance(value, bool):
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise TypeError(f"config key '{path}' must be a number, got {value!r}")
+        if not math.isfinite(value):  # JSON's NaN / Infinity, TOML's nan / inf: no field means them
+            raise ValueError(f"config key '{path}' must be a finite number, got {value!r}")
         return float(value)
     if hint in (int, bool, str) and type(value) is not hint:
         raise TypeError(f"config key '{path}' must be {hint.__name__}, got {value!r}")

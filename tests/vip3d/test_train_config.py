@@ -65,6 +65,13 @@ def test_toml_and_json_override(tmp_path):
     ('{"model": {"tracker": {"reported_velocity": "gps"}}}', "reported_velocity must be 'regressed' or 'motion'"),
     ('{"model": {"prediction": {"motion_input_frames": -1}}}', "motion_input_frames must be >= 0, got -1"),
     ('{"model": {"prediction": {"motion_input_frames": 5}}}', "motion_input_frames 5 > tracker.motion_frames 4"),
+    ('{"train": {"weight_decay": "abc"}}', "config key 'train.weight_decay' must be a number, got 'abc'"),
+    ('{"train": {"grad_clip_norm": "abc"}}', "config key 'train.grad_clip_norm' must be a number, got 'abc'"),
+    ('{"train": {"lr": "fast"}}', "config key 'train.lr' must be a number, got 'fast'"),
+    ('{"train": {"lr": true}}', "config key 'train.lr' must be a number, got True"),
+    ('{"train": {"lr": NaN}}', "config key 'train.lr' must be a finite number, got nan"),
+    ('{"train": {"weight_decay": Infinity}}', "config key 'train.weight_decay' must be a finite number, got inf"),
+    ('{"data": {"crop_rows": [0.3, NaN]}}', "config key 'data.crop_rows' must be a finite number, got nan"),
 ])
 def test_bad_config_files_name_the_problem(tmp_path, text, message):
     path = tmp_path / "bad.json"
@@ -72,6 +79,30 @@ def test_bad_config_files_name_the_problem(tmp_path, text, message):
     with pytest.raises(UserError, match=re.escape(message)) as err:
         load_config(path, CPU_TINY)
     assert str(err.value).startswith(str(path)) and "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("name, text, message", [
+    ("bad.json", '{"train": {"lr": "fast"}}', "config key 'train.lr' must be a number, got 'fast'"),
+    ("bad.json", '{"train": {"lr": NaN}}', "config key 'train.lr' must be a finite number, got nan"),
+    ("bad.toml", "[train]\nlr = nan\n", "config key 'train.lr' must be a finite number, got nan"),
+    ("bad.json", '{"train": {"weight_decay": "abc"}}', "config key 'train.weight_decay' must be a number, got 'abc'"),
+    ("bad.json", '{"train": {"grad_clip_norm": "abc"}}',
+     "config key 'train.grad_clip_norm' must be a number, got 'abc'"),
+    ("folder.json", None, "is a folder; give a .json or .toml config file"),
+])
+def test_bad_config_on_the_command_line_is_one_line_and_exit_2(tmp_path, capsys, name, text, message):
+    from vip3d.cli import main
+
+    path = tmp_path / name
+    if text is None:
+        path.mkdir()
+    else:
+        path.write_text(text)
+    # the dataset folder only has to exist: the config is read before any data
+    assert main(["train", "--data", str(tmp_path), "--preset", "cpu-tiny", "--config", str(path),
+                 "--out", str(tmp_path / "run")]) == 2
+    assert capsys.readouterr().err.splitlines() == [f"vip3d train: error: {path}: {message}"]
+    assert not (tmp_path / "run").exists()
 
 
 def test_round_trip_through_dict():
