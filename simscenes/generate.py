@@ -17,6 +17,7 @@ import json
 import math
 import os
 import shutil
+import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -305,13 +306,31 @@ def _check_manifest(cfg: GenerateConfig, record: dict) -> None:
                           if old.get("config", {}).get(k) != record.get(k))
             raise UserError(f"{out} was generated with a different configuration (differs in: "
                             f"{', '.join(diff) or 'config hash'}); use a new --out folder or the same options")
+        _check_writable(out / STATE_DIR, out)
         return
     if out.exists() and not out.is_dir():
         raise UserError(f"--out {out} is a file; give a folder")
+    blocking = next((p for p in out.parents if p.exists()), None)  # exists() is False under a file
+    if blocking is not None and not blocking.is_dir():
+        raise UserError(f"--out {out}: {blocking} is a file, not a folder")
     if out.exists() and any(out.iterdir()):
         raise UserError(f"{out} is not empty and holds no simscenes dataset ({manifest} is missing); "
                         "use an empty or new --out folder")
-    atomic_write_json(manifest, {"config_hash": digest, "config": record})
+    try:
+        atomic_write_json(manifest, {"config_hash": digest, "config": record})
+    except OSError as err:
+        raise UserError(f"--out {out}: cannot write {err.filename or manifest} ({err.strerror})") from None
+
+
+def _check_writable(folder: Path, out: Path) -> None:
+    """One line naming the folder when a file cannot be made in it (read-only, no permission)."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=".write-test-", dir=folder)
+        os.close(fd)
+        os.unlink(tmp)
+    except OSError as err:
+        raise UserError(f"--out {out}: cannot write in {folder} ({err.strerror})") from None
 
 
 def _load_parts(out: Path, name: str, digest: str) -> dict | None:

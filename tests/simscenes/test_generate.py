@@ -235,6 +235,32 @@ def test_other_config_in_same_folder_is_an_error(dataset, capsys):
         generate_dataset(GenerateConfig(out_dir=root / "x", scenes=1, preset="huge"))
 
 
+def test_out_under_a_file_is_one_line_and_exit_2(tmp_path, capsys):
+    from simscenes.cli import main
+
+    (tmp_path / "afile").write_text("not a folder")
+    out = tmp_path / "afile" / "ds"
+    assert main(["generate", "--out", str(out), *CLI]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        f"simscenes generate: error: --out {out}: {tmp_path / 'afile'} is a file, not a folder"]
+    assert (tmp_path / "afile").read_text() == "not a folder"
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into a read-only folder")
+def test_read_only_out_is_one_line_and_exit_2(tmp_path, capsys):
+    from simscenes.cli import main
+
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o555)
+    try:
+        assert main(["generate", "--out", str(locked / "ds"), *CLI]) == 2
+        [line] = capsys.readouterr().err.splitlines()
+        assert line.startswith(f"simscenes generate: error: --out {locked / 'ds'}: cannot write")
+    finally:
+        locked.chmod(0o755)
+
+
 @pytest.mark.slow
 def test_two_workers_give_the_same_bytes(dataset, tmp_path):
     root, _ = dataset
