@@ -5,6 +5,7 @@ with a full 2-step future there: vehicles 10 (car_ahead 4, parked 4, truck_late 
 at sample 3), pedestrians 4. The fake cue records mark samples 0 and 1 as ambiguous (5 vehicles, 2 peds).
 """
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -220,6 +221,61 @@ def test_cli_malformed_results_names_sample_and_field(gt, tmp_path, capsys):
     res.write_text("{not json")
     assert main(["eval", "--results", str(res), "--data", str(gt.reader.root)]) == 2
     assert "not valid JSON" in capsys.readouterr().err
+
+
+def test_cli_random_bytes_results_file_is_one_line(gt, tmp_path, capsys):
+    res = tmp_path / "results.json"
+    res.write_bytes(bytes(range(128, 256)) * 20)  # no UTF-8 text
+    assert main(["eval", "--results", str(res), "--data", str(gt.reader.root), "--no-progress"]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        f"vip3d eval: error: {res}: not a JSON text file (byte 0 is not utf-8); write one with `vip3d predict`"]
+
+
+@pytest.mark.parametrize("flag, value, message", [
+    ("--future-steps", "0", "--future-steps must be >= 1, got 0"),
+    ("--fp-penalty", "-3", "--fp-penalty must be a finite number >= 0, got -3.0"),
+    ("--fp-penalty", "nan", "--fp-penalty must be a finite number >= 0, got nan"),
+    ("--min-score", "nan", "--min-score must be a finite number, got nan"),
+])
+def test_cli_bad_flag_values_are_one_line(gt, tmp_path, capsys, flag, value, message):
+    res = tmp_path / "results.json"
+    save_results(res, results_from_gt(gt))
+    assert main(["eval", "--results", str(res), "--data", str(gt.reader.root), "--no-progress", flag, value]) == 2
+    assert capsys.readouterr().err.splitlines() == [f"vip3d eval: error: {message}"]
+
+
+def test_cli_unwritable_out_fails_before_the_table(gt, tmp_path, capsys):
+    res = tmp_path / "results.json"
+    save_results(res, results_from_gt(gt))
+    (tmp_path / "afile").write_text("")
+    args = ["eval", "--results", str(res), "--data", str(gt.reader.root), "--future-steps", str(T), "--no-progress"]
+    out = tmp_path / "afile" / "metrics.json"
+    assert main([*args, "--out", str(out)]) == 2
+    captured = capsys.readouterr()
+    assert captured.err.splitlines() == [f"vip3d eval: error: --out {out}: {tmp_path / 'afile'} is a file, not a folder"]
+    assert captured.out == ""  # no table printed before the failure
+    # the Markdown beside it is a folder: also said before the evaluation
+    (tmp_path / "m.md").mkdir()
+    assert main([*args, "--out", str(tmp_path / "m.json")]) == 2
+    captured = capsys.readouterr()
+    assert captured.err.splitlines() == [f"vip3d eval: error: --out {tmp_path / 'm.md'} is a folder; give a file name"]
+    assert captured.out == "" and not (tmp_path / "m.json").exists()
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into a read-only folder")
+def test_cli_read_only_out_folder_is_one_line(gt, tmp_path, capsys):
+    res = tmp_path / "results.json"
+    save_results(res, results_from_gt(gt))
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o555)
+    try:
+        assert main(["eval", "--results", str(res), "--data", str(gt.reader.root), "--no-progress",
+                     "--out", str(locked / "m.json")]) == 2
+        [line] = capsys.readouterr().err.splitlines()
+        assert line.startswith(f"vip3d eval: error: --out {locked / 'm.json'}: cannot write in {locked}")
+    finally:
+        locked.chmod(0o755)
 
 
 def test_results_file_round_trip(gt, tmp_path):

@@ -9,6 +9,7 @@ from vip3d.errors import UserError
 from vip3d.evaluate import SUBSETS, EvalConfig, evaluate_files, format_markdown
 from vip3d.metrics.epa import EPAConfig
 from vip3d.metrics.results_file import write_json_atomic
+from vip3d.output_paths import check_output_file
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -41,8 +42,22 @@ def _clean(obj):
     return obj
 
 
+def _check_flags(args: argparse.Namespace) -> None:
+    """One line naming the flag for a value the metrics cannot use (NaN passes argparse's float)."""
+    if args.future_steps < 1:
+        raise UserError(f"--future-steps must be >= 1, got {args.future_steps}")
+    if not (math.isfinite(args.fp_penalty) and args.fp_penalty >= 0):
+        raise UserError(f"--fp-penalty must be a finite number >= 0, got {args.fp_penalty}")
+    if not math.isfinite(args.min_score):
+        raise UserError(f"--min-score must be a finite number, got {args.min_score}")
+
+
 def run(args: argparse.Namespace) -> int:
     """Evaluate, print the table, write JSON (+ Markdown) if asked."""
+    _check_flags(args)
+    if args.out is not None:  # before the evaluation, not after printing its table
+        check_output_file(args.out)
+        check_output_file(args.out.with_suffix(".md"))
     ranges = EvalConfig().class_range_m
     if args.max_range is not None:
         if not args.max_range > 0:

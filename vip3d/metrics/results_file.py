@@ -142,9 +142,12 @@ def load_results(path: Path | str) -> ResultsFile:
     if not path.is_file():
         raise UserError(f"results file {path} does not exist (write one with `vip3d predict`)")
     try:
-        data = json.loads(path.read_text())
+        data = json.loads(path.read_bytes())
     except json.JSONDecodeError as err:
         raise UserError(f"{path}: not valid JSON ({err.msg} at line {err.lineno})") from None
+    except UnicodeDecodeError as err:  # random bytes: not UTF-8 / 16 / 32 text at all
+        raise UserError(f"{path}: not a JSON text file (byte {err.start} is not {err.encoding}); "
+                        "write one with `vip3d predict`") from None
     if not isinstance(data, dict) or not isinstance(data.get("results"), dict):
         raise UserError(f"{path}: expected an object with a 'results' object of sample_token -> boxes")
     meta = data.get("meta", {})
