@@ -15,6 +15,8 @@ from __future__ import annotations
 import torch
 from scipy.optimize import linear_sum_assignment
 
+from vip3d.errors import NonFiniteError
+
 
 class HungarianMatcher:
     """One-to-one assignment minimising the total matching cost, per sample."""
@@ -51,6 +53,8 @@ class HungarianMatcher:
         Returns:
             B pairs (query_index, gt_index), int64 of equal length min(#allowed queries, #agents),
             sorted by query index; empty tensors when either side is empty.
+        Raises:
+            NonFiniteError: a cost between allowed queries and agents is NaN / inf.
         """
         cost = self.cost_matrix(logits, codes, gt_labels, gt_codes).cpu()
         out = []
@@ -61,7 +65,10 @@ class HungarianMatcher:
                 empty = torch.zeros(0, dtype=torch.long)
                 out.append((empty, empty.clone()))
                 continue
-            rows, cols = linear_sum_assignment(cost[b][qs][:, ms].numpy())
+            sub = cost[b][qs][:, ms]  # padded agents' codes may be -inf (log of size 0): only these count
+            if not torch.isfinite(sub).all():  # scipy would fail with "matrix contains invalid numeric entries"
+                raise NonFiniteError("non-finite matching cost (the model's outputs are NaN / inf)")
+            rows, cols = linear_sum_assignment(sub.numpy())
             q_idx, m_idx = qs[torch.as_tensor(rows, dtype=torch.long)], ms[torch.as_tensor(cols, dtype=torch.long)]
             order = torch.argsort(q_idx)
             out.append((q_idx[order], m_idx[order]))

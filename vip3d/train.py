@@ -33,17 +33,13 @@ from vip3d.criterion import ViP3DCriterion, build_criterion
 from vip3d.data.batch import ClipBatch
 from vip3d.data.cues import balanced_weights, cue_class_counts
 from vip3d.data.dataset import ClipDataset, collate_clips
-from vip3d.errors import UserError
+from vip3d.errors import NonFiniteError, UserError
 from vip3d.model import ViP3D, build_model
 from vip3d.weights import WEIGHTS_FORMAT, init_from_perception, read_weights
 
 CHECKPOINT = "checkpoint.pt"
 METRICS = "metrics.jsonl"
 INIT = "init.json"  # what a run started from (``TrainRun.init``): path, sha256, tensors loaded
-
-
-class NonFiniteError(UserError):
-    """A loss, gradient or input became NaN / inf: training stops, the last good checkpoint stays."""
 
 
 @dataclass(frozen=True)
@@ -305,7 +301,12 @@ def train(run: TrainRun) -> dict:
                 check_finite_inputs(clip)
                 clip = clip.to(run.device)
 
-                loss = criterion(model, clip, tc.history_frames, tc.track_erase, tc.track_insert, predict)
+                try:
+                    loss = criterion(model, clip, tc.history_frames, tc.track_erase, tc.track_insert, predict)
+                except NonFiniteError as err:  # the matcher's: the outputs went NaN before any loss term
+                    raise NonFiniteError(f"{err} at step {step + 1} (samples {clip.frames[0].sample_token}): "
+                                         f"training diverged, lower train.lr; last good checkpoint {ckpt_path} "
+                                         "kept") from None
                 if not torch.isfinite(loss.total):
                     bad = [k for k, v in loss.terms.items() if not math.isfinite(v)] or ["total"]
                     raise NonFiniteError(f"non-finite loss term '{bad[0]}' at step {step + 1} "
@@ -326,7 +327,12 @@ def train(run: TrainRun) -> dict:
                 row = {"step": step, "epoch": epoch, "lr": lr, **last,
                        "num_matched": loss.num_matched, "grad_norm": float(grad_norm), "data_s": data_s, "step_s": step_s}
                 if val_clips and step % tc.val_every == 0:
-                    row.update(validation_loss(model, criterion, val_clips, run.device, tc.history_frames, predict))
+                    try:
+                        row.update(validation_loss(model, criterion, val_clips, run.device, tc.history_frames,
+                                                   predict))
+                    except NonFiniteError as err:
+                        raise NonFiniteError(f"{err} in the validation loss after step {step}: training "
+                                             f"diverged, lower train.lr; last good checkpoint {ckpt_path} kept") from None
                 log.write(json.dumps(row) + "\n")
                 log.flush()
                 bar.update(1)

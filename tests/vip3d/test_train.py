@@ -143,6 +143,31 @@ def test_non_finite_input_stops_and_keeps_the_last_good_checkpoint(data, tmp_pat
     assert [r["step"] for r in _rows(run)] == [1, 2]
 
 
+def _error_lines(err: str) -> list[str]:
+    """stderr without the progress bar's lines."""
+    return [line for line in err.splitlines() if line.startswith("vip3d train:")]
+
+
+def test_divergence_stops_with_one_line_and_keeps_the_last_good_checkpoint(data, tmp_path, capsys):
+    ds, _ = data
+    diverging = tmp_path / "diverging.json"  # lr 1e6: the weights blow up after the first step
+    diverging.write_text(json.dumps({**FAST, "train": {**FAST["train"], "lr": 1e6, "warmup_steps": 0,
+                                                       "checkpoint_every": 1, "val_every": 0}}))
+    run = tmp_path / "run"
+    assert main(["train", "--data", str(ds), "--preset", "cpu-tiny", "--config", str(diverging),
+                 "--out", str(run), "--max-steps", "6"]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    [line] = _error_lines(err)
+    assert line.startswith("vip3d train: error: non-finite matching cost (the model's outputs are NaN / inf) "
+                           "at step 2 (samples ['sample_0_")
+    assert line.endswith(f": training diverged, lower train.lr; last good checkpoint {run / 'checkpoint.pt'} kept")
+    payload = torch.load(run / "checkpoint.pt", weights_only=False)
+    assert payload["step"] == 1 and [r["step"] for r in _rows(run)] == [1]
+    model, _ = load_checkpoint(run / "checkpoint.pt")
+    assert all(torch.isfinite(p).all() for p in model.parameters())
+
+
 def test_history_frames_lengthen_the_clips_and_leave_the_loss_to_the_last_ones(data, tmp_path, capsys):
     ds, cfg_file = data
     with_history = tmp_path / "history.json"
