@@ -169,11 +169,34 @@ def load_checkpoint(path: str | Path, device: str = "cpu") -> tuple[ViP3D, ViP3D
     return model.eval(), cfg
 
 
+def metric_rows(path: Path) -> list[tuple[str, dict]]:
+    """(line, row) of every row of a metrics file ([] when there is none). A half-written last line
+    (a run killed while logging a step past its checkpoint) is dropped; a broken line before it is
+    no kill's doing and raises UserError naming it."""
+    if not path.exists():
+        return []
+    numbered = [(n, line) for n, line in enumerate(path.read_text(errors="replace").splitlines(), 1) if line.strip()]
+    rows = []
+    for i, (n, line) in enumerate(numbered):
+        try:
+            row = json.loads(line)
+        except ValueError:
+            row = None
+        if not isinstance(row, dict) or not isinstance(row.get("step"), int):
+            if i == len(numbered) - 1:
+                break
+            raise UserError(f"{path}: line {n} is not a metrics row (JSON with a 'step'): {line[:60]!r}; "
+                            "delete that line to resume")
+        rows.append((line, row))
+    return rows
+
+
 def truncate_metrics(path: Path, last_step: int) -> None:
-    """Drop metric rows after ``last_step`` (steps a killed run logged past its last checkpoint)."""
+    """Drop metric rows after ``last_step`` (steps a killed run logged past its last checkpoint) and
+    a half-written last line."""
     if not path.exists():
         return
-    rows = [line for line in path.read_text().splitlines() if line.strip() and json.loads(line)["step"] <= last_step]
+    rows = [line for line, row in metric_rows(path) if row["step"] <= last_step]
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text("".join(r + "\n" for r in rows))
     os.replace(tmp, path)
@@ -181,11 +204,11 @@ def truncate_metrics(path: Path, last_step: int) -> None:
 
 def last_logged_loss(path: Path) -> dict[str, float]:
     """The loss terms of the last row of a metrics file ({} when it has none)."""
-    lines = [line for line in path.read_text().splitlines() if line.strip()] if path.exists() else []
-    if not lines:
+    rows = metric_rows(path)
+    if not rows:
         return {}
     meta = ("step", "epoch", "lr", "num_matched", "grad_norm", "data_s", "step_s")  # the rest of a row: the loss
-    return {k: v for k, v in json.loads(lines[-1]).items() if k not in meta and not k.startswith("val_")}
+    return {k: v for k, v in rows[-1][1].items() if k not in meta and not k.startswith("val_")}
 
 
 @torch.no_grad()

@@ -148,6 +148,15 @@ def _error_lines(err: str) -> list[str]:
     return [line for line in err.splitlines() if line.startswith("vip3d train:")]
 
 
+@pytest.fixture(scope="module")
+def two_steps(data, tmp_path_factory):
+    """A finished 2-step run of the fast config (copy it before changing it)."""
+    ds, cfg_file = data
+    run = tmp_path_factory.mktemp("two_steps") / "run"
+    train(TrainRun(ds, load_config(cfg_file, CPU_TINY), run, max_steps=2))
+    return run
+
+
 def test_divergence_stops_with_one_line_and_keeps_the_last_good_checkpoint(data, tmp_path, capsys):
     ds, _ = data
     diverging = tmp_path / "diverging.json"  # lr 1e6: the weights blow up after the first step
@@ -166,6 +175,29 @@ def test_divergence_stops_with_one_line_and_keeps_the_last_good_checkpoint(data,
     assert payload["step"] == 1 and [r["step"] for r in _rows(run)] == [1]
     model, _ = load_checkpoint(run / "checkpoint.pt")
     assert all(torch.isfinite(p).all() for p in model.parameters())
+
+
+def test_half_written_metrics_line_is_dropped_on_resume(data, two_steps, tmp_path, capsys):
+    import shutil
+
+    ds, cfg_file = data
+    run = tmp_path / "run"
+    shutil.copytree(two_steps, run)
+    with (run / "metrics.jsonl").open("a") as f:
+        f.write('{"step": 3, "epoch": 0, "lr": 0.0004, "lo')  # killed while logging step 3
+    args = ["train", "--data", str(ds), "--preset", "cpu-tiny", "--config", str(cfg_file), "--out", str(run),
+            "--resume"]
+    assert main(args + ["--max-steps", "3"]) == 0
+    assert [r["step"] for r in _rows(run)] == [1, 2, 3]  # every line whole JSON again
+    # a broken line that is not the last is no kill's doing: named, nothing changed
+    lines = (run / "metrics.jsonl").read_text().splitlines()
+    (run / "metrics.jsonl").write_text("\n".join([lines[0], "garbage", *lines[1:]]) + "\n")
+    capsys.readouterr()
+    assert main(args + ["--max-steps", "4"]) == 2
+    assert _error_lines(capsys.readouterr().err) == [
+        f"vip3d train: error: {run / 'metrics.jsonl'}: line 2 is not a metrics row (JSON with a 'step'): "
+        "'garbage'; delete that line to resume"]
+    assert torch.load(run / "checkpoint.pt", weights_only=False)["step"] == 3
 
 
 def test_history_frames_lengthen_the_clips_and_leave_the_loss_to_the_last_ones(data, tmp_path, capsys):
