@@ -40,6 +40,8 @@ from vip3d.weights import WEIGHTS_FORMAT, init_from_perception, read_weights
 CHECKPOINT = "checkpoint.pt"
 METRICS = "metrics.jsonl"
 INIT = "init.json"  # what a run started from (``TrainRun.init``): path, sha256, tensors loaded
+#: what ``save_checkpoint`` writes and ``--resume`` needs
+RESUME_KEYS = ("model", "optimizer", "scheduler", "rng", "step", "epoch", "batch", "seed", "config")
 
 
 @dataclass(frozen=True)
@@ -143,30 +145,74 @@ def save_checkpoint(path: Path, model, optimizer, scheduler, cfg: ViP3DConfig, s
     os.replace(tmp, path)
 
 
+def check_device(device: str) -> None:
+    """Raise UserError unless ``device`` names a torch device that works here (before a checkpoint is
+    read onto it, so that a wrong name is not blamed on the checkpoint)."""
+    try:
+        torch.device(device)
+    except RuntimeError:
+        raise UserError(f"unknown torch device '{device}'; use cpu or cuda (cuda:N for the N-th GPU)") from None
+    try:
+        torch.empty(0, device=device)
+    except Exception as err:  # AssertionError without CUDA, RuntimeError for a missing GPU, ...
+        raise UserError(f"device '{device}' is not available here ({_first_line(err)}); use cpu") from None
+
+
+def _first_line(err: Exception) -> str:
+    """The first sentence of an exception's message (torch's run on for lines)."""
+    text = str(err).strip()
+    return text.splitlines()[0].split(". ")[0] if text else type(err).__name__
+
+
+def read_checkpoint(path: Path, device: str = "cpu", required: tuple[str, ...] = ("config",)) -> dict:
+    """The payload of a checkpoint or weights file, read onto ``device``; a file torch cannot read (cut
+    short, random bytes) or one without the ``required`` entries raises UserError naming it."""
+    try:
+        payload = torch.load(path, map_location=device, weights_only=False)
+    except Exception as err:  # torch.load fails in many ways on a damaged file (zip, pickle, EOF errors)
+        raise UserError(f"{path}: not a vip3d checkpoint: torch cannot read it ({_first_line(err)}); "
+                        "the file is damaged or not a checkpoint") from None
+    if not isinstance(payload, dict):
+        raise UserError(f"{path}: not a vip3d checkpoint: it holds a {type(payload).__name__}, not a checkpoint's dict")
+    missing = [k for k in required if k not in payload]
+    if missing:
+        raise UserError(f"{path}: not a vip3d checkpoint: it lacks {', '.join(repr(k) for k in missing)}")
+    return payload
+
+
 def load_checkpoint(path: str | Path, device: str = "cpu") -> tuple[ViP3D, ViP3DConfig]:
     """The trained model (eval mode, on ``device``) and its configuration; a perception weights
     file (vip3d/weights.py) gives a model whose tracker, map encoder and decoder are untrained."""
     path = Path(path)
     if not path.is_file():
         raise UserError(f"{path}: checkpoint not found")
+    check_device(device)
+    payload = read_checkpoint(path, device)
     try:
-        payload = torch.load(path, map_location=device, weights_only=False)
         cfg = from_dict(payload["config"])
-    except (KeyError, ValueError, RuntimeError, EOFError) as err:
-        raise UserError(f"{path}: not a vip3d checkpoint ({err})") from None
+    except (KeyError, TypeError, ValueError, AttributeError) as err:
+        raise UserError(f"{path}: not a vip3d checkpoint: its config does not load ({err})") from None
     if payload.get("format") == WEIGHTS_FORMAT:  # perception weights: the rest of the model stays untrained
         torch.manual_seed(0)
         model = build_model(cfg.model).to(device)
         init_from_perception(model, path)
         return model.eval(), cfg
+    if "model" not in payload:
+        raise UserError(f"{path}: not a vip3d checkpoint: it lacks 'model'")
     model = build_model(cfg.model).to(device)
+    load_model_state(model, payload["model"], path)
+    return model.eval(), cfg
+
+
+def load_model_state(model: ViP3D, state: dict, path: Path) -> None:
+    """``model.load_state_dict(state)``; weights that do not fit (missing, unexpected, reshaped) raise
+    UserError naming the checkpoint ``path`` and the first mismatch."""
     try:
-        model.load_state_dict(payload["model"])
-    except RuntimeError as err:  # missing / unexpected / reshaped weights
+        model.load_state_dict(state)
+    except (RuntimeError, TypeError, AttributeError) as err:
         first = str(err).splitlines()[1:2]
         raise UserError(f"{path}: its weights do not fit this version's model (the checkpoint is from an "
                         f"older or changed vip3d; train it again): {first[0].strip() if first else err}") from None
-    return model.eval(), cfg
 
 
 def metric_rows(path: Path) -> list[tuple[str, dict]]:
@@ -248,8 +294,11 @@ def train(run: TrainRun) -> dict:
     if run.resume:
         if not ckpt_path.is_file():
             raise UserError(f"{ckpt_path}: nothing to resume (no checkpoint); drop --resume to start a new run")
-        resume_payload = torch.load(ckpt_path, map_location="cpu", weights_only=False)
-        cfg, seed = from_dict(resume_payload["config"]), resume_payload["seed"]
+        resume_payload = read_checkpoint(ckpt_path, "cpu", RESUME_KEYS)
+        try:
+            cfg, seed = from_dict(resume_payload["config"]), int(resume_payload["seed"])
+        except (KeyError, TypeError, ValueError, AttributeError) as err:
+            raise UserError(f"{ckpt_path}: not a vip3d checkpoint: its config does not load ({err})") from None
         started -= resume_payload.get("elapsed_s", 0.0)  # a checkpoint from before the field: no time counted
     elif ckpt_path.exists():
         raise UserError(f"{out} already holds a checkpoint; pass --resume to continue it or choose another --out")
@@ -295,10 +344,14 @@ def train(run: TrainRun) -> dict:
         optimizer, lambda s: learning_rate_factor(s, tc.warmup_steps, tc.max_steps, tc.min_lr_ratio))
     step, epoch, batch_index = 0, 0, 0
     if resume_payload is not None:
-        model.load_state_dict(resume_payload["model"])
-        optimizer.load_state_dict(resume_payload["optimizer"])
-        scheduler.load_state_dict(resume_payload["scheduler"])
-        set_rng_state(resume_payload["rng"])
+        load_model_state(model, resume_payload["model"], ckpt_path)
+        try:
+            optimizer.load_state_dict(resume_payload["optimizer"])
+            scheduler.load_state_dict(resume_payload["scheduler"])
+            set_rng_state(resume_payload["rng"])
+        except (KeyError, TypeError, ValueError, RuntimeError) as err:
+            raise UserError(f"{ckpt_path}: its optimiser, schedule or RNG state does not load ({err}); "
+                            "start a new run in another --out") from None
         step, epoch, batch_index = resume_payload["step"], resume_payload["epoch"], resume_payload["batch"]
         truncate_metrics(metrics_path, step)
     else:

@@ -108,6 +108,44 @@ def test_unknown_method_and_missing_predictor_are_user_errors(tiny_run):
         PredictRun(ckpt, root, tmp / "x.json", method="traditional-kf")
 
 
+@pytest.mark.parametrize("kind, message", [
+    ("random", "not a vip3d checkpoint: torch cannot read it ("),
+    ("truncated", "not a vip3d checkpoint: torch cannot read it (PytorchStreamReader failed reading zip archive"),
+    ("list", "not a vip3d checkpoint: it holds a list, not a checkpoint's dict"),
+    ("no config", "not a vip3d checkpoint: it lacks 'config'"),
+])
+def test_damaged_checkpoint_is_one_line_naming_it(tiny_run, tmp_path, capsys, kind, message):
+    from vip3d.cli import main
+
+    root, ckpt, _ = tiny_run
+    bad = tmp_path / "bad.pt"
+    if kind == "random":
+        bad.write_bytes(np.random.default_rng(0).bytes(4000).replace(b"P", b"Q"))  # not a zip's 'PK' magic
+    elif kind == "truncated":
+        bad.write_bytes(ckpt.read_bytes()[:3000])
+    else:
+        torch.save([1, 2, 3] if kind == "list" else {"model": {}}, bad)
+    out = tmp_path / "r.json"
+    assert main(["predict", "--checkpoint", str(bad), "--data", str(root), "--out", str(out), "--no-progress"]) == 2
+    [line] = capsys.readouterr().err.splitlines()
+    assert line.startswith(f"vip3d predict: error: {bad}: {message}")
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("device, message", [
+    ("bogus", "unknown torch device 'bogus'; use cpu or cuda (cuda:N for the N-th GPU)"),
+    ("cuda:99", "device 'cuda:99' is not available here"),
+])
+def test_bad_device_is_named_not_blamed_on_the_checkpoint(tiny_run, tmp_path, capsys, device, message):
+    from vip3d.cli import main
+
+    root, ckpt, _ = tiny_run
+    assert main(["predict", "--checkpoint", str(ckpt), "--data", str(root), "--out", str(tmp_path / "r.json"),
+                 "--no-progress", "--device", device]) == 2
+    [line] = capsys.readouterr().err.splitlines()
+    assert line.startswith(f"vip3d predict: error: {message}") and "checkpoint" not in line
+
+
 def test_detections_method_reports_every_query_above_the_floor_frame_by_frame(tiny_run):
     """The detector alone: each frame from an empty track state, the queries scoring >= the floor."""
     from vip3d.data.dataset import scene_frames

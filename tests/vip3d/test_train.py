@@ -7,6 +7,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -175,6 +176,36 @@ def test_divergence_stops_with_one_line_and_keeps_the_last_good_checkpoint(data,
     assert payload["step"] == 1 and [r["step"] for r in _rows(run)] == [1]
     model, _ = load_checkpoint(run / "checkpoint.pt")
     assert all(torch.isfinite(p).all() for p in model.parameters())
+
+
+@pytest.mark.parametrize("kind, message", [
+    ("random", "not a vip3d checkpoint: torch cannot read it ("),
+    ("truncated", "not a vip3d checkpoint: torch cannot read it (PytorchStreamReader failed reading zip archive"),
+    ("list", "not a vip3d checkpoint: it holds a list, not a checkpoint's dict"),
+    ("no optimiser", "not a vip3d checkpoint: it lacks 'optimizer', 'scheduler', 'rng'"),
+])
+def test_damaged_checkpoint_on_resume_is_one_line(data, two_steps, tmp_path, capsys, kind, message):
+    import shutil
+
+    ds, cfg_file = data
+    run = tmp_path / "run"
+    shutil.copytree(two_steps, run)
+    ckpt = run / "checkpoint.pt"
+    if kind == "random":
+        ckpt.write_bytes(np.random.default_rng(0).bytes(4000).replace(b"P", b"Q"))  # not a zip's 'PK' magic
+    elif kind == "truncated":
+        ckpt.write_bytes(ckpt.read_bytes()[:3000])
+    elif kind == "list":
+        torch.save([1, 2, 3], ckpt)
+    else:
+        payload = torch.load(ckpt, weights_only=False)
+        torch.save({k: payload[k] for k in ("model", "config", "step", "epoch", "batch", "seed")}, ckpt)
+    metrics = (run / "metrics.jsonl").read_bytes()
+    assert main(["train", "--data", str(ds), "--preset", "cpu-tiny", "--config", str(cfg_file), "--out", str(run),
+                 "--resume", "--max-steps", "3"]) == 2
+    [line] = capsys.readouterr().err.splitlines()
+    assert line.startswith(f"vip3d train: error: {ckpt}: {message}")
+    assert (run / "metrics.jsonl").read_bytes() == metrics
 
 
 def test_half_written_metrics_line_is_dropped_on_resume(data, two_steps, tmp_path, capsys):
