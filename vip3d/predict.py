@@ -32,6 +32,7 @@ from vip3d.config import FRAME_HEADINGS, Stage
 from vip3d.data.geometry import matrix_to_quat
 from vip3d.errors import UserError
 from vip3d.metrics.results_file import ResultsFile, SamplePredictions, save_results
+from vip3d.output_paths import check_output_file
 
 METHODS = ("vip3d", "traditional-kf", "traditional-centerpoint", "trajectories", "trajectories+queries", "detections")
 NEEDS_PREDICTOR = ("traditional-kf", "traditional-centerpoint", "trajectories", "trajectories+queries")
@@ -220,6 +221,7 @@ def predict(run: PredictRun) -> dict:
     from vip3d.train import load_checkpoint
 
     t_start = time.perf_counter()
+    check_output_file(run.out)  # before the run, not after it
     model, cfg = load_checkpoint(run.checkpoint, run.device)
     if cfg.train.stage is Stage.PERCEPTION and run.method in ("vip3d", "trajectories", "trajectories+queries"):
         raise UserError(f"{run.checkpoint}: a perception-stage detector has no trained tracker or trajectory "

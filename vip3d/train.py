@@ -35,6 +35,7 @@ from vip3d.data.cues import balanced_weights, cue_class_counts
 from vip3d.data.dataset import ClipDataset, collate_clips
 from vip3d.errors import NonFiniteError, UserError
 from vip3d.model import ViP3D, build_model
+from vip3d.output_paths import check_output_dir
 from vip3d.weights import WEIGHTS_FORMAT, init_from_perception, read_weights
 
 CHECKPOINT = "checkpoint.pt"
@@ -306,7 +307,7 @@ def train(run: TrainRun) -> dict:
         cfg = with_perception_of(cfg, read_weights(run.init)[1])
     if run.max_steps is not None:
         cfg = replace(cfg, train=replace(cfg.train, max_steps=run.max_steps))
-    out.mkdir(parents=True, exist_ok=True)
+    check_output_dir(out)
     tc = cfg.train
 
     # --- data: training clips in a (seed, epoch)-determined order, a few fixed validation clips

@@ -146,6 +146,20 @@ def test_bad_device_is_named_not_blamed_on_the_checkpoint(tiny_run, tmp_path, ca
     assert line.startswith(f"vip3d predict: error: {message}") and "checkpoint" not in line
 
 
+def test_out_under_a_file_or_a_folder_is_one_line_before_the_run(tiny_run, tmp_path, capsys):
+    from vip3d.cli import main
+
+    root, ckpt, _ = tiny_run
+    (tmp_path / "afile").write_text("")
+    args = ["predict", "--checkpoint", str(ckpt), "--data", str(root), "--no-progress"]
+    out = tmp_path / "afile" / "r.json"
+    assert main([*args, "--out", str(out)]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        f"vip3d predict: error: --out {out}: {tmp_path / 'afile'} is a file, not a folder"]
+    assert main([*args, "--out", str(tmp_path)]) == 2
+    assert capsys.readouterr().err.splitlines() == [f"vip3d predict: error: --out {tmp_path} is a folder; give a file name"]
+
+
 def test_detections_method_reports_every_query_above_the_floor_frame_by_frame(tiny_run):
     """The detector alone: each frame from an empty track state, the queries scoring >= the floor."""
     from vip3d.data.dataset import scene_frames

@@ -231,6 +231,31 @@ def test_half_written_metrics_line_is_dropped_on_resume(data, two_steps, tmp_pat
     assert torch.load(run / "checkpoint.pt", weights_only=False)["step"] == 3
 
 
+def test_out_under_a_file_is_one_line(data, tmp_path, capsys):
+    ds, cfg_file = data
+    (tmp_path / "afile").write_text("")
+    out = tmp_path / "afile" / "run"
+    assert main(["train", "--data", str(ds), "--preset", "cpu-tiny", "--config", str(cfg_file),
+                 "--out", str(out)]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        f"vip3d train: error: --out {out}: {tmp_path / 'afile'} is a file, not a folder"]
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into a read-only folder")
+def test_read_only_out_is_one_line(data, tmp_path, capsys):
+    ds, cfg_file = data
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o555)
+    try:
+        assert main(["train", "--data", str(ds), "--preset", "cpu-tiny", "--config", str(cfg_file),
+                     "--out", str(locked / "run")]) == 2
+        [line] = capsys.readouterr().err.splitlines()
+        assert line.startswith(f"vip3d train: error: --out {locked / 'run'}: cannot create the folder")
+    finally:
+        locked.chmod(0o755)
+
+
 def test_history_frames_lengthen_the_clips_and_leave_the_loss_to_the_last_ones(data, tmp_path, capsys):
     ds, cfg_file = data
     with_history = tmp_path / "history.json"
