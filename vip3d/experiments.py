@@ -114,6 +114,9 @@ class GridOptions:
             model of the grid; the variants still set ``prediction.frame`` and ``prediction.decoder``.
             The changed fields are in each model cell's spec, so another config trains other cells
             (give it its own ``out``: the tables are the last invocation's).
+        init: perception weights every ViP3D model of the grid starts from (``TrainRun.init``; their
+            sha256 is in each model cell's spec); None: from random weights (the spec without it, so
+            the grids trained from scratch keep their cells).
         dry_run: list each cell as done, to run, or blocked (it needs a file that a finished cell
             wrote and that is not here), run none, write nothing.
         reproduce_lost: a cell to run that needs a file a finished cell wrote and that is not here
@@ -141,6 +144,7 @@ class GridOptions:
     config: Path | None = None
     dry_run: bool = False
     reproduce_lost: bool = False
+    init: Path | None = None
 
 
 def weights_sha256(path: Path) -> str:
@@ -424,12 +428,16 @@ class Grid:
         max_steps = self.max_steps
         spec = {"config": changed_fields(cfg), "max_steps": max_steps, "max_minutes": opts.max_minutes,
                 "data": self.fingerprints[data], "seed": seed}
+        if opts.init is not None:
+            from vip3d.weights import file_sha256
+            spec["init"] = file_sha256(opts.init)
 
         def run(cell_dir: Path) -> dict:
             from vip3d.train import CHECKPOINT, TrainRun, train
             resume = (cell_dir / CHECKPOINT).is_file()
             summary = train(TrainRun(self.datasets[data], cfg, cell_dir, seed=seed, resume=resume,
-                                     max_steps=max_steps, max_minutes=opts.max_minutes))
+                                     max_steps=max_steps, max_minutes=opts.max_minutes,
+                                     init=None if resume else opts.init))
             import torch
             return {"checkpoint": str(cell_dir / CHECKPOINT), "steps": summary["step"],
                     "last_loss": summary["last"].get("loss"), "threads": torch.get_num_threads(),

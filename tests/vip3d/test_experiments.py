@@ -497,3 +497,30 @@ def test_a_cell_another_live_process_computes_is_left_to_it_and_a_dead_ones_lock
     again = json.loads((cell / "done.json").read_text())
     assert again["status"] == "done" and again["final_loss"] == first["final_loss"]
     assert not (cell / LOCK).exists()
+
+
+def test_init_starts_every_model_from_perception_weights_and_is_part_of_its_cell(tmp_path, capsys):
+    """--init FILE: the model cell's spec holds the file's sha256, its run starts from it (init.json);
+    cpu-tiny has no shipped weights, so its default ('shipped') trains from scratch, as before."""
+    from vip3d.cli import main
+    from vip3d.weights import file_sha256
+
+    data = make_fake_nuscenes(tmp_path / "cues")
+    out = tmp_path / "r"
+    assert main(["train", "--data", str(data), "--preset", "cpu-tiny", "--stage", "perception",
+                 "--out", str(tmp_path / "perc"), "--max-steps", "1"]) == 0
+    weights = tmp_path / "perc" / "checkpoint.pt"
+    args = ["experiments", "--preset", "cpu-tiny", "--data", str(data), "--out", str(out), "--seeds", "0",
+            "--only", "model/allocentric-regression-cues", "--no-progress", "--max-steps", "1"]
+    assert main(args) == 0
+    scratch = json.loads((out / "experiments.json").read_text())["cells"]["model/allocentric-regression-cues-s0"]
+    assert "init" not in json.loads((Path(scratch["dir"]) / "cell.json").read_text())["spec"]
+    assert not (Path(scratch["dir"]) / "init.json").exists()
+    assert main(args + ["--init", str(weights)]) == 0
+    cell = json.loads((out / "experiments.json").read_text())["cells"]["model/allocentric-regression-cues-s0"]
+    assert cell["dir"] != scratch["dir"]
+    assert json.loads((Path(cell["dir"]) / "cell.json").read_text())["spec"]["init"] == file_sha256(weights)
+    assert json.loads((Path(cell["dir"]) / "init.json").read_text())["sha256"] == file_sha256(weights)
+    capsys.readouterr()
+    assert main(args + ["--init", str(tmp_path / "missing.pt")]) == 2
+    assert "perception weights not found" in capsys.readouterr().err

@@ -37,6 +37,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="JSON or TOML file of ViP3D config fields over the model preset for every model of the grid "
                         "(as `vip3d train --config`; the variants still set the decoder and frame); its cells are "
                         "other cells: give it its own --out")
+    p.add_argument("--init", default="shipped",
+                   help="perception weights every ViP3D model starts from: 'shipped' (default: the preset's, "
+                        "weights/perception-cpu-small-cues.pt for cpu-small; other presets have none and train from "
+                        "scratch), a weights / checkpoint file, or 'none' (from scratch, as results/steps2400 was trained)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--dry-run", action="store_true",
                    help="list the cells done, to run, and blocked by a missing checkpoint; run and write nothing")
@@ -54,7 +58,12 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--threads must be >= 1, got {args.threads}")
     if args.max_steps is not None and args.max_steps < 1:
         raise UserError(f"--max-steps must be >= 1, got {args.max_steps}")
-    report = run_experiments(GridOptions(preset=args.preset, data=args.data, out=args.out,
+    from vip3d.weights import SHIPPED_PERCEPTION
+    init = None if args.init == "none" else SHIPPED_PERCEPTION.get(args.preset) if args.init == "shipped" \
+        else Path(args.init)
+    if init is not None and not init.is_file():
+        raise UserError(f"--init {init}: perception weights not found (pass a file, or --init none to train from scratch)")
+    report = run_experiments(GridOptions(preset=args.preset, data=args.data, out=args.out, init=init,
                                          data_hidden=args.data_hidden, seeds=tuple(args.seeds),
                                          max_minutes=args.max_minutes, max_steps=args.max_steps,
                                          eval_future_steps=args.eval_future_steps,
