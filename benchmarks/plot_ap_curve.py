@@ -2,8 +2,8 @@
 
 Each input is a JSON written by ``benchmarks/perception_card.py --json``, named ``step<N>.json``; the
 plot shows vehicle AP over the full range and within 30 m and pedestrian AP, the issue's floors as
-dashed lines, and for each curve the step where a straight line through its last two points (AP
-against log steps) would reach its floor.
+dashed lines, and for each curve the step where a least-squares line (AP against log steps) would
+reach its floor.
 
     .venv/bin/python benchmarks/plot_ap_curve.py OUT.png step400.json step800.json ... [--title T]
 """
@@ -26,11 +26,17 @@ CURVES = (("vehicle, 50 m", "full", "vehicle", 0.55), ("vehicle, 30 m", "within_
 
 
 def crossing(steps: list[int], ap: list[float], floor: float) -> float | None:
-    """The step where the line through the last two (log step, AP) points reaches ``floor`` (None: not rising)."""
-    if len(steps) < 2 or ap[-1] <= ap[-2]:
+    """The step where a least-squares line of AP against log steps, through every point but the first
+    (still in warm-up), reaches ``floor`` (None: not rising). Within one cosine schedule the last points
+    flatten as the rate decays, so this is a rough guide to a longer schedule, not a forecast."""
+    x, y = [math.log(s) for s in steps[1:]], ap[1:]
+    if len(x) < 2:
         return None
-    slope = (ap[-1] - ap[-2]) / (math.log(steps[-1]) - math.log(steps[-2]))
-    return steps[-1] * math.exp((floor - ap[-1]) / slope) if ap[-1] < floor else float(steps[-1])
+    mx, my = sum(x) / len(x), sum(y) / len(y)
+    slope = sum((a - mx) * (b - my) for a, b in zip(x, y)) / sum((a - mx) ** 2 for a in x)
+    if slope <= 0:
+        return None
+    return float(steps[-1]) if ap[-1] >= floor else math.exp(mx + (floor - my) / slope)
 
 
 def main() -> None:
