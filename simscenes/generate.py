@@ -223,39 +223,9 @@ def generate_scene(cfg: GenerateConfig, index: int) -> dict[str, float]:
         town = _town_for_scene(wcfg, cfg.seed, index)
         record = simulate_scene(wcfg, town, seed)
         t_sim, cpu_sim = time.perf_counter(), time.process_time()
-        renderer = _renderer(cfg.rig_scale, cfg.cue_scale)
-        writer = SceneWriter(scene_name=name, scene_seed=seed, town_name=town.name, rig=renderer.rig,
-                             cfg=cfg.writer, staging_dir=staging,
-                             description=f"{town.name}, seed {seed}")
-        # Every agent that appears anywhere in the scene gets its mesh once (first appearance).
-        visuals = {}
-        for kf in record.keyframes:
-            for a in kf.agents:
-                visuals.setdefault(a.visual.instance_id, a.visual)
-        t_set = time.perf_counter()
-        renderer.set_scene(record.static_world, [visuals[k] for k in sorted(visuals)])
-        render_s, visibility_s = time.perf_counter() - t_set, 0.0
-        render_cpu_s = visibility_cpu_s = 0.0
-        for k, kf in enumerate(record.keyframes):
-            t0, c0 = time.perf_counter(), time.process_time()
-            agent_visuals = [a.visual for a in kf.agents]
-            frames = renderer.render(kf.T_global_ego, agent_visuals, hide_cues=cfg.hide_cues)
-            t1, c1 = time.perf_counter(), time.process_time()
-            vis = _visibility(cfg, frames, kf.T_global_ego, agent_visuals, cfg.hide_cues)
-            render_s += t1 - t0
-            render_cpu_s += c1 - c0
-            visibility_s += time.perf_counter() - t1
-            visibility_cpu_s += time.process_time() - c1
-            writer.add_keyframe(k, kf, frames, vis)
-        t_written = time.perf_counter()
-        parts = writer.finish(record.intents)
-        parts["config_hash"] = config_hash(config_record(cfg))
-        map_bytes = (json.dumps(_jsonable(town.hd_map()), sort_keys=True, allow_nan=False) + "\n").encode()
-        (staging / "maps" / "expansion").mkdir(parents=True, exist_ok=True)
-        (staging / "maps" / "expansion" / f"{town.name}.json").write_bytes(map_bytes)
-        parts_bytes = json.dumps(round_floats(parts, cfg.writer.float_decimals)).encode()
+        timings = render_and_stage(cfg, record, town, name, f"{town.name}, seed {seed}", staging)
         t_tables = time.perf_counter()
-        _commit(staging, out, name, parts_bytes)
+        _commit(staging, out, name, timings.pop("parts_bytes"))
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         try:
@@ -264,14 +234,54 @@ def generate_scene(cfg: GenerateConfig, index: int) -> dict[str, float]:
             pass
         raise
     t_end = time.perf_counter()
-    wt = writer.timings
-    return {"simulate_s": t_sim - t_start, "render_s": render_s, "visibility_s": visibility_s, "lidar_s": wt.lidar_s,
-            "encode_s": wt.encode_s, "write_s": wt.write_s + (t_end - t_tables),
-            "tables_s": wt.tables_s + (t_tables - t_written), "total_s": t_end - t_start,
+    timings["write_s"] += t_end - t_tables
+    return {"simulate_s": t_sim - t_start, **timings, "total_s": t_end - t_start,
             "cpu_s": time.process_time() - cpu_start, "simulate_cpu_s": cpu_sim - cpu_start,
-            "render_cpu_s": render_cpu_s, "visibility_cpu_s": visibility_cpu_s,
             "keyframes": len(record.keyframes),
             "agents_per_keyframe": sum(len(kf.agents) for kf in record.keyframes) / max(1, len(record.keyframes))}
+
+
+def render_and_stage(cfg: GenerateConfig, record, town, name: str, description: str, staging: Path) -> dict:
+    """Render a simulated scene's keyframes and write its files and table parts under `staging`.
+
+    Returns the stage timings [s] and, under "parts_bytes", the parts file's bytes (not yet written:
+    `_commit` writes it last, which marks the scene finished).
+    """
+    seed = record.seed
+    renderer = _renderer(cfg.rig_scale, cfg.cue_scale)
+    writer = SceneWriter(scene_name=name, scene_seed=seed, town_name=town.name, rig=renderer.rig,
+                         cfg=cfg.writer, staging_dir=staging, description=description)
+    # Every agent that appears anywhere in the scene gets its mesh once (first appearance).
+    visuals = {}
+    for kf in record.keyframes:
+        for a in kf.agents:
+            visuals.setdefault(a.visual.instance_id, a.visual)
+    t_set = time.perf_counter()
+    renderer.set_scene(record.static_world, [visuals[k] for k in sorted(visuals)])
+    render_s, visibility_s = time.perf_counter() - t_set, 0.0
+    render_cpu_s = visibility_cpu_s = 0.0
+    for k, kf in enumerate(record.keyframes):
+        t0, c0 = time.perf_counter(), time.process_time()
+        agent_visuals = [a.visual for a in kf.agents]
+        frames = renderer.render(kf.T_global_ego, agent_visuals, hide_cues=cfg.hide_cues)
+        t1, c1 = time.perf_counter(), time.process_time()
+        vis = _visibility(cfg, frames, kf.T_global_ego, agent_visuals, cfg.hide_cues)
+        render_s += t1 - t0
+        render_cpu_s += c1 - c0
+        visibility_s += time.perf_counter() - t1
+        visibility_cpu_s += time.process_time() - c1
+        writer.add_keyframe(k, kf, frames, vis)
+    t_written = time.perf_counter()
+    parts = writer.finish(record.intents)
+    parts["config_hash"] = config_hash(config_record(cfg))
+    map_bytes = (json.dumps(_jsonable(town.hd_map()), sort_keys=True, allow_nan=False) + "\n").encode()
+    (staging / "maps" / "expansion").mkdir(parents=True, exist_ok=True)
+    (staging / "maps" / "expansion" / f"{town.name}.json").write_bytes(map_bytes)
+    parts_bytes = json.dumps(round_floats(parts, cfg.writer.float_decimals)).encode()
+    wt = writer.timings
+    return {"render_s": render_s, "visibility_s": visibility_s, "lidar_s": wt.lidar_s, "encode_s": wt.encode_s,
+            "write_s": wt.write_s, "tables_s": wt.tables_s + (time.perf_counter() - t_written),
+            "render_cpu_s": render_cpu_s, "visibility_cpu_s": visibility_cpu_s, "parts_bytes": parts_bytes}
 
 
 def _commit(staging: Path, out: Path, name: str, parts_bytes: bytes) -> None:

@@ -12,8 +12,9 @@ from functools import lru_cache
 import numpy as np
 
 from renderers.types import AgentKind, AgentVisual, LampState, StaticWorld
-from simscenes.agents.population import draw_vehicle, initial_vehicles, pedestrians, static_agents
-from simscenes.agents.vehicles import CATEGORY, desired_speed
+from simscenes.agents.population import StaticAgent, draw_vehicle, initial_vehicles, pedestrians, static_agents
+from simscenes.agents.pedestrians import Pedestrian
+from simscenes.agents.vehicles import CATEGORY, Vehicle, desired_speed
 from simscenes.agents.world import World
 from simscenes.config import WorldConfig
 from simscenes.cues import CueState, TurnSignal, lamp_sides, pedestrian_head_rel, signal_window, vehicle_cues
@@ -91,8 +92,14 @@ def town_for_scene(cfg: WorldConfig, dataset_seed: int, index: int) -> Town:
     kinds = cfg.town_kinds
     kind_i = index % len(kinds)
     town_i = (index // len(kinds)) % cfg.towns_per_kind
+    return dataset_town(cfg, dataset_seed, kind_i, town_i)
+
+
+def dataset_town(cfg: WorldConfig, dataset_seed: int, kind_i: int, town_i: int) -> Town:
+    """Town `town_i` of kind `cfg.town_kinds[kind_i]` in the datasets made with `dataset_seed`."""
+    kind = cfg.town_kinds[kind_i]
     seed = int(np.random.SeedSequence([dataset_seed, kind_i, town_i, 3]).generate_state(1)[0])
-    return _cached_town(kinds[kind_i], seed, f"simtown-{kinds[kind_i]}-{town_i}")
+    return _cached_town(kind, seed, f"simtown-{kind}-{town_i}")
 
 
 def simulate_scene(cfg: WorldConfig, town: Town, seed: int, name: str | None = None) -> SceneRecord:
@@ -108,6 +115,20 @@ def simulate_scene(cfg: WorldConfig, town: Town, seed: int, name: str | None = N
 
 
 def _simulate_once(cfg: WorldConfig, town: Town, seed: int, attempt: int, name: str):
+    world, statics = build_world(cfg, town, seed, attempt)
+    dt = cfg.sim_dt_s
+    spk = cfg.steps_per_keyframe
+    n_steps = (cfg.num_keyframes - 1) * spk + int(round(cfg.tail_s / dt))
+    for step in range(n_steps + 1):
+        t = step * dt
+        world.record(t)
+        if step < n_steps:
+            world.step(t, dt)
+    return _to_record(cfg, town, seed, name, world, statics)
+
+
+def build_world(cfg: WorldConfig, town: Town, seed: int, attempt: int = 0) -> tuple[World, list[StaticAgent]]:
+    """The scene's world at t = 0 (ego, vehicles, pedestrians) and its static agents, from `seed`."""
     rng = np.random.default_rng(np.random.SeedSequence([seed, attempt]))
     entries = town.entry_lanes
     ego = None
@@ -127,16 +148,7 @@ def _simulate_once(cfg: WorldConfig, town: Town, seed: int, attempt: int, name: 
     peds = pedestrians(rng, cfg, town, 1 + len(vehicles))
     statics = static_agents(rng, cfg, town, 1 + len(vehicles) + len(peds))
     next_iid = 1 + len(vehicles) + len(peds) + len(statics) + 1000
-    world = World(cfg, town, rng, ego, vehicles, peds, next_iid)
-    dt = cfg.sim_dt_s
-    spk = cfg.steps_per_keyframe
-    n_steps = (cfg.num_keyframes - 1) * spk + int(round(cfg.tail_s / dt))
-    for step in range(n_steps + 1):
-        t = step * dt
-        world.record(t)
-        if step < n_steps:
-            world.step(t, dt)
-    return _to_record(cfg, town, seed, name, world, statics)
+    return World(cfg, town, rng, ego, vehicles, peds, next_iid), statics
 
 
 def _to_record(cfg, town, seed, name, world: World, statics):
@@ -160,12 +172,7 @@ def _to_record(cfg, town, seed, name, world: World, statics):
         if v.is_ego:
             for k in range(nk):
                 row = h[idx[k]]
-                yaw = row[3]
-                c, s = np.cos(yaw), np.sin(yaw)
-                T = np.eye(4)
-                T[:2, :2] = [[c, -s], [s, c]]
-                T[:2, 3] = row[1:3] - REAR_AXLE_BEHIND_CENTRE_M * np.array([c, s])
-                keyframes[k].T_global_ego = T
+                keyframes[k].T_global_ego = ego_pose(row[1:3], row[3])
                 keyframes[k].ego_velocity = vel[idx[k]].copy()
             continue
         if not ok.any():
@@ -181,13 +188,8 @@ def _to_record(cfg, town, seed, name, world: World, statics):
         intents[v.iid] = IntentRecord(v.intent, side is not TurnSignal.OFF, v.noisy, us(v.decision_t_s))
         for cue, k in zip(cues, np.flatnonzero(ok)):
             row = h[idx[k]]
-            left, right = lamp_sides(cue)
-            trans = np.array([row[1], row[2], v.size_wlh[2] / 2])
-            visual = AgentVisual(v.iid, v.kind, v.size_wlh.copy(), trans, float(row[3]), v.color,
-                                 LampState(left, right, cue.brake, True))
-            attr = "vehicle.moving" if row[4] > cfg.cues.stopped_speed_mps else "vehicle.stopped"
-            keyframes[k].agents.append(AgentState(v.iid, v.kind, CATEGORY[v.kind], attr, trans, v.size_wlh.copy(),
-                                                  float(row[3]), vel[idx[k]].copy(), visual, cue))
+            keyframes[k].agents.append(vehicle_state(cfg, v, row[1:3], float(row[3]), float(row[4]),
+                                                     vel[idx[k]], cue))
     for p in sorted(world.peds, key=lambda p: p.iid):
         h = np.array([row[:5] for row in p.hist], dtype=float)
         phases = [row[5] for row in p.hist]
@@ -197,32 +199,68 @@ def _to_record(cfg, town, seed, name, world: World, statics):
         intents[p.iid] = IntentRecord(p.intent, True, p.noisy, us(p.decision_t_s))
         for k in range(nk):
             row, ph = h[kf_steps[k]], phases[kf_steps[k]]
-            rel = pedestrian_head_rel(ph, p.intent, p.noisy, float(row[3]), p.traffic_yaw, cfg.cues, float(jit[k]))
             amb = p.decision_t_s is None or kf_t[k] < p.decision_t_s - 1e-6
-            cue = CueState(head_yaw=float(row[3] + rel), intent=p.intent, ambiguous=bool(amb))
-            trans = np.array([row[1], row[2], p.size_wlh[2] / 2])
-            visual = AgentVisual(p.iid, AgentKind.PEDESTRIAN, p.size_wlh.copy(), trans, float(row[3]), p.color,
-                                 head_yaw=float(rel))
-            attr = "pedestrian.moving" if row[4] > 0.2 else "pedestrian.standing"
-            keyframes[k].agents.append(AgentState(p.iid, AgentKind.PEDESTRIAN, "human.pedestrian.adult", attr,
-                                                  trans, p.size_wlh.copy(), float(row[3]), vel[kf_steps[k]].copy(),
-                                                  visual, cue))
+            keyframes[k].agents.append(pedestrian_state(cfg, p, row[1:3], float(row[3]), float(row[4]), ph,
+                                                        vel[kf_steps[k]], float(jit[k]), bool(amb)))
     for a in statics:
-        parked = a.kind is AgentKind.PARKED_CAR
-        intents[a.iid] = IntentRecord("parked" if parked else "static", False, False, None)
-        cat = {AgentKind.PARKED_CAR: "vehicle.car", AgentKind.CONE: "movable_object.trafficcone",
-               AgentKind.BARRIER: "movable_object.barrier"}[a.kind]
-        trans = np.array([a.center[0], a.center[1], a.size_wlh[2] / 2])
+        intents[a.iid] = static_intent(a)
         for kf in keyframes:
-            visual = AgentVisual(a.iid, a.kind, a.size_wlh.copy(), trans.copy(), a.yaw, a.color,
-                                 LampState(False, False, False, False))
-            kf.agents.append(AgentState(a.iid, a.kind, cat, "vehicle.parked" if parked else "", trans.copy(),
-                                        a.size_wlh.copy(), a.yaw, np.zeros(2), visual,
-                                        CueState(intent=intents[a.iid].intent)))
+            kf.agents.append(static_state(a))
     for kf in keyframes:
         kf.agents.sort(key=lambda a: a.instance_id)
     rec = SceneRecord(name, town.name, seed, town.static_world(), keyframes, intents)
     return rec, find_overlaps(rec)
+
+
+def ego_pose(centre_xy: np.ndarray, yaw: float) -> np.ndarray:
+    """(4, 4) T_global_ego of an ego whose box centre is at centre_xy (2,) [m] heading yaw [rad]."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    T = np.eye(4)
+    T[:2, :2] = [[c, -s], [s, c]]
+    T[:2, 3] = centre_xy - REAR_AXLE_BEHIND_CENTRE_M * np.array([c, s])
+    return T
+
+
+def vehicle_state(cfg: WorldConfig, v: Vehicle, xy: np.ndarray, yaw: float, speed_mps: float,
+                  velocity: np.ndarray, cue: CueState) -> AgentState:
+    """A moving vehicle's AgentState at box centre xy (2,) [m], heading yaw [rad], with its cue's lamps."""
+    left, right = lamp_sides(cue)
+    trans = np.array([xy[0], xy[1], v.size_wlh[2] / 2])
+    visual = AgentVisual(v.iid, v.kind, v.size_wlh.copy(), trans, yaw, v.color, LampState(left, right, cue.brake, True))
+    attr = "vehicle.moving" if speed_mps > cfg.cues.stopped_speed_mps else "vehicle.stopped"
+    return AgentState(v.iid, v.kind, CATEGORY[v.kind], attr, trans, v.size_wlh.copy(), yaw,
+                      np.array(velocity, dtype=float), visual, cue)
+
+
+def pedestrian_state(cfg: WorldConfig, p: Pedestrian, xy: np.ndarray, yaw: float, speed_mps: float, phase: str,
+                     velocity: np.ndarray, jitter_rad: float, ambiguous: bool) -> AgentState:
+    """A pedestrian's AgentState in walking `phase`; its head turned by the head cue (+ jitter) [rad]."""
+    rel = pedestrian_head_rel(phase, p.intent, p.noisy, yaw, p.traffic_yaw, cfg.cues, jitter_rad)
+    cue = CueState(head_yaw=float(yaw + rel), intent=p.intent, ambiguous=ambiguous)
+    trans = np.array([xy[0], xy[1], p.size_wlh[2] / 2])
+    visual = AgentVisual(p.iid, AgentKind.PEDESTRIAN, p.size_wlh.copy(), trans, yaw, p.color, head_yaw=float(rel))
+    attr = "pedestrian.moving" if speed_mps > 0.2 else "pedestrian.standing"
+    return AgentState(p.iid, AgentKind.PEDESTRIAN, "human.pedestrian.adult", attr, trans, p.size_wlh.copy(), yaw,
+                      np.array(velocity, dtype=float), visual, cue)
+
+
+STATIC_CATEGORY = {AgentKind.PARKED_CAR: "vehicle.car", AgentKind.CONE: "movable_object.trafficcone",
+                   AgentKind.BARRIER: "movable_object.barrier"}
+
+
+def static_intent(a: StaticAgent) -> IntentRecord:
+    """The IntentRecord of a parked car ("parked") or clutter ("static")."""
+    return IntentRecord("parked" if a.kind is AgentKind.PARKED_CAR else "static", False, False, None)
+
+
+def static_state(a: StaticAgent) -> AgentState:
+    """A parked car's or a piece of clutter's AgentState (the same at every keyframe)."""
+    parked = a.kind is AgentKind.PARKED_CAR
+    trans = np.array([a.center[0], a.center[1], a.size_wlh[2] / 2])
+    visual = AgentVisual(a.iid, a.kind, a.size_wlh.copy(), trans.copy(), a.yaw, a.color,
+                         LampState(False, False, False, False))
+    return AgentState(a.iid, a.kind, STATIC_CATEGORY[a.kind], "vehicle.parked" if parked else "", trans.copy(),
+                      a.size_wlh.copy(), a.yaw, np.zeros(2), visual, CueState(intent=static_intent(a).intent))
 
 
 def _velocities(xy: np.ndarray, dt: float) -> np.ndarray:

@@ -6,6 +6,8 @@ any machine.
 """
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
 
 from simscenes.agents.junction import JunctionManager
@@ -34,6 +36,9 @@ class World:
         self.junction = JunctionManager()
         self.step_index = 0
         self.first_step: dict[int, int] = {v.iid: 0 for v in self.vehicles}
+        # Closed loop (simscenes.env): moves the ego instead of its IDM, called as ego_driver(ego, t_s, dt)
+        # at the ego's turn in the step (first), so the others see it where a driven ego would be.
+        self.ego_driver: Callable[[Vehicle, float, float], None] | None = None
 
     # ---- recording ----
     def record(self, t_s: float) -> None:
@@ -112,6 +117,10 @@ class World:
             accels.append(min(max(a, A_MIN), A_MAX))
 
         for v, a in zip(self.vehicles, accels):
+            if v.is_ego and self.ego_driver is not None:
+                self.ego_driver(v, t_s, dt)
+                self._track_manoeuvre(v, t_s + dt)
+                continue
             v_new = max(0.0, v.v + a * dt)
             v.s += 0.5 * (v.v + v_new) * dt
             row = v.hist[-1]
