@@ -153,7 +153,7 @@ def build_world(cfg: WorldConfig, town: Town, seed: int, attempt: int = 0) -> tu
 
 def _to_record(cfg, town, seed, name, world: World, statics):
     dt, spk, nk = cfg.sim_dt_s, cfg.steps_per_keyframe, cfg.num_keyframes
-    base = BASE_TIMESTAMP_US + (seed % 100_000) * 100_000_000
+    base = scene_start_us(seed)
     kf_steps = np.arange(nk) * spk
     kf_t = kf_steps * dt
     keyframes = [Keyframe(int(base + round(t * 1e6)), np.eye(4), np.zeros(2)) for t in kf_t]
@@ -210,6 +210,11 @@ def _to_record(cfg, town, seed, name, world: World, statics):
         kf.agents.sort(key=lambda a: a.instance_id)
     rec = SceneRecord(name, town.name, seed, town.static_world(), keyframes, intents)
     return rec, find_overlaps(rec)
+
+
+def scene_start_us(seed: int) -> int:
+    """Timestamp [us] of a scene's first keyframe (scenes of different seeds do not share times)."""
+    return BASE_TIMESTAMP_US + (seed % 100_000) * 100_000_000
 
 
 def ego_pose(centre_xy: np.ndarray, yaw: float) -> np.ndarray:
