@@ -293,9 +293,10 @@ def _lane_index(town, lane_points: int) -> LaneIndex:
 
 
 def _road_surface(town):
-    """The town's road surface (union of its road polygons), prepared for point queries."""
+    """The town's road surface (its road polygons less sidewalks and islands), prepared for point queries."""
     def build():
-        geom = shapely.union_all([shapely.Polygon(p) for p in town.road_polygons])
+        road = shapely.union_all([shapely.Polygon(p) for p in town.road_polygons])
+        geom = road.difference(shapely.union_all([shapely.Polygon(p) for p in town.sidewalk_polygons]))
         shapely.prepare(geom)
         return geom
     return _cached("road", town, build)

@@ -23,7 +23,7 @@ def birdseye(town, static_world, agents, ego, size_px: int, range_m: float) -> n
     """(size_px, size_px, 3) uint8 top view of +-range_m around the ego, ego heading up.
 
     Pixel (col, row) of ego-frame point (x forward, y left): col = (range - y) / (2 range) * size,
-    row = (range - x) / (2 range) * size. Road grey, crosswalks white, boxes by class, the ego green.
+    row = (range - x) / (2 range) * size. Road grey, sidewalks beige, crosswalks white, boxes by class, the ego green.
     """
     c, s = np.cos(ego.heading), np.sin(ego.heading)
     R = np.array([[c, -s], [s, c]])
@@ -37,6 +37,8 @@ def birdseye(town, static_world, agents, ego, size_px: int, range_m: float) -> n
     draw = ImageDraw.Draw(img)
     for poly in static_world.road_polygons:
         draw.polygon(to_px(poly), fill=(150, 150, 150))
+    for poly in static_world.sidewalk_polygons:
+        draw.polygon(to_px(poly), fill=(185, 180, 170))
     for poly in static_world.crosswalks:
         draw.polygon(to_px(poly), fill=(235, 235, 235))
     from simscenes.env.observation import _CLASS_OF_KIND
