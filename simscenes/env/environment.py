@@ -56,6 +56,7 @@ class SimScenesEnv(gym.Env):
         self._frames = None
         self._visuals: dict = {}
         self._episode = 0
+        self._scene_key, self._scene = None, None  # the renderer's scene built for this env, and for what
 
     # ---- configuration (highway-env's habits) ----
     @classmethod
@@ -222,10 +223,11 @@ class SimScenesEnv(gym.Env):
         from simscenes.generate import _renderer
 
         renderer = _renderer(self.config["observation"]["camera_scale"], self.config["cue_scale"])
-        owner = (id(self), self._episode, len(self._visuals))
-        if getattr(renderer, "_simscenes_env_owner", None) != owner:  # new agents, or another env used it
+        key = (self._episode, len(self._visuals))
+        # a new episode, new agents, or the renderer drew another scene since (another env, the writer)
+        if self._scene_key != key or renderer._scene is not self._scene:
             renderer.set_scene(self.static_world, [self._visuals[k] for k in sorted(self._visuals)])
-            renderer._simscenes_env_owner = owner
+            self._scene_key, self._scene = key, renderer._scene
         self._frames = renderer.render(self.T_global_ego, [a.visual for a in self.current],
                                        hide_cues=self.config["hide_cues"])
         return self._frames
