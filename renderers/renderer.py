@@ -61,8 +61,10 @@ class CameraFrame:
     Attributes:
         name: camera name.
         rgb: (H, W, 3) uint8.
-        depth: (H, W) float32, metres along the optical axis (z), 0 where nothing was hit.
-        instance: (H, W) int32, AgentVisual.instance_id of the visible agent, 0 = background.
+        depth: (H, W) float32, metres along the optical axis (z), 0 where nothing was hit (None when
+            rendered with depth=False).
+        instance: (H, W) int32, AgentVisual.instance_id of the visible agent, 0 = background
+            (None when rendered with instance=False).
     """
 
     name: str
@@ -272,8 +274,13 @@ class SixCameraRenderer:
             shown.append((nodes, T[:3, 3]))  # (nodes, box centre (3,) global)
         return shown
 
-    def render(self, T_global_ego: np.ndarray, agents: Sequence[AgentVisual], hide_cues: bool = False) -> list[CameraFrame]:
-        """Render all cameras at ego pose `T_global_ego` (4, 4); agents not listed are hidden."""
+    def render(self, T_global_ego: np.ndarray, agents: Sequence[AgentVisual], hide_cues: bool = False,
+               instance: bool = True, depth: bool = True) -> list[CameraFrame]:
+        """Render all cameras at ego pose `T_global_ego` (4, 4); agents not listed are hidden.
+
+        instance=False skips the segmentation pass (about a third of the time), depth=False the
+        depth read-back: frames then carry None there.
+        """
         if self._scene is None:
             raise RuntimeError("call set_scene(static, agents) before render()")
         for nodes in self._agents.values():
@@ -296,9 +303,12 @@ class SixCameraRenderer:
                 nodes.set_visible(bool(vis))
             self._draw(pyrender.RenderFlags.NONE)
             rgb = self._read_rgba()[..., :3].copy()
-            depth = self._read_depth()
-            self._draw(pyrender.RenderFlags.SEG, self._seg_map)
-            frames.append(CameraFrame(cam.name, rgb, depth, self._read_ids()))
+            z = self._read_depth() if depth else None
+            ids = None
+            if instance:
+                self._draw(pyrender.RenderFlags.SEG, self._seg_map)
+                ids = self._read_ids()
+            frames.append(CameraFrame(cam.name, rgb, z, ids))
         return frames
 
     # The passes call pyrender's inner Renderer directly, as OffscreenRenderer.render does under

@@ -139,13 +139,14 @@ class SimScenesEnv(gym.Env):
             self.t_s = self.steps * dt
             self.world.record(self.t_s)
             crashed = _hits(ego, self.world, self.statics)
-            offroad = not shapely.contains_xy(self.road, *ego.xy)
-            if crashed or (offroad and cfg["offroad_terminal"]):
+            arrived = ego.s >= ego.route.length - ARRIVAL_MARGIN_M
+            # the road ends where the route does: past its end the ego has arrived, not left the road
+            offroad = not arrived and not shapely.contains_xy(self.road, *ego.xy)
+            if crashed or arrived or (offroad and cfg["offroad_terminal"]):
                 break
         self._snapshot()
         r = cfg["reward"]
         progress = ego.s - s_before
-        arrived = ego.s >= ego.route.length - ARRIVAL_MARGIN_M
         if crashed:
             reward = float(r["collision"])
         elif offroad:
@@ -229,7 +230,8 @@ class SimScenesEnv(gym.Env):
             renderer.set_scene(self.static_world, [self._visuals[k] for k in sorted(self._visuals)])
             self._scene_key, self._scene = key, renderer._scene
         self._frames = renderer.render(self.T_global_ego, [a.visual for a in self.current],
-                                       hide_cues=self.config["hide_cues"])
+                                       hide_cues=self.config["hide_cues"], instance=False,
+                                       depth=self.config["observation"]["depth"])
         return self._frames
 
     def _observe(self) -> dict:

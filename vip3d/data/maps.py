@@ -116,6 +116,12 @@ def load_map_pieces(path: Path, resolution_m: float, vectors: int) -> MapPieces:
         m = json.loads(Path(path).read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as err:
         raise UserError(f"HD map {path} is not valid JSON: {err}") from None
+    return map_pieces(m, resolution_m, vectors, str(path))
+
+
+def map_pieces(m: dict, resolution_m: float, vectors: int, path: str = "(in memory)") -> MapPieces:
+    """Discretise every lane, lane connector and crosswalk of a map-expansion dict (``path`` names
+    it in errors); what ``load_map_pieces`` does after reading the file."""
     polylines: list[tuple[np.ndarray, int]] = []
     try:
         nodes = {n["token"]: (n["x"], n["y"]) for n in m.get("node", [])}
