@@ -147,7 +147,8 @@ def run(args) -> dict:
     result = {"town": u.town.name, "seed": args.seed, "frames": len(predictions), "checkpoint": str(args.checkpoint),
               "outcome": {k: info[k] for k in ("crashed", "offroad", "arrived")},
               "predicted_per_frame": float(np.mean([len(p[0]) for p in predictions])),
-              "per_class": {c: {"epa": n.epa(), "min_ade_m": n.min_ade, "min_fde_m": n.min_fde, "miss_rate": n.miss_rate,
+              "per_class": {c: {"epa": n.epa(), "min_ade_m": n.min_ade, "min_fde_m": n.min_fde,
+                                "miss_rate": n.miss_rate,
                                 "gt_with_full_future": n.num_gt, "hits": n.num_hit, "false_positives": n.num_fp,
                                 "predicted": n.num_pred} for c, n in counts.items()}}
     return result

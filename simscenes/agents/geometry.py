@@ -44,3 +44,14 @@ def boxes_overlap(centres: np.ndarray, sizes_wl: np.ndarray, yaws: np.ndarray) -
         if not _separated(corners[i], corners[j]):
             out.append((i, j))
     return out
+
+
+def overlaps_any(centre: np.ndarray, size_wl: np.ndarray, yaw: float, centres: np.ndarray, sizes_wl: np.ndarray,
+                 yaws: np.ndarray) -> bool:
+    """Whether one box's interior intersects any of N others (centres (N, 2), sizes_wl (N, 2), yaws (N,))."""
+    if len(centres) == 0:
+        return False
+    reach = 0.5 * np.hypot(sizes_wl[:, 0], sizes_wl[:, 1]) + 0.5 * float(np.hypot(*size_wl))
+    near = np.flatnonzero(np.hypot(*(np.asarray(centres) - centre).T) < reach)
+    mine = box_corners(centre, size_wl, yaw)
+    return any(not _separated(mine, box_corners(centres[i], sizes_wl[i], float(yaws[i]))) for i in near)

@@ -3,7 +3,8 @@
     import gymnasium as gym
     import simscenes  # registers simscenes/<Town>-v0
 
-    env = gym.make("simscenes/Intersection-v0", render_mode="rgb_array", config={"action": {"type": "DiscreteMetaAction"}})
+    env = gym.make("simscenes/Intersection-v0", render_mode="rgb_array",
+                   config={"action": {"type": "DiscreteMetaAction"}})
     obs, info = env.reset(seed=0)
 
 Registration happens on `import simscenes` and costs only gymnasium's import: entry points are

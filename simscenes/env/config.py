@@ -81,6 +81,9 @@ def check_config(cfg: dict) -> None:
         raise UserError(f"config 'town' must be one of {', '.join(TOWN_KINDS)}, got {cfg['town']!r}")
     if cfg["preset"] not in PRESETS:
         raise UserError(f"config 'preset' must be one of {', '.join(sorted(PRESETS))}, got {cfg['preset']!r}")
+    for key in ("dataset_seed", "town_index"):
+        if not isinstance(cfg[key], int) or cfg[key] < 0:
+            raise UserError(f"config {key!r} must be a whole number >= 0, got {cfg[key]!r}")
     f = cfg["policy_frequency"]
     if not isinstance(f, int) or f < 1 or 10 % f:
         raise UserError(f"config 'policy_frequency' must divide the 10 Hz simulation (1, 2, 5, 10), got {f!r}")
@@ -95,7 +98,8 @@ def check_config(cfg: dict) -> None:
         raise UserError(f"config observation.camera_scale must be in (0, 4], got {obs['camera_scale']!r}")
     for key in ("max_agents", "max_lanes", "lane_points"):
         if not isinstance(obs[key], int) or obs[key] < (2 if key == "lane_points" else 1):
-            raise UserError(f"config observation.{key} must be a whole number >= 1 (lane_points >= 2), got {obs[key]!r}")
+            raise UserError(f"config observation.{key} must be a whole number >= 1 (lane_points >= 2), "
+                            f"got {obs[key]!r}")
     if cfg["render_view"] not in RENDER_VIEWS:
         raise UserError(f"config 'render_view' must be one of {', '.join(RENDER_VIEWS)}, got {cfg['render_view']!r}")
     if not any(obs[k] for k in ("cameras", "depth", "agents", "ego", "lanes")):

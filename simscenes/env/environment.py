@@ -28,11 +28,11 @@ from gymnasium import spaces
 from highway_env import utils
 
 from renderers.rig import nuscenes_rig
-from simscenes.agents.geometry import _separated, box_corners
+from simscenes.agents.geometry import overlaps_any
 from simscenes.config import PRESETS
 from simscenes.env.config import default_config, merge_config
 from simscenes.env.ego import META_ACTIONS, DrivenEgo, MetaController, bicycle_step, project_on_route
-from simscenes.env.observation import EGO_FEATURES, LaneIndex, agents_array, observation_space
+from simscenes.env.observation import LaneIndex, agents_array, observation_space
 from simscenes.env.online import OnlineCues
 from simscenes.scene import Keyframe, ego_pose, scene_start_us
 
@@ -69,6 +69,7 @@ class SimScenesEnv(gym.Env):
         self.config = merge_config(self.config, config)
 
     def _define_spaces(self) -> None:
+        """Spaces, town, lane index and road surface from the configuration (at construction and reset)."""
         cfg = self.config
         self.world_cfg = PRESETS[cfg["preset"]]
         self.rig = nuscenes_rig(cfg["observation"]["camera_scale"])
@@ -184,7 +185,8 @@ class SimScenesEnv(gym.Env):
         from simscenes.scene import SceneRecord
 
         base = scene_start_us(self.scene_seed)
-        intents = self.cues.intents(self.world, self.statics, lambda t: None if t is None else int(base + round(t * 1e6)))
+        intents = self.cues.intents(self.world, self.statics,
+                                    lambda t: None if t is None else int(base + round(t * 1e6)))
         return SceneRecord(name, self.town.name, self.scene_seed, self.static_world, list(self.keyframes), intents)
 
     def write_scene(self, out_dir, name: str = "scene-0000") -> dict:
@@ -249,8 +251,7 @@ class SimScenesEnv(gym.Env):
         if o["ego"]:
             e = self.ego
             obs["ego"] = np.array([e.xy[0], e.xy[1], e.heading, e.v, e.accel, e.steering, e.s, e.route.length,
-                                   e.lat, self.t_s], np.float32)
-            assert len(obs["ego"]) == len(EGO_FEATURES)
+                                   e.lat, self.t_s], np.float32)  # EGO_FEATURES
         if o["lanes"]:
             obs["lanes"], obs["lanes_valid"] = self.lanes.near(self.T_global_ego, o["max_lanes"], o["range_m"])
         return obs
@@ -261,7 +262,7 @@ class SimScenesEnv(gym.Env):
 
 
 def _hits(ego: DrivenEgo, world, statics) -> bool:
-    """The ego's box overlaps another agent's box now."""
+    """The ego's box overlaps another agent's box now (vehicles, pedestrians, parked cars, clutter)."""
     centres, sizes, yaws = [], [], []
     for v in world.vehicles:
         if not v.is_ego:
@@ -271,15 +272,9 @@ def _hits(ego: DrivenEgo, world, statics) -> bool:
         centres.append(p.pos), sizes.append(tuple(p.size_wlh[:2])), yaws.append(p.yaw)
     for a in statics:
         centres.append(a.center), sizes.append(tuple(a.size_wlh[:2])), yaws.append(a.yaw)
-    if not centres:
-        return False
-    centres, sizes = np.asarray(centres, dtype=float), np.asarray(sizes, dtype=float)
-    reach = 0.5 * np.hypot(sizes[:, 0], sizes[:, 1]) + 0.5 * np.hypot(ego.width, ego.length)
-    near = np.flatnonzero(np.hypot(*(centres - ego.xy).T) < reach)
-    if not len(near):
-        return False
-    mine = box_corners(ego.xy, np.array([ego.width, ego.length]), ego.heading)
-    return any(not _separated(mine, box_corners(centres[i], sizes[i], float(yaws[i]))) for i in near)
+    return overlaps_any(ego.xy, np.array([ego.width, ego.length]), ego.heading,
+                        np.asarray(centres, dtype=float).reshape(-1, 2), np.asarray(sizes, dtype=float).reshape(-1, 2),
+                        np.asarray(yaws, dtype=float))
 
 
 _TOWN_CACHE: dict = {}

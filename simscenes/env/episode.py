@@ -8,6 +8,7 @@ images are re-rendered at the observation's camera scale, so they equal the obse
 from __future__ import annotations
 
 import dataclasses
+import json
 import shutil
 from pathlib import Path
 
@@ -40,8 +41,6 @@ def write_episode(env, out_dir, name: str = "scene-0000") -> dict:
     except BaseException:
         shutil.rmtree(out / STATE_DIR, ignore_errors=True)
         raise
-    import json
-
     parts = json.loads((out / STATE_DIR / "scenes" / f"{name}.json").read_text())
     generator = {"version": GENERATOR_VERSION, "dataset_version": gen.version_dir, "preset": gen.preset,
                  "seed": gen.seed, "hide_cues": gen.hide_cues, "scenes": 1, "config": config_record(gen),

@@ -27,7 +27,7 @@ CLASSES = ("vehicle", "pedestrian", "other")  # "class" column: index here
 TURN_SIGNALS = tuple(TurnSignal)  # "turn_signal" column: index here (off, left, right, hazard)
 INTENTS = ("straight", "left", "right", "lane_change_left", "lane_change_right", "cross", "wait", "parked",
            "static")  # "intent" column: index here
-_CLASS_OF_KIND = {AgentKind.CAR: 0, AgentKind.TRUCK: 0, AgentKind.BUS: 0, AgentKind.PARKED_CAR: 0,
+CLASS_OF_KIND = {AgentKind.CAR: 0, AgentKind.TRUCK: 0, AgentKind.BUS: 0, AgentKind.PARKED_CAR: 0,
                   AgentKind.PEDESTRIAN: 1, AgentKind.CONE: 2, AgentKind.BARRIER: 2}
 
 
@@ -74,7 +74,7 @@ def agents_array(agents: list[AgentState], T_global_ego: np.ndarray, max_agents:
         v = np.asarray(a.velocity, dtype=float) @ R
         head = 0.0 if c.head_yaw is None else _wrap(c.head_yaw - ego_yaw)
         out[row] = (xy[i, 0], xy[i, 1], a.translation[2], *a.size_wlh, _wrap(a.yaw - ego_yaw), v[0], v[1],
-                    _CLASS_OF_KIND[a.kind], a.instance_id, TURN_SIGNALS.index(c.turn_signal), c.indicator_lit,
+                    CLASS_OF_KIND[a.kind], a.instance_id, TURN_SIGNALS.index(c.turn_signal), c.indicator_lit,
                     c.brake, head, INTENTS.index(c.intent), c.ambiguous)
         valid[row] = 1
     return out, valid

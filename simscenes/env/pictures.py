@@ -5,6 +5,7 @@ import numpy as np
 from PIL import Image, ImageDraw
 
 from simscenes.agents.geometry import box_corners
+from simscenes.env.observation import CLASS_OF_KIND
 
 # nuScenes' layout: FRONT_LEFT, FRONT, FRONT_RIGHT over BACK_LEFT, BACK, BACK_RIGHT
 GRID = ("CAM_FRONT_LEFT", "CAM_FRONT", "CAM_FRONT_RIGHT", "CAM_BACK_LEFT", "CAM_BACK", "CAM_BACK_RIGHT")
@@ -41,11 +42,9 @@ def birdseye(town, static_world, agents, ego, size_px: int, range_m: float) -> n
         draw.polygon(to_px(poly), fill=(185, 180, 170))
     for poly in static_world.crosswalks:
         draw.polygon(to_px(poly), fill=(235, 235, 235))
-    from simscenes.env.observation import _CLASS_OF_KIND
-
     for a in agents:
         corners = box_corners(np.asarray(a.translation[:2], dtype=float), np.asarray(a.size_wlh[:2]), a.yaw)
-        rgb = CLASS_RGB[_CLASS_OF_KIND[a.kind]]
+        rgb = CLASS_RGB[CLASS_OF_KIND[a.kind]]
         draw.polygon(to_px(corners), fill=rgb)
         if a.cue.indicator_lit or a.cue.brake:  # a dot at the rear: amber = indicator, red = brake
             rear = np.asarray(a.translation[:2]) - 0.5 * a.size_wlh[1] * np.array([np.cos(a.yaw), np.sin(a.yaw)])

@@ -8,7 +8,6 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-import pytest
 
 import simscenes  # noqa: F401
 
@@ -62,7 +61,8 @@ def test_scoring_perfect_predictions_gives_epa_one_and_zero_error():
         fut = np.zeros((len(agents), 6, T, 2))
         for i, a in enumerate(agents):
             for j in range(T):
-                later = [b for b in (kfs[k + 1 + j].agents if k + 1 + j < len(kfs) else []) if b.instance_id == a.instance_id]
+                after = kfs[k + 1 + j].agents if k + 1 + j < len(kfs) else []
+                later = [b for b in after if b.instance_id == a.instance_id]
                 fut[i, :, j] = later[0].translation[:2] if later else a.translation[:2]
         labels = np.array([ex.class_index(a.category) for a in agents], dtype=np.int64)
         preds.append((labels, np.array([a.translation[:2] for a in agents]).reshape(-1, 2), fut))

@@ -8,6 +8,7 @@ import sys
 import gymnasium as gym
 import numpy as np
 import pytest
+import shapely
 from gymnasium.utils.env_checker import check_env
 
 import simscenes  # noqa: F401  (registers the environments)
@@ -81,6 +82,22 @@ def test_a_crash_ends_the_episode_with_the_collision_reward():
             break
     assert terminated and not truncated
     assert info["crashed"] and reward == -7.5
+
+
+def test_leaving_the_road_ends_the_episode_with_the_offroad_reward():
+    env = _make("simscenes/Arterial-v0", observation={"cameras": False, "depth": False}, reward={"offroad": -2.5})
+    env.reset(seed=0)
+    road = env.unwrapped.road
+    for _ in range(10):  # hard right: off the kerb within a few steps
+        _, reward, terminated, _, info = env.step(np.array([0.5, -1.0], np.float32))
+        if terminated:
+            break
+    assert terminated and info["offroad"] and not info["crashed"] and reward == -2.5
+    assert not shapely.contains_xy(road, *env.unwrapped.ego.xy)
+    env = _make("simscenes/Arterial-v0", observation={"cameras": False, "depth": False}, offroad_terminal=False)
+    env.reset(seed=0)
+    rewards = [env.step(np.array([0.5, -1.0], np.float32))[1] for _ in range(4)]
+    assert rewards[-1] == -5.0  # still off the road, still penalised, not ended
 
 
 def test_progress_reward_is_metres_along_the_route_and_time_out_truncates():
