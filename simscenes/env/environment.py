@@ -143,9 +143,12 @@ class SimScenesEnv(gym.Env):
             arrived = ego.s >= ego.route.length - ARRIVAL_MARGIN_M
             # the road ends where the route does: past its end the ego has arrived, not left the road
             offroad = not arrived and not shapely.contains_xy(self.road, *ego.xy)
+            if self._on_keyframe():  # every 2 Hz keyframe goes into the episode, whatever the policy rate
+                self._snapshot()
             if crashed or arrived or (offroad and cfg["offroad_terminal"]):
                 break
-        self._snapshot()
+        if self._snapshot_t != self.t_s:
+            self._snapshot()
         r = cfg["reward"]
         progress = ego.s - s_before
         if crashed:
@@ -208,15 +211,19 @@ class SimScenesEnv(gym.Env):
         row = ego.hist[-1]
         ego.hist[-1] = row[:5] + ((ego.v - v_before) / dt,) + row[6:]
 
+    def _on_keyframe(self) -> bool:
+        k = self.t_s / self.world_cfg.keyframe_interval_s
+        return abs(k - round(k)) < 1e-6
+
     def _snapshot(self) -> None:
         """The agents now (with cue states); a keyframe of the episode record on the 2 Hz grid."""
         self.current = self.cues.snapshot(self.world, self.statics, self.t_s)
+        self._snapshot_t = self.t_s
         for a in self.current:
             self._visuals.setdefault(a.instance_id, a.visual)
         self.T_global_ego = ego_pose(self.ego.xy, self.ego.heading)
         self._frames = None
-        k = self.t_s / self.world_cfg.keyframe_interval_s
-        if abs(k - round(k)) < 1e-6:
+        if self._on_keyframe():
             base = scene_start_us(self.scene_seed)
             vel = self.ego.v * np.array([np.cos(self.ego.heading), np.sin(self.ego.heading)])
             self.keyframes.append(Keyframe(int(base + round(self.t_s * 1e6)), self.T_global_ego.copy(), vel,

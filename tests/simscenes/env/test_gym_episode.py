@@ -71,3 +71,13 @@ def test_writing_into_a_non_empty_folder_is_an_error_and_leaves_it_alone(episode
     with pytest.raises(UserError, match="not an empty folder"):
         env.unwrapped.write_scene(tmp_path)
     assert [p.name for p in tmp_path.iterdir()] == ["keep.txt"]
+
+
+@pytest.mark.parametrize("frequency, steps", [(1, 2), (5, 10)])
+def test_keyframes_are_at_2_hz_whatever_the_policy_frequency(frequency, steps):
+    env = gym.make("simscenes/Arterial-v0", config={"observation": {"cameras": False}, "policy_frequency": frequency})
+    env.reset(seed=0)
+    for _ in range(steps):
+        env.step(np.array([0.0, 0.0], np.float32))
+    times = [kf.timestamp_us for kf in env.unwrapped.keyframes]
+    assert len(times) == 5 and set(np.diff(times)) == {500_000}  # 2 s: t = 0, 0.5, ..., 2.0
