@@ -80,5 +80,7 @@ def test_vip3d_runs_online_on_the_camera_observations(tmp_path):
     result = json.loads(out.read_text())
     assert result["frames"] == 3 and result["town"] == "simtown-intersection-0"
     assert set(result["per_class"]) == {"vehicle", "pedestrian"}
-    assert result["per_class"]["vehicle"]["predicted"] == round(result["predicted_per_frame"] * 3) - \
-        result["per_class"]["pedestrian"]["predicted"]
+    vehicles = result["per_class"]["vehicle"]
+    assert vehicles["predicted"] == round(result["predicted_per_frame"] * 3) - result["per_class"]["pedestrian"]["predicted"]
+    # the shipped detector finds the cars where they are: images, intrinsics and ego frame line up
+    assert vehicles["predicted"] >= 3 and vehicles["false_positives"] <= vehicles["predicted"] // 2
