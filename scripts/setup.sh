@@ -19,7 +19,7 @@ if [ ! -x .venv/bin/python ]; then
 fi
 PIP=".venv/bin/pip"
 # constraints-cpu.txt pins torch to the CPU build that lies on this machine's disk.
-$PIP install -q -c constraints-cpu.txt -e '.[test]'
+$PIP install -q -c constraints-cpu.txt -e '.[test,distributed]'
 $PIP install -q --no-deps 'PyOpenGL==3.1.10'
 if ! .venv/bin/python -c 'import nuscenes, motmetrics' 2>/dev/null; then
   $PIP install -q --no-deps 'nuscenes-devkit==1.2.0'

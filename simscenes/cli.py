@@ -10,6 +10,7 @@ from simscenes.errors import UserError
 # subcommand -> (module, one-line help). Modules are imported only when their command runs.
 COMMANDS = {
     "generate": ("simscenes.commands.generate", "simulate, render and write a nuScenes-format dataset"),
+    "merge": ("simscenes.commands.merge", "join the shards of `generate --shard I/N` into one dataset"),
     "validate": ("simscenes.commands.validate", "check a dataset: schema, references, files, values"),
     "stats": ("simscenes.commands.stats", "how much intent is readable from motion vs from cues"),
     "view": ("simscenes.commands.view", "write a rerun recording of one scene"),

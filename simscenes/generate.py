@@ -34,6 +34,7 @@ from simscenes.writer.scene_writer import SceneWriter
 
 GENERATOR_VERSION = "simscenes 0.1.0"
 STATE_DIR = ".simscenes"
+EXECUTORS = ("local", "ray")
 
 
 @dataclass(frozen=True)
@@ -54,6 +55,11 @@ class GenerateConfig:
         world_overrides: fields of the preset's WorldConfig to replace (e.g. a shorter scene in tests).
         writer: writer settings.
         progress: show a progress bar.
+        shard: (I, N): write only the scenes i with i % N == I, a part for `simscenes merge`
+            (simscenes.merge); None = the whole dataset.
+        executor: "local" (this process or a pool of `workers`) or "ray" (every scene a Ray task,
+            simscenes.ray_executor).
+        address: the Ray cluster to join (None: a local Ray instance on this machine).
     """
 
     out_dir: Path
@@ -68,6 +74,9 @@ class GenerateConfig:
     world_overrides: tuple[tuple[str, object], ...] = ()
     writer: WriterConfig = field(default_factory=WriterConfig)
     progress: bool = True
+    shard: tuple[int, int] | None = None
+    executor: str = "local"
+    address: str | None = None
 
     def __post_init__(self):
         if self.scenes < 1:
@@ -80,6 +89,23 @@ class GenerateConfig:
             raise UserError(f"--camera-scale must be in (0, 4], got {self.rig_scale}")
         if not (math.isfinite(self.cue_scale) and self.cue_scale > 0):
             raise UserError(f"--cue-scale must be a number > 0 (1 = realistic lamps and heads), got {self.cue_scale}")
+        if self.shard is not None and not (self.shard[1] >= 1 and 0 <= self.shard[0] < self.shard[1]):
+            raise UserError(f"--shard I/N needs 0 <= I < N, got {self.shard[0]}/{self.shard[1]}")
+        if self.executor not in EXECUTORS:
+            raise UserError(f"--executor must be one of {', '.join(EXECUTORS)}, got {self.executor!r}")
+        if self.address is not None and self.executor != "ray":
+            raise UserError("--address is the Ray cluster to join: give it with --executor ray")
+        if self.executor == "ray":
+            from simscenes.ray_executor import check_ray_installed
+
+            check_ray_installed()  # before the output folder is touched
+
+    @property
+    def indices(self) -> list[int]:
+        """The scene indices this run writes: all of them, or its shard's (i % N == I)."""
+        if self.shard is None:
+            return list(range(self.scenes))
+        return list(range(self.shard[0], self.scenes, self.shard[1]))
 
     @property
     def version_dir(self) -> str:
@@ -296,6 +322,7 @@ def _check_manifest(cfg: GenerateConfig, record: dict) -> None:
     out = Path(cfg.out_dir)
     manifest = out / STATE_DIR / "manifest.json"
     digest = config_hash(record)
+    shard = shard_record(cfg)
     if manifest.exists():
         try:
             old = json.loads(manifest.read_text())
@@ -306,6 +333,9 @@ def _check_manifest(cfg: GenerateConfig, record: dict) -> None:
                           if old.get("config", {}).get(k) != record.get(k))
             raise UserError(f"{out} was generated with a different configuration (differs in: "
                             f"{', '.join(diff) or 'config hash'}); use a new --out folder or the same options")
+        if old.get("shard") != shard.get("shard"):
+            raise UserError(f"{out} holds {_shard_text(old.get('shard'))}, not {_shard_text(shard.get('shard'))}; "
+                            "use a new --out folder per shard (simscenes merge joins them)")
         _check_writable(out / STATE_DIR, out)
         return
     if out.exists() and not out.is_dir():
@@ -317,9 +347,21 @@ def _check_manifest(cfg: GenerateConfig, record: dict) -> None:
         raise UserError(f"{out} is not empty and holds no simscenes dataset ({manifest} is missing); "
                         "use an empty or new --out folder")
     try:
-        atomic_write_json(manifest, {"config_hash": digest, "config": record})
+        atomic_write_json(manifest, {"config_hash": digest, "config": record, **shard})
     except OSError as err:
         raise UserError(f"--out {out}: cannot write {err.filename or manifest} ({err.strerror})") from None
+
+
+def shard_record(cfg: GenerateConfig) -> dict:
+    """The manifest's shard entry ({} for a whole dataset, whose manifest stays as it always was)."""
+    if cfg.shard is None:
+        return {}
+    return {"shard": {"index": cfg.shard[0], "count": cfg.shard[1], "scenes": cfg.scenes}}
+
+
+def _shard_text(shard: dict | None) -> str:
+    return "a whole dataset" if shard is None else \
+        f"shard {shard['index']}/{shard['count']} of {shard['scenes']} scenes"
 
 
 def _check_writable(folder: Path, out: Path) -> None:
@@ -357,14 +399,20 @@ def generate_dataset(cfg: GenerateConfig) -> dict:
     if extra:
         raise UserError(f"{out} already holds {extra[-1]} (more scenes than --scenes {cfg.scenes}); "
                         "pass a larger --scenes or use a new --out folder")
-    todo = [i for i in range(cfg.scenes) if _load_parts(out, scene_name(i), digest) is None]
+    todo = [i for i in cfg.indices if _load_parts(out, scene_name(i), digest) is None]
     timings: dict[int, dict] = {}
     from tqdm import tqdm
 
-    bar = tqdm(total=cfg.scenes, initial=cfg.scenes - len(todo), unit="scene", desc="generate",
+    bar = tqdm(total=len(cfg.indices), initial=len(cfg.indices) - len(todo), unit="scene", desc="generate",
                disable=not cfg.progress)
     try:
-        if cfg.workers == 1 or len(todo) <= 1:
+        if cfg.executor == "ray":
+            from simscenes.ray_executor import ray_scenes
+
+            for i, t in ray_scenes(cfg, todo):
+                timings[i] = t
+                bar.update(1)
+        elif cfg.workers == 1 or len(todo) <= 1:
             for i in todo:
                 timings[i] = generate_scene(cfg, i)
                 bar.update(1)
@@ -381,14 +429,25 @@ def generate_dataset(cfg: GenerateConfig) -> dict:
     staging_root = out / STATE_DIR / "staging"
     if staging_root.is_dir() and not any(staging_root.iterdir()):
         staging_root.rmdir()
+    for i in cfg.indices:
+        if _load_parts(out, scene_name(i), digest) is None:
+            raise RuntimeError(f"scene {scene_name(i)} is missing after generation")
+    # A shard is parts only: its tables (splits, the map records) need every scene, at `merge`.
+    counts = None if cfg.shard is not None else write_tables(out, record, cfg.scenes)
+    return {"root": str(out), "version": cfg.version_dir, "generated": sorted(timings),
+            "skipped": len(cfg.indices) - len(todo), "timings": timings, "counts": counts}
+
+
+def write_tables(out: Path, record: dict, scenes: int) -> dict[str, int]:
+    """Assemble the global tables of a dataset whose `scenes` parts are all in place; record counts."""
+    digest = config_hash(record)
     parts = []
-    for i in range(cfg.scenes):
+    for i in range(scenes):
         p = _load_parts(out, scene_name(i), digest)
         if p is None:
-            raise RuntimeError(f"scene {scene_name(i)} is missing after generation")
+            raise RuntimeError(f"scene {scene_name(i)} is missing")
         parts.append(p)
-    generator = {"version": GENERATOR_VERSION, "dataset_version": cfg.version_dir, "preset": cfg.preset,
-                 "seed": cfg.seed, "hide_cues": cfg.hide_cues, "scenes": cfg.scenes, "config": record}
-    counts = assemble_dataset(out, cfg.version_dir, parts, generator, cfg.writer, cfg.seed)
-    return {"root": str(out), "version": cfg.version_dir, "generated": sorted(timings),
-            "skipped": cfg.scenes - len(todo), "timings": timings, "counts": counts}
+    generator = {"version": GENERATOR_VERSION, "dataset_version": record["version"], "preset": record["preset"],
+                 "seed": record["seed"], "hide_cues": record["hide_cues"], "scenes": scenes, "config": record}
+    return assemble_dataset(out, record["version"], parts, generator, WriterConfig(**record["writer"]),
+                            record["seed"])

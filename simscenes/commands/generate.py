@@ -1,4 +1,5 @@
-"""`simscenes generate --out DIR --scenes N --seed S [--preset P] [--hide-cues] [--cue-scale S] [--workers W]`."""
+"""`simscenes generate --out DIR --scenes N --seed S [--preset P] [--hide-cues] [--cue-scale S] [--workers W]
+[--shard I/N] [--executor local|ray [--address ADDR]]`."""
 from __future__ import annotations
 
 import argparse
@@ -23,7 +24,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="keyframes per scene instead of the preset's (shorter scenes)")
     parser.add_argument("--camera-scale", type=float, default=0.25,
                         help="image size as a share of nuScenes' 1600x900 (default 0.25: 400x225)")
+    parser.add_argument("--shard", type=_shard, default=None, metavar="I/N",
+                        help="write only scenes i with i %% N == I, a part for `simscenes merge`")
+    parser.add_argument("--executor", choices=("local", "ray"), default="local",
+                        help="local: this process or a pool of --workers (default); ray: every scene a Ray task")
+    parser.add_argument("--address", default=None,
+                        help="with --executor ray: the cluster to join (default: a local Ray instance)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _shard(text: str) -> tuple[int, int]:
+    """`I/N` as (I, N); argparse turns the error into one line and exit 2."""
+    index, _, count = text.partition("/")
+    try:
+        return int(index), int(count)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not I/N (e.g. 0/4)") from None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -34,8 +50,14 @@ def run(args: argparse.Namespace) -> int:
     cfg = GenerateConfig(out_dir=args.out, scenes=args.scenes, seed=args.seed, preset=args.preset,
                          hide_cues=args.hide_cues, workers=args.workers, version=args.version,
                          rig_scale=args.camera_scale, cue_scale=args.cue_scale, world_overrides=overrides,
-                         progress=not args.no_progress)
+                         progress=not args.no_progress, shard=args.shard, executor=args.executor,
+                         address=args.address)
     summary = generate_dataset(cfg)
+    if cfg.shard is not None:
+        print(f"{summary['root']}: shard {cfg.shard[0]}/{cfg.shard[1]}, {len(cfg.indices)} of {cfg.scenes} scenes "
+              f"({len(summary['generated'])} generated, {summary['skipped']} already there); "
+              "join the shards with `simscenes merge`")
+        return 0
     c = summary["counts"]
     print(f"{summary['root']}/{summary['version']}: {c['scene']} scenes, {c['sample']} samples, "
           f"{c['sample_annotation']} annotations ({len(summary['generated'])} generated, "
