@@ -37,6 +37,7 @@ import torch
 import torch.nn.functional as F
 
 from vip3d.config import LossConfig
+from vip3d.distributed import active, batch_div, batch_mean
 from vip3d.data.batch import ClipBatch, FrameBatch
 from vip3d.data.cues import CUE_ATTRIBUTES, cue_logit_slices
 from vip3d.matcher import HungarianMatcher, build_matcher
@@ -141,25 +142,27 @@ class ViP3DCriterion:
         p_t = p * target + (1 - p) * (1 - target)
         alpha_t = self.cfg.focal_alpha * target + (1 - self.cfg.focal_alpha) * (1 - target)
         focal = alpha_t * (1 - p_t).pow(self.cfg.focal_gamma) * ce
-        return (focal * out.valid.unsqueeze(-1)).sum() / a.matched.sum().clamp_min(1)
+        return batch_div((focal * out.valid.unsqueeze(-1)).sum(), a.matched.sum(), min_count=1)
 
     def loss_box(self, codes: torch.Tensor, frame: FrameBatch, a: TrackAssignment) -> torch.Tensor:
         """Weighted L1 between (B, Q, 10) codes of matched queries and their agents' codes."""
         bi, qi = torch.nonzero(a.matched, as_tuple=True)
-        if bi.numel() == 0:
+        if bi.numel() == 0 and not active():
             return codes.new_zeros(())
         gt = encode_boxes(frame.gt_boxes[bi, a.target_index[bi, qi]])
         l1 = (codes[bi, qi] - gt).abs() * self.box_weights.to(codes)
-        return l1.sum() / bi.numel()
+        return batch_div(l1.sum(), bi.numel())
 
     def loss_quality(self, quality: torch.Tensor, codes: torch.Tensor, frame: FrameBatch,
                      a: TrackAssignment) -> torch.Tensor:
         """BCE of (B, Q) quality logits of matched queries towards their boxes' ``quality_target``."""
         bi, qi = torch.nonzero(a.matched, as_tuple=True)
-        if bi.numel() == 0:
+        if bi.numel() == 0 and not active():
             return quality.new_zeros(())
         gt_xy = frame.gt_boxes[bi, a.target_index[bi, qi], :2]
         target = quality_target(codes[bi, qi, :2].detach(), gt_xy, self.cfg.quality_scale_m)
+        if active():
+            return batch_mean(F.binary_cross_entropy_with_logits(quality[bi, qi], target, reduction="none"))
         return F.binary_cross_entropy_with_logits(quality[bi, qi], target)
 
     def loss_cue(self, cues: torch.Tensor, frame: FrameBatch, a: TrackAssignment) -> torch.Tensor:
@@ -171,7 +174,11 @@ class ViP3DCriterion:
         total = cues.new_zeros(())
         for k, (part, weights) in enumerate(zip(cue_logit_slices(), self.cue_class_weights)):
             rows = known[:, k]
-            if rows.any():
+            if active():  # the weighted mean over the global batch: sum of w * ce over sum of w
+                ce = F.cross_entropy(cues[bi[rows], qi[rows], part], target[rows, k], weight=weights.to(cues),
+                                     reduction="none")
+                total = total + batch_div(ce.sum(), weights.to(cues)[target[rows, k]].sum())
+            elif rows.any():
                 total = total + F.cross_entropy(cues[bi[rows], qi[rows], part], target[rows, k],
                                                 weight=weights.to(cues))
         return total

@@ -11,6 +11,13 @@ file and renamed over the old one, so a crash never leaves half a checkpoint.
 
 The run directory holds ``checkpoint.pt`` and ``metrics.jsonl`` (one JSON object per step, plus
 ``{"step", "val_loss", ...}`` rows for the validation loss).
+
+Under ``torchrun --nproc-per-node N`` the same function trains data-parallel (vip3d/distributed.py):
+``train.batch_size`` stays the global batch and ``train.lr`` its rate, each rank trains on its share
+of every batch, the losses are normalised over the whole batch, and only rank 0 writes the
+checkpoint, the metrics and the progress bar. The checkpoint holds every rank's RNG state; a resume
+with another number of processes continues weights, optimiser, schedule and data order (the data
+position counts global batches), with all ranks on rank 0's RNG state.
 """
 from __future__ import annotations
 
@@ -28,6 +35,7 @@ import torch
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
+from vip3d import distributed
 from vip3d.config import Stage, ViP3DConfig, from_dict, to_dict
 from vip3d.criterion import ViP3DCriterion, build_criterion
 from vip3d.data.batch import ClipBatch
@@ -135,12 +143,15 @@ def set_rng_state(state: dict) -> None:
 
 
 def save_checkpoint(path: Path, model, optimizer, scheduler, cfg: ViP3DConfig, step: int, epoch: int,
-                    batch: int, seed: int, elapsed_s: float = 0.0) -> None:
+                    batch: int, seed: int, elapsed_s: float = 0.0, rank_rng: list[dict] | None = None) -> None:
     """Write the checkpoint atomically (temporary file + os.replace); ``elapsed_s``: the run's wall-clock
-    time so far, across resumes (what ``TrainRun.max_minutes`` limits)."""
+    time so far, across resumes (what ``TrainRun.max_minutes`` limits); ``rank_rng``: every rank's
+    ``rng_state()`` of a run under torchrun (rank 0's is also ``rng``)."""
     payload = {"format": 1, "model": model.state_dict(), "optimizer": optimizer.state_dict(),
                "scheduler": scheduler.state_dict(), "rng": rng_state(), "step": step, "epoch": epoch,
                "batch": batch, "seed": seed, "config": to_dict(cfg), "elapsed_s": elapsed_s}
+    if rank_rng is not None and len(rank_rng) > 1:
+        payload["rank_rng"] = rank_rng
     tmp = path.with_name(path.name + ".tmp")
     torch.save(payload, tmp)
     os.replace(tmp, path)
@@ -272,6 +283,19 @@ def validation_loss(model: ViP3D, criterion: ViP3DCriterion, clips: list[ClipBat
     return {k: v / len(clips) for k, v in sums.items()}
 
 
+class _LossStep(torch.nn.Module):
+    """The model and its loss as one forward, the call DistributedDataParallel wraps (its hooks see the
+    parameters the loss used)."""
+
+    def __init__(self, model: ViP3D):
+        super().__init__()
+        self.model = model
+
+    def forward(self, criterion: ViP3DCriterion, clip: ClipBatch, history: int, erase: float, insert: float,
+                predict: bool):
+        return criterion(self.model, clip, history, erase, insert, predict)
+
+
 @contextlib.contextmanager
 def _closing(bar: tqdm):
     """Close the progress bar on any exit, so an error message starts on a line of its own."""
@@ -283,8 +307,19 @@ def _closing(bar: tqdm):
 
 def train(run: TrainRun) -> dict:
     """Train until max_steps or max_minutes; returns a summary (steps, last loss, timings; ``elapsed_s``
-    counts the runs before a resume, as far as their checkpoints say)."""
+    counts the runs before a resume, as far as their checkpoints say). Under torchrun: data-parallel
+    over the processes (see the module docstring)."""
+    ranks = distributed.setup(run.device)
+    try:
+        return _train(run, ranks)
+    finally:
+        distributed.teardown(ranks)
+
+
+def _train(run: TrainRun, ranks: distributed.Ranks) -> dict:
+    """``train`` on this rank."""
     started = time.monotonic()
+    device = ranks.device
     out = Path(run.out_dir)
     ckpt_path, metrics_path = out / CHECKPOINT, out / METRICS
     cfg, seed = run.cfg, run.seed
@@ -308,6 +343,7 @@ def train(run: TrainRun) -> dict:
     if run.max_steps is not None:
         cfg = replace(cfg, train=replace(cfg.train, max_steps=run.max_steps))
     check_output_dir(out)
+    distributed.barrier(ranks)  # every rank has checked the folder before rank 0 writes into it
     tc = cfg.train
 
     # --- data: training clips in a (seed, epoch)-determined order, a few fixed validation clips
@@ -327,13 +363,17 @@ def train(run: TrainRun) -> dict:
             val_clips = [val_set[i] for i in range(min(tc.val_clips, len(val_set)))]
         except UserError:
             val_clips = []  # no val split with full clips: no validation loss
+    distributed.check_batch(tc.batch_size, len(train_set), ranks)
+    if not ranks.is_main:
+        val_clips = []  # rank 0 alone computes the validation loss
 
     # --- model, loss, optimiser, schedule
     torch.manual_seed(seed)
-    model = build_model(cfg.model).to(run.device).train()
+    model = build_model(cfg.model).to(device).train()
     if run.init is not None and resume_payload is None:
         info = init_from_perception(model, run.init)
-        (out / INIT).write_text(json.dumps(info, indent=1) + "\n")
+        if ranks.is_main:
+            (out / INIT).write_text(json.dumps(info, indent=1) + "\n")
     cue_weights = None
     if cfg.model.head.cue_head:  # balanced over the train split's agents (a lit indicator is rare)
         counts = cue_class_counts(train_set.reader, train_set.scene_names)
@@ -349,25 +389,40 @@ def train(run: TrainRun) -> dict:
         try:
             optimizer.load_state_dict(resume_payload["optimizer"])
             scheduler.load_state_dict(resume_payload["scheduler"])
-            set_rng_state(resume_payload["rng"])
+            rank_rng = resume_payload.get("rank_rng", [resume_payload["rng"]])
+            # the same number of processes: each its own stream; another number: rank 0's for all
+            set_rng_state(rank_rng[ranks.rank] if len(rank_rng) == ranks.world else resume_payload["rng"])
         except (KeyError, TypeError, ValueError, RuntimeError) as err:
             raise UserError(f"{ckpt_path}: its optimiser, schedule or RNG state does not load ({err}); "
                             "start a new run in another --out") from None
         step, epoch, batch_index = resume_payload["step"], resume_payload["epoch"], resume_payload["batch"]
-        truncate_metrics(metrics_path, step)
+        if ranks.is_main:
+            truncate_metrics(metrics_path, step)
     else:
-        metrics_path.write_text("")
-        save_checkpoint(ckpt_path, model, optimizer, scheduler, cfg, step, epoch, batch_index, seed,
-                        time.monotonic() - started)
+        rank_rng = distributed.gather_objects(rng_state(), ranks)
+        if ranks.is_main:
+            metrics_path.write_text("")
+            save_checkpoint(ckpt_path, model, optimizer, scheduler, cfg, step, epoch, batch_index, seed,
+                            time.monotonic() - started, rank_rng)
+    distributed.barrier(ranks)
+    # several processes: DDP averages the gradients in the backward pass (the losses are normalised
+    # over the global batch, vip3d/distributed.py); a loss term a rank's clips lack leaves parameters unused
+    step_module = _LossStep(model)
+    if ranks.world > 1:
+        step_module = torch.nn.parallel.DistributedDataParallel(
+            step_module, device_ids=[device] if device.startswith("cuda") else None, find_unused_parameters=True)
 
-    bar = tqdm(total=tc.max_steps, initial=step, desc=f"train {cfg.name}", dynamic_ncols=True)
+    bar = tqdm(total=tc.max_steps, initial=step, desc=f"train {cfg.name}", dynamic_ncols=True,
+               disable=not ranks.is_main)
     data_s_total = step_s_total = 0.0
     last = last_logged_loss(metrics_path) if resume_payload is not None else {}  # a finished run resumed: its own
     stopped_by_time = False
-    with metrics_path.open("a") as log, _closing(bar):
+    log_file = metrics_path.open("a") if ranks.is_main else contextlib.nullcontext()
+    with log_file as log, _closing(bar):
         while step < tc.max_steps and not stopped_by_time:
             # items are (clip index, epoch): the epoch picks the clip's flip (ClipDataset)
-            batches = [[(i, epoch) for i in b] for b in epoch_batches(len(train_set), tc.batch_size, seed, epoch)]
+            batches = [ranks.share([(i, epoch) for i in b])
+                       for b in epoch_batches(len(train_set), tc.batch_size, seed, epoch)]
             # its own generator: a loader draws its base seed when iterated, and from torch's global RNG
             # that draw (one more after a resume) would shift the track-erasing draws of later steps
             loader = DataLoader(train_set, batch_sampler=batches[batch_index:], collate_fn=collate_clips,
@@ -376,10 +431,12 @@ def train(run: TrainRun) -> dict:
             for clip in loader:
                 data_s = time.perf_counter() - t_data
                 check_finite_inputs(clip)
-                clip = clip.to(run.device)
+                clip = clip.to(device)
 
                 try:
-                    loss = criterion(model, clip, tc.history_frames, tc.track_erase, tc.track_insert, predict)
+                    with distributed.global_batch(ranks):
+                        loss = step_module(criterion, clip, tc.history_frames, tc.track_erase, tc.track_insert,
+                                           predict)
                 except NonFiniteError as err:  # the matcher's: the outputs went NaN before any loss term
                     raise NonFiniteError(f"{err} at step {step + 1} (samples {clip.frames[0].sample_token}): "
                                          f"training diverged, lower train.lr; last good checkpoint {ckpt_path} "
@@ -400,27 +457,34 @@ def train(run: TrainRun) -> dict:
                 step_s = time.perf_counter() - t_data
 
                 data_s_total, step_s_total = data_s_total + data_s, step_s_total + step_s
-                last = {"loss": float(loss.total.detach()), **loss.terms}
+                # the global batch's terms: the mean of the ranks' (each normalised over the whole batch)
+                last = distributed.mean_over_ranks({"loss": float(loss.total.detach()), **loss.terms}, ranks)
+                num_matched = int(distributed.sum_over_ranks(loss.num_matched, ranks))
                 row = {"step": step, "epoch": epoch, "lr": lr, **last,
-                       "num_matched": loss.num_matched, "grad_norm": float(grad_norm), "data_s": data_s, "step_s": step_s}
+                       "num_matched": num_matched, "grad_norm": float(grad_norm), "data_s": data_s, "step_s": step_s}
                 if val_clips and step % tc.val_every == 0:
                     try:
-                        row.update(validation_loss(model, criterion, val_clips, run.device, tc.history_frames,
+                        row.update(validation_loss(model, criterion, val_clips, device, tc.history_frames,
                                                    predict))
                     except NonFiniteError as err:
                         raise NonFiniteError(f"{err} in the validation loss after step {step}: training "
                                              f"diverged, lower train.lr; last good checkpoint {ckpt_path} kept") from None
-                log.write(json.dumps(row) + "\n")
-                log.flush()
+                if ranks.is_main:
+                    log.write(json.dumps(row) + "\n")
+                    log.flush()
                 bar.update(1)
                 bar.set_postfix({k: f"{v:.3f}" for k, v in last.items()}, refresh=False)
 
                 elapsed_s = time.monotonic() - started
                 out_of_time = run.max_minutes is not None and elapsed_s > 60 * run.max_minutes
+                if run.max_minutes is not None:  # rank 0's clock decides for all
+                    out_of_time = distributed.any_rank(out_of_time and ranks.is_main, ranks)
                 if step % tc.checkpoint_every == 0 or step == tc.max_steps or out_of_time:
-                    save_checkpoint(ckpt_path, model, optimizer, scheduler, cfg, step, epoch, batch_index, seed,
-                                    elapsed_s)
-                    bar.write(f"step {step}: " + " ".join(f"{k} {v:.4f}" for k, v in last.items()))
+                    rank_rng = distributed.gather_objects(rng_state(), ranks)
+                    if ranks.is_main:
+                        save_checkpoint(ckpt_path, model, optimizer, scheduler, cfg, step, epoch, batch_index,
+                                        seed, elapsed_s, rank_rng)
+                        bar.write(f"step {step}: " + " ".join(f"{k} {v:.4f}" for k, v in last.items()))
                 if step >= tc.max_steps or out_of_time:
                     stopped_by_time = out_of_time
                     break

@@ -1,7 +1,9 @@
-"""`vip3d train`: train ViP3D on a nuScenes-format dataset (progress bar, checkpoints, --resume)."""
+"""`vip3d train`: train ViP3D on a nuScenes-format dataset (progress bar, checkpoints, --resume); under
+`torchrun --nproc-per-node N` data-parallel over N processes (vip3d/distributed.py)."""
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 
 from vip3d.config import PRESETS, Stage, get_preset, load_config, perception_stage
@@ -58,6 +60,8 @@ def run(args: argparse.Namespace) -> int:
     summary = train(TrainRun(data_dir=args.data, cfg=cfg, out_dir=args.out, seed=args.seed, resume=args.resume,
                              max_steps=args.max_steps, max_minutes=args.max_minutes, device=args.device,
                              init=args.init))
+    if int(os.environ.get("RANK", "0")) != 0:
+        return 0  # under torchrun rank 0 reports for all
     print(f"vip3d train: {summary['step']} steps, loss {summary['last'].get('loss', float('nan')):.4f}, "
           f"{summary['mean_step_s']:.3f} s/step ({100 * summary['data_share']:.1f}% data), "
           f"checkpoint {summary['checkpoint']}")

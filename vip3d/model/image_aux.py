@@ -39,6 +39,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from vip3d.distributed import batch_div
 from vip3d.model.detr3d_head import MIN_DEPTH_M, project_points
 
 #: agents nearer than this to a camera plane get no heatmap target there [m].
@@ -193,10 +194,11 @@ def heatmap_loss(pred: ImageAuxOutput, target: HeatmapTargets) -> tuple[torch.Te
     pos = target.heat >= 1.0
     pos_loss = -((1 - p) ** 2 * p.log())[pos].sum()
     neg_loss = -((1 - target.heat) ** 4 * p**2 * (1 - p).log())[~pos].sum()
-    num = target.centre.sum().clamp_min(1)
-    depth = (pred.depth - target.log_depth).abs()[target.depth_cells].sum() / target.depth_cells.sum().clamp_min(1)
+    num = target.centre.sum()
+    depth = batch_div((pred.depth - target.log_depth).abs()[target.depth_cells].sum(), target.depth_cells.sum(),
+                      min_count=1)
     off = (pred.offset - target.offset).abs().sum(dim=2)[target.centre].sum()
-    return (pos_loss + neg_loss) / num, depth, off / num
+    return batch_div(pos_loss + neg_loss, num, min_count=1), depth, batch_div(off, num, min_count=1)
 
 
 @torch.no_grad()

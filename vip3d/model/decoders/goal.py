@@ -25,6 +25,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from vip3d.config import PredictionConfig, PredictionFrame
+from vip3d.distributed import active, batch_mean
 from vip3d.model.decoders.base import (AgentContext, TrajectoryDecoder, TrajectoryOutput, TrajectoryTarget, to_agent,
                                        to_ego)
 
@@ -196,7 +197,7 @@ class GoalDecoder(TrajectoryDecoder):
         """``{"cls", "reg", "completion"}`` on the A matched agents with at least one valid step."""
         zero = out.local.new_zeros(())
         keep = target.future_valid.any(dim=1)
-        if not bool(keep.any()):
+        if not bool(keep.any()) and not active():
             return {"cls": zero, "reg": zero, "completion": zero}
         bi, qi = target.batch_index[keep], target.query_index[keep]
         cand, ok = out.candidates[bi, qi], out.candidate_valid[bi, qi]  # (A, N, 2), (A, N)
@@ -210,5 +211,5 @@ class GoalDecoder(TrajectoryDecoder):
         ar = torch.arange(len(best), device=best.device)
         reg = F.smooth_l1_loss(cand[ar, best] + offsets[ar, best], goal, reduction="none").sum(-1)
         traj = self.completion(out.features[bi, qi], goal)  # teacher forcing: through the GT goal
-        return {"cls": balanced_bce(logits, onehot, ok.to(logits.dtype)).mean(), "reg": reg.mean(),
-                "completion": completion_loss(traj, gt, valid).mean()}
+        return {"cls": batch_mean(balanced_bce(logits, onehot, ok.to(logits.dtype))), "reg": batch_mean(reg),
+                "completion": batch_mean(completion_loss(traj, gt, valid))}

@@ -19,6 +19,7 @@ import torch
 from torch import nn
 
 from vip3d.config import PredictionConfig
+from vip3d.distributed import active, batch_mean
 from vip3d.model.decoders.base import (AgentContext, TrajectoryDecoder, TrajectoryOutput, TrajectoryTarget, to_agent,
                                        to_ego)
 from vip3d.model.decoders.goal import (CompletionMLP, GoalOutput, PairMLP, completion_loss, greedy_nms,
@@ -87,7 +88,7 @@ class HeatmapDecoder(TrajectoryDecoder):
         """``{"cls", "completion"}`` on the A matched agents with at least one valid step."""
         zero = out.local.new_zeros(())
         keep = target.future_valid.any(dim=1)
-        if not bool(keep.any()):
+        if not bool(keep.any()) and not active():
             return {"cls": zero, "completion": zero}
         bi, qi = target.batch_index[keep], target.query_index[keep]
         gt = to_agent(target.future[keep], target.centre_xy[keep], target.yaw[keep], self.cfg.frame)
@@ -101,4 +102,4 @@ class HeatmapDecoder(TrajectoryDecoder):
         w_neg = (1 - tgt) / (1 - tgt).sum(1, keepdim=True).clamp_min(1e-6)
         cls = (bce * (w_pos + w_neg)).sum(1)
         traj = self.completion(out.features[bi, qi], goal)
-        return {"cls": cls.mean(), "completion": completion_loss(traj, gt, valid).mean()}
+        return {"cls": batch_mean(cls), "completion": batch_mean(completion_loss(traj, gt, valid))}

@@ -17,6 +17,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from vip3d.config import PredictionConfig
+from vip3d.distributed import active, batch_mean
 from vip3d.model.decoders.base import AgentContext, TrajectoryDecoder, TrajectoryOutput, TrajectoryTarget, to_agent, to_ego
 
 
@@ -42,7 +43,7 @@ class RegressionDecoder(TrajectoryDecoder):
 
     def loss(self, out: TrajectoryOutput, target: TrajectoryTarget) -> dict[str, torch.Tensor]:
         """``{"reg": min-of-K smooth L1, "mode": mode cross entropy}`` averaged over the A agents."""
-        if target.batch_index.numel() == 0:
+        if target.batch_index.numel() == 0 and not active():
             zero = out.local.new_zeros(())
             return {"reg": zero, "mode": zero}
         pred = out.local[target.batch_index, target.query_index]  # (A, K, T, 2)
@@ -55,4 +56,6 @@ class RegressionDecoder(TrajectoryDecoder):
         best = ade.detach().argmin(dim=1)  # (A,)
         chosen = pred[torch.arange(pred.shape[0], device=pred.device), best]  # (A, T, 2)
         reg = (F.smooth_l1_loss(chosen, gt, reduction="none").sum(-1) * valid).sum(-1) / steps
+        if active():
+            return {"reg": batch_mean(reg), "mode": batch_mean(F.cross_entropy(logits, best, reduction="none"))}
         return {"reg": reg.mean(), "mode": F.cross_entropy(logits, best)}
