@@ -19,3 +19,12 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(skip_bench)
         elif "slow" in item.keywords and not config.getoption("--run-slow"):
             item.add_marker(skip_slow)
+
+
+@pytest.fixture(scope="session")
+def ray_local():
+    """One local Ray instance of 2 CPUs for the session's Ray tests (starting Ray takes seconds)."""
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    yield ray
+    ray.shutdown()

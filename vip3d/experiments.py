@@ -127,6 +127,9 @@ class GridOptions:
             the same kind of CPU. Otherwise the cell is blocked, the reason saying what differed and
             which readers of the old draw to remove (the retrain is kept), unless no finished cell read
             the lost file: then the retrain replaces that cell.
+        executor: "local" (every cell in this process, in order) or "ray" (cells as Ray tasks as soon
+            as what they read is done, vip3d.experiments_ray; the same records).
+        address: the Ray cluster to join (None: a local Ray instance on this machine).
     """
 
     preset: str
@@ -145,6 +148,8 @@ class GridOptions:
     dry_run: bool = False
     reproduce_lost: bool = False
     init: Path | None = None
+    executor: str = "local"
+    address: str | None = None
 
 
 def weights_sha256(path: Path) -> str:
@@ -209,6 +214,12 @@ class Grid:
         self.recipes: dict[str, tuple[str, object, tuple]] = {}
         self.reproduced: dict[str, str | None] = {}  # lost cell dir -> None (its files are back) or why not
         self.redrawn: set[str] = set()  # lost cell dirs whose retrain finished and differs (kept in reproduce/)
+        # None: cells run in this process; else vip3d.experiments_ray.RayCells, which runs them as Ray tasks
+        self.executor = None
+
+    def __getstate__(self):
+        """What a Ray task gets with a cell's function: the grid without the executor and the memos."""
+        return {**self.__dict__, "executor": None, "tracked": {}, "detections": {}}
 
     @property
     def max_steps(self) -> int | None:
@@ -235,6 +246,13 @@ class Grid:
             result = json.loads(done.read_text())
             self.cells[key] = result
             return result
+        if self.executor is not None and str(cell_dir) in self.executor.failed:  # once per run, as in order
+            self.cells[key] = self.executor.failed[str(cell_dir)]
+            return self.cells[key]
+        if self.executor is not None and (str(cell_dir) in self.executor.running or
+                                          any(n is not None and n.get("status") == "pending" for n in needs)):
+            self.cells[key] = {"status": "pending", "dir": str(cell_dir)}  # a Ray task runs it or what it reads
+            return self.cells[key]
         if self.gathering:
             result = {"status": "not-run", "dir": str(cell_dir),
                       "reason": "its seed is not in this run's --seeds (only its finished cells are gathered)"}
@@ -291,18 +309,30 @@ class Grid:
             return self.cells[key]
         write_json_atomic(cell_dir / "cell.json", {"kind": kind, "name": name, "spec": spec})
         self.log(f"[experiments] {key} ...")
-        t0 = time.perf_counter()
+        if self.executor is not None:  # the lock stays this process's until the task's record is written
+            self.cells[key] = self.executor.submit(key, cell_dir, fn)
+            return self.cells[key]
         try:
-            out = fn(cell_dir)
-            result = {"status": "done", "dir": str(cell_dir), "seconds": time.perf_counter() - t0, **out}
-            write_json_atomic(done, result)
-        except UserError as err:  # a cell that cannot run is recorded, the grid goes on
-            result = {"status": "failed", "dir": str(cell_dir), "reason": str(err)}
-            self.log(f"[experiments] {key} failed: {err}")
-        except Exception as err:  # noqa: BLE001 - keep the grid going; the trace goes to the cell
-            (cell_dir / "error.txt").write_text(traceback.format_exc())
-            result = {"status": "failed", "dir": str(cell_dir), "reason": f"{type(err).__name__}: {err}"}
-            self.log(f"[experiments] {key} failed: {type(err).__name__}: {err} (see {cell_dir / 'error.txt'})")
+            outcome = run_cell(fn, cell_dir)
+        finally:
+            release(cell_dir)
+        return self.finish(key, cell_dir, outcome)
+
+    def finish(self, key: str, cell_dir: Path, outcome: tuple) -> dict:
+        """Record what ``run_cell`` returned (done.json, or the failure and its trace) and release the cell."""
+        status, value, seconds = outcome
+        try:
+            if status == "done":
+                result = {"status": "done", "dir": str(cell_dir), "seconds": seconds, **value}
+                write_json_atomic(cell_dir / "done.json", result)
+            elif status == "user-error":  # a cell that cannot run is recorded, the grid goes on
+                result = {"status": "failed", "dir": str(cell_dir), "reason": value}
+                self.log(f"[experiments] {key} failed: {value}")
+            else:  # keep the grid going; the trace goes to the cell
+                reason, trace = value
+                (cell_dir / "error.txt").write_text(trace)
+                result = {"status": "failed", "dir": str(cell_dir), "reason": reason}
+                self.log(f"[experiments] {key} failed: {reason} (see {cell_dir / 'error.txt'})")
         finally:
             release(cell_dir)
         self.cells[key] = result
@@ -455,6 +485,8 @@ class Grid:
             pcfg = replace(pcfg, frame=frame, decoder=decoder)
         elif model is None or model.get("status") == "not-run":
             return self.skipped(f"predictor/{kind}-{data}-s{seed}", "not-run", "needs the ViP3D model, which is not run")
+        elif model.get("status") == "pending":  # a Ray task trains it
+            return self.skipped(f"predictor/{kind}-{data}-s{seed}", "pending", None)
         elif model.get("status") not in ("done", "to-run"):
             return self.skipped(f"predictor/{kind}-{data}-s{seed}", "failed",
                                 f"needs the ViP3D model, which did not train: {model.get('reason')}")
@@ -494,8 +526,8 @@ class Grid:
         """Predict + eval on val: all agents and, when the dataset has cues, the cue subsets."""
         key = f"eval/{label}-{data}-s{seed}"
         for dep in (model, predictor):
-            if dep is not None and dep.get("status") == "not-run":
-                return self.skipped(key, "not-run", dep.get("reason"))
+            if dep is not None and dep.get("status") in ("not-run", "pending"):
+                return self.skipped(key, dep["status"], dep.get("reason"))
             if dep is not None and dep.get("status") not in ("done", "to-run"):
                 return self.skipped(key, "failed", f"a dependency did not finish: {dep.get('reason')}")
         spec = {"method": method, "model": model["dir"], "predictor": None if predictor is None else predictor["dir"],
@@ -565,7 +597,19 @@ class Grid:
         return tuple(sorted(seeds))
 
     def run(self) -> dict:
-        """Every cell of every seed, then the tables."""
+        """Every cell of every seed, then the tables. With a Ray executor the grid is walked again each
+        time a task ends: finished cells load, cells whose inputs are now there are submitted."""
+        seeds, rows = self.walk()
+        while self.executor is not None and self.executor.running:
+            self.executor.finish_one(self)
+            self.cells = {}
+            seeds, rows = self.walk()
+        if self.opts.dry_run:
+            return {"cells": self.cells}
+        return self.tables(seeds, rows)
+
+    def walk(self) -> tuple[tuple[int, ...], dict[str, dict[int, dict]]]:
+        """Meet every cell in dependency order (running, loading or submitting it); the seeds and rows."""
         rows: dict[str, dict[int, dict]] = {}  # row -> seed -> eval cell
 
         def add(row: str, result: dict) -> None:  # under the loop's current seed
@@ -599,8 +643,10 @@ class Grid:
                     model = self.train_model(variant, data, seed)
                     add(f"vip3d-{row}", self.evaluate("vip3d", model, None, data, seed, f"vip3d-{row}"))
         self.gathering = False
-        if self.opts.dry_run:
-            return {"cells": self.cells}
+        return seeds, rows
+
+    def tables(self, seeds: tuple[int, ...], rows: dict[str, dict[int, dict]]) -> dict:
+        """Write experiments.json and tables.md from the eval cells of ``rows``; the report."""
         summary = {name: summarise(list(results.values())) for name, results in rows.items()}
         report = {"preset": self.opts.preset, "seeds": list(seeds), "run_seeds": list(self.opts.seeds),
                   "datasets": {t: str(r) for t, r in self.datasets.items()},
@@ -614,6 +660,18 @@ class Grid:
         tables = format_tables(summary, report)
         (self.opts.out / "tables.md").write_text(tables)
         return report
+
+
+def run_cell(fn, cell_dir: Path) -> tuple[str, object, float]:
+    """``fn(cell_dir)`` as (status, value, seconds): ("done", outputs), ("user-error", message) or
+    ("error", (reason, traceback)); in this process or in a Ray worker (vip3d.experiments_ray)."""
+    t0 = time.perf_counter()
+    try:
+        return "done", fn(cell_dir), time.perf_counter() - t0
+    except UserError as err:
+        return "user-error", str(err), time.perf_counter() - t0
+    except Exception as err:  # noqa: BLE001 - the grid goes on; Grid.finish writes the trace to the cell
+        return "error", (f"{type(err).__name__}: {err}", traceback.format_exc()), time.perf_counter() - t0
 
 
 def format_plan(cells: dict[str, dict]) -> str:
@@ -668,4 +726,10 @@ def run_experiments(opts: GridOptions) -> dict:
     """Run (or resume) the grid of ``opts`` and write its tables."""
     import torch
     torch.set_num_threads(opts.threads)
-    return Grid(opts).run()
+    grid = Grid(opts)
+    if opts.executor != "ray" or opts.dry_run:
+        return grid.run()
+    from vip3d.experiments_ray import RayCells
+    with RayCells(opts.address, opts.threads) as cells:
+        grid.executor = cells
+        return grid.run()

@@ -94,13 +94,8 @@ def test_executor_ray_without_ray_says_how_to_install(tmp_path, capsys, monkeypa
     assert not out.exists()
 
 
-def test_ray_tasks_give_the_sequential_bytes(single, tmp_path):
-    ray = pytest.importorskip("ray")
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
-    try:
-        summary = generate_dataset(_config(tmp_path / "ray", executor="ray"))
-    finally:
-        ray.shutdown()
+def test_ray_tasks_give_the_sequential_bytes(single, tmp_path, ray_local):
+    summary = generate_dataset(_config(tmp_path / "ray", executor="ray"))
     assert _tree(tmp_path / "ray") == _tree(single)
     assert summary["generated"] == [0, 1]
     assert all(t["pid"] != os.getpid() for t in summary["timings"].values())  # made in Ray's workers

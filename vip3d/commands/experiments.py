@@ -41,6 +41,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="perception weights every ViP3D model starts from: 'shipped' (default: the preset's, "
                         "weights/perception-cpu-small-cues.pt for cpu-small; other presets have none and train from "
                         "scratch), a weights / checkpoint file, or 'none' (from scratch, as results/steps2400 was trained)")
+    p.add_argument("--executor", choices=("local", "ray"), default="local",
+                   help="local: every cell in this process, in order (default); ray: cells as Ray tasks as soon as "
+                        "what they read is done (--out and the datasets on storage every node sees)")
+    p.add_argument("--address", default=None, help="with --executor ray: the cluster to join (default: a local Ray)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--dry-run", action="store_true",
                    help="list the cells done, to run, and blocked by a missing checkpoint; run and write nothing")
@@ -58,6 +62,11 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--threads must be >= 1, got {args.threads}")
     if args.max_steps is not None and args.max_steps < 1:
         raise UserError(f"--max-steps must be >= 1, got {args.max_steps}")
+    if args.address is not None and args.executor != "ray":
+        raise UserError("--address is the Ray cluster to join: give it with --executor ray")
+    if args.executor == "ray":
+        from vip3d.experiments_ray import check_ray_installed
+        check_ray_installed()
     from vip3d.weights import SHIPPED_PERCEPTION
     init = None if args.init == "none" else SHIPPED_PERCEPTION.get(args.preset) if args.init == "shipped" \
         else Path(args.init)
@@ -71,7 +80,8 @@ def run(args: argparse.Namespace) -> int:
                                          else None if args.only is None else tuple(args.only),
                                          progress=not args.no_progress, threads=args.threads,
                                          frame_heading=args.frame_heading, config=args.config,
-                                         dry_run=args.dry_run, reproduce_lost=args.reproduce_lost))
+                                         dry_run=args.dry_run, reproduce_lost=args.reproduce_lost,
+                                         executor=args.executor, address=args.address))
     if args.dry_run:
         print(format_plan(report["cells"]))
         return 0
