@@ -33,7 +33,7 @@ from vip3d.errors import UserError
 from vip3d.metrics.detection import (TP_ERRORS, BoxAttributes, DetectionSample, mean_average_precision,
                                      quaternion_yaws, true_positive_errors)
 from vip3d.metrics.epa import EPAConfig, EPACounts, epa_frame, mean_over_types
-from vip3d.metrics.results_file import CLASS_NAMES, ResultsFile, load_results
+from vip3d.metrics.results_file import CLASS_NAMES, ResultsFile, load_results, merge_results
 from vip3d.metrics.tracking import (TrackingFrame, average_track_scores, interpolate_tracks, on_agent_by_track_age,
                                     tracking_metrics)
 
@@ -220,13 +220,18 @@ def _epa_sample(p, agents, gt_xy, cfg: EvalConfig, token: str) -> EPACounts:
     return epa_frame(p.translation[:, :2], trajs, gt_xy, fut, valid, cfg.epa, selected)
 
 
-def evaluate_files(results_path: Path | str, data_dir: Path | str, split: str = "val",
+def evaluate_files(results_path: Path | str | list, data_dir: Path | str, split: str = "val",
                    config: EvalConfig = EvalConfig(), progress: bool = False) -> dict:
-    """Load a results file and a dataset and evaluate (timings include loading)."""
+    """Load a results file (or the parts of one, ``merge_results``) and a dataset and evaluate
+    (timings include loading)."""
     from vip3d.data.ground_truth import GroundTruth
 
     t0 = time.perf_counter()
-    results = load_results(results_path)
+    if isinstance(results_path, (list, tuple)):
+        results = merge_results(results_path)
+        results_path = results_path[0] if len(results_path) == 1 else [str(p) for p in results_path]
+    else:
+        results = load_results(results_path)
     t_results = time.perf_counter() - t0
     t0 = time.perf_counter()
     gt = GroundTruth(data_dir, future_steps=config.future_steps)
@@ -234,7 +239,7 @@ def evaluate_files(results_path: Path | str, data_dir: Path | str, split: str = 
     out = evaluate(results, gt, split, config, progress)
     out["time_s"] = {"load_results_s": t_results, "load_dataset_s": t_reader, **out["time_s"]}
     out["time_s"]["total_s"] += t_results + t_reader
-    out["meta"]["results_file"] = str(results_path)
+    out["meta"]["results_file"] = results_path if isinstance(results_path, list) else str(results_path)
     out["meta"]["data"] = str(data_dir)
     return out
 

@@ -52,6 +52,9 @@ class PredictRun:
         predictor: trajectory-predictor checkpoint (methods other than vip3d).
         device: torch device.
         scenes: run only these scene names (None: the whole split).
+        shard: (I, N): only the scenes i % N == I of those (in split order), a part of the results
+            for another process to run the rest; `vip3d eval --results PART...` scores the parts as
+            one file (``merge_results``). None: all of them.
         progress: show a progress bar.
         track_scores: (birth, min) detection scores of the traditional pipelines' Kalman /
             CenterPoint tracker (None: the checkpoint's tracker birth_score and miss_score). Their
@@ -78,6 +81,7 @@ class PredictRun:
     track_scores: tuple[float, float] | None = None
     frame_heading: str = "box"
     detections: dict | None = field(default=None, compare=False, repr=False)
+    shard: tuple[int, int] | None = None
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -93,6 +97,8 @@ class PredictRun:
         if self.frame_heading != "box" and not self.method.startswith("traditional-"):
             raise UserError(f"--frame-heading {self.frame_heading} sets the traditional pipelines' predictor frame "
                             f"(their predictors learned on GT, whose yaw follows the motion), not method {self.method!r}")
+        if self.shard is not None and not (self.shard[1] >= 1 and 0 <= self.shard[0] < self.shard[1]):
+            raise UserError(f"--shard I/N needs 0 <= I < N, got {self.shard[0]}/{self.shard[1]}")
         if self.method in NEEDS_PREDICTOR and self.predictor is None:
             raise UserError(f"method {self.method!r} needs --predictor (a trajectory-predictor checkpoint)")
 
@@ -229,6 +235,8 @@ def predict(run: PredictRun) -> dict:
                         f"pipeline, or fine-tune it first (vip3d train --init {run.checkpoint})")
     reader = NuScenesReader(run.data_dir)
     scenes = list(run.scenes) if run.scenes is not None else split_scene_names(reader, run.split)
+    if run.shard is not None:
+        scenes = scenes[run.shard[0]::run.shard[1]]
     pipeline = build_pipeline(run, model, cfg, reader)
     total = sum(len(reader.scene(n).sample_tokens) for n in scenes)
     samples: dict[str, SamplePredictions] = {}
@@ -255,6 +263,8 @@ def predict(run: PredictRun) -> dict:
             "version": _version(), "predictor": None if run.predictor is None else str(run.predictor)}
     if run.frame_heading != "box":
         meta["frame_heading"] = run.frame_heading
+    if run.shard is not None:
+        meta["shard"] = {"index": run.shard[0], "count": run.shard[1], "scenes": scenes}
     save_results(run.out, ResultsFile(meta, samples))
     elapsed = time.perf_counter() - t_start
     return {"samples": len(samples), "scenes": len(scenes), "seconds": elapsed,

@@ -14,7 +14,8 @@ from vip3d.output_paths import check_output_file
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Flags of `vip3d eval`."""
-    p.add_argument("--results", required=True, type=Path, help="results JSON written by `vip3d predict`")
+    p.add_argument("--results", required=True, type=Path, nargs="+",
+                   help="results JSON written by `vip3d predict`, or every part of one (`vip3d predict --shard I/N`)")
     p.add_argument("--data", required=True, type=Path, help="dataset root (nuScenes v1.0 layout)")
     p.add_argument("--split", default="val", help="split to evaluate (default: val)")
     p.add_argument("--subset", choices=SUBSETS, default="all",

@@ -27,7 +27,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--device", default="cpu", help="torch device (default: cpu)")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
     p.add_argument("--scenes", nargs="*", default=None, help="only these scene names")
+    p.add_argument("--shard", type=_shard, default=None, metavar="I/N",
+                   help="only scenes i %% N == I of the split (or of --scenes): one part of the results, for "
+                        "N processes side by side; `vip3d eval --results PART...` scores the parts as one file")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _shard(text: str) -> tuple[int, int]:
+    """`I/N` as (I, N); argparse turns the error into one line and exit 2."""
+    index, _, count = text.partition("/")
+    try:
+        return int(index), int(count)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not I/N (e.g. 0/4)") from None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -40,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
                                  scenes=None if args.scenes is None else tuple(args.scenes),
                                  progress=not args.no_progress,
                                  track_scores=None if args.track_scores is None else tuple(args.track_scores),
-                                 frame_heading=args.frame_heading))
+                                 frame_heading=args.frame_heading, shard=args.shard))
     print(f"wrote {summary['out']}: {summary['samples']} samples of {summary['scenes']} scenes in "
           f"{summary['seconds']:.1f} s ({summary['seconds_per_frame'] * 1000:.0f} ms per frame)")
     return 0

@@ -156,6 +156,44 @@ def load_results(path: Path | str) -> ResultsFile:
     return ResultsFile(meta, {tok: _parse_sample(tok, recs, path) for tok, recs in data["results"].items()})
 
 
+def merge_results(paths: list[Path | str]) -> ResultsFile:
+    """One results file from the parts that `vip3d predict --shard I/N` wrote: the same run (meta
+    alike but for the shard), every shard of N once, no sample twice; UserError naming the parts else."""
+    paths = [Path(p) for p in paths]
+    parts = [load_results(p) for p in paths]
+    if len(parts) == 1 and "shard" not in parts[0].meta:
+        return parts[0]
+    def run_of(meta: dict) -> dict:
+        return {k: v for k, v in meta.items() if k != "shard"}
+    seen: dict[int, Path] = {}
+    for path, part in zip(paths, parts):
+        shard = part.meta.get("shard")
+        if not isinstance(shard, dict):
+            raise UserError(f"{path} is a whole results file, not a part of `vip3d predict --shard I/N`")
+        if run_of(part.meta) != run_of(parts[0].meta):
+            diff = sorted(k for k in set(run_of(part.meta)) | set(run_of(parts[0].meta))
+                          if part.meta.get(k) != parts[0].meta.get(k))
+            raise UserError(f"{path} and {paths[0]} are parts of different runs (differ in: {', '.join(diff)})")
+        if shard["count"] != parts[0].meta["shard"]["count"]:
+            raise UserError(f"{path} is a shard of {shard['count']}, {paths[0]} of {parts[0].meta['shard']['count']}")
+        if shard["index"] in seen:
+            raise UserError(f"{path} and {seen[shard['index']]} are both shard {shard['index']}/{shard['count']} "
+                            "(overlapping parts)")
+        seen[shard["index"]] = path
+    count = parts[0].meta["shard"]["count"]
+    missing = [f"{i}/{count}" for i in range(count) if i not in seen]
+    if missing:
+        raise UserError(f"results shard(s) {', '.join(missing)} missing; give every part")
+    samples: dict[str, SamplePredictions] = {}
+    owner: dict[str, Path] = {}
+    for path, part in zip(paths, parts):
+        for token, pred in part.samples.items():
+            if token in samples:
+                raise UserError(f"sample {token} is in both {owner[token]} and {path} (overlapping parts)")
+            samples[token], owner[token] = pred, path
+    return ResultsFile(run_of(parts[0].meta), samples)
+
+
 def sample_records(token: str, p: SamplePredictions) -> list[dict]:
     """The JSON records of one sample's predictions."""
     out = []
