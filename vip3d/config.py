@@ -443,8 +443,9 @@ class TrainConfig:
     """Optimisation and bookkeeping of `vip3d train`.
 
     Attributes:
-        batch_size: clips per step.
-        lr: peak AdamW learning rate (4e-4 beat 1e-4 in the CPU probe).
+        batch_size: clips per step; under torchrun the global batch, split over the processes.
+        lr: peak AdamW learning rate of that batch, not scaled with the processes (4e-4 beat 1e-4
+            in the CPU probe).
         weight_decay: AdamW decoupled weight decay.
         warmup_steps: linear warm-up from 0 to lr.
         max_steps: total steps; the cosine decays to min_lr_ratio * lr at this step.
