@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import time
 from pathlib import Path
 
 from vip3d.config import PRESETS, Stage, get_preset, load_config, perception_stage
@@ -57,11 +58,17 @@ def run(args: argparse.Namespace) -> int:
     if args.threads < 1:
         raise UserError(f"--threads must be >= 1, got {args.threads}")
     torch.set_num_threads(args.threads)
-    summary = train(TrainRun(data_dir=args.data, cfg=cfg, out_dir=args.out, seed=args.seed, resume=args.resume,
-                             max_steps=args.max_steps, max_minutes=args.max_minutes, device=args.device,
-                             init=args.init))
-    if int(os.environ.get("RANK", "0")) != 0:
-        return 0  # under torchrun rank 0 reports for all
+    rank = int(os.environ.get("RANK", "0"))  # under torchrun rank 0 reports for all
+    try:
+        summary = train(TrainRun(data_dir=args.data, cfg=cfg, out_dir=args.out, seed=args.seed, resume=args.resume,
+                                 max_steps=args.max_steps, max_minutes=args.max_minutes, device=args.device,
+                                 init=args.init))
+    except UserError:
+        if rank != 0:  # rank 0 meets the same mistake, and torchrun stops this rank before it repeats the line
+            time.sleep(5)
+        raise
+    if rank != 0:
+        return 0
     print(f"vip3d train: {summary['step']} steps, loss {summary['last'].get('loss', float('nan')):.4f}, "
           f"{summary['mean_step_s']:.3f} s/step ({100 * summary['data_share']:.1f}% data), "
           f"checkpoint {summary['checkpoint']}")
