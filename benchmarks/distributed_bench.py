@@ -97,20 +97,28 @@ def bench_generate(args) -> dict:
                 ray_init_s = time.perf_counter() - t0
             t0 = time.perf_counter()
             with WorkerMemory(marker or "\0never") as mem:
-                generate_dataset(cfg(Path(tmp) / name.replace(" ", "-"), **kw))
+                summary = generate_dataset(cfg(Path(tmp) / name.replace(" ", "-"), **kw))
             wall = time.perf_counter() - t0
+            in_worker = [t["total_s"] for t in summary["timings"].values()]  # a scene's wall time in its worker
+            cpu = [t["cpu_s"] for t in summary["timings"].values()]  # and its CPU time (the host is shared)
             if name.startswith("ray"):
                 ray.shutdown()
             rss = sorted(mem.peak.values(), reverse=True)
+            workers = kw.get("workers", 2 if "executor" in kw else 1)
             rows[name] = {"wall_s": wall, "s_per_scene": wall / args.scenes,
+                          "scene_s_in_worker": sum(in_worker) / len(in_worker),
+                          # steady state, start-up aside: scenes per second of all workers together
+                          "steady_s_per_scene": sum(in_worker) / len(in_worker) / workers,
+                          "scene_cpu_s": sum(cpu) / len(cpu),
                           "worker_peak_rss_mib": [round(r) for r in rss[:4]]}
             if name.startswith("ray"):
                 rows[name]["ray_init_s"] = ray_init_s
         import resource
         rows["workers 1"]["worker_peak_rss_mib"] = [round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)]
-    one = rows["workers 1"]["wall_s"]
+    one, steady = rows["workers 1"]["wall_s"], rows["workers 1"]["steady_s_per_scene"]
     for r in rows.values():
         r["speedup_vs_1"] = one / r["wall_s"]
+        r["steady_speedup_vs_1"] = steady / r["steady_s_per_scene"]
     return rows
 
 

@@ -4,6 +4,8 @@ import json
 import sys
 from pathlib import Path
 
+import pytest
+
 sys.path.insert(0, str(Path(__file__).parent))
 from fake_nuscenes import make_fake_nuscenes  # noqa: E402
 
@@ -28,6 +30,7 @@ def _records(out: Path) -> dict[str, dict]:
             else clean(r) for k, r in done.items()}
 
 
+@pytest.mark.slow  # about 30 s: Ray's workers import torch and vip3d
 def test_two_cell_grid_under_ray_gives_the_sequential_records(tmp_path, capsys, ray_local):
     data = make_fake_nuscenes(tmp_path / "cues")
     args = ["experiments", "--preset", "cpu-tiny", "--data", str(data), "--seeds", "0", "--eval-future-steps", "2",

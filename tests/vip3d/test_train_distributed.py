@@ -1,5 +1,5 @@
 """`vip3d train` under torchrun: two gloo processes train as one process on the same global batch,
-and a run killed under torchrun resumes the same, under torchrun or in one process."""
+and a run killed under torchrun resumes the same, under torchrun or in one process (slow)."""
 import json
 import os
 import shutil
@@ -67,7 +67,16 @@ def _assert_same_run(run: Path, reference: Path) -> None:
     assert diff.max() < 2e-4 and (diff > 1e-6).float().mean() < 1e-3
 
 
-def test_two_gloo_processes_train_as_one_and_resume_after_a_kill(data, tmp_path):
+def test_two_gloo_processes_train_as_one_process(data, tmp_path):
+    done = subprocess.run(_torchrun(data, tmp_path / "two"), cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.count("vip3d train: 6 steps") == 1  # rank 0 alone reports
+    _assert_same_run(tmp_path / "two", data / "one")
+    assert len(torch.load(tmp_path / "two" / "checkpoint.pt", weights_only=False)["rank_rng"]) == 2
+
+
+@pytest.mark.slow
+def test_a_run_killed_under_torchrun_resumes_the_same_there_and_in_one_process(data, tmp_path):
     killed = tmp_path / "killed"
     proc = subprocess.Popen(_torchrun(data, killed), cwd=REPO, start_new_session=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
