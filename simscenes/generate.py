@@ -429,11 +429,13 @@ def generate_dataset(cfg: GenerateConfig) -> dict:
     staging_root = out / STATE_DIR / "staging"
     if staging_root.is_dir() and not any(staging_root.iterdir()):
         staging_root.rmdir()
-    for i in cfg.indices:
-        if _load_parts(out, scene_name(i), digest) is None:
-            raise RuntimeError(f"scene {scene_name(i)} is missing after generation")
-    # A shard is parts only: its tables (splits, the map records) need every scene, at `merge`.
-    counts = None if cfg.shard is not None else write_tables(out, record, cfg.scenes)
+    counts = None
+    if cfg.shard is None:
+        counts = write_tables(out, record, cfg.scenes)
+    else:  # a shard is parts only: its tables (splits, the map records) need every scene, at `merge`
+        missing = [i for i in cfg.indices if _load_parts(out, scene_name(i), digest) is None]
+        if missing:
+            raise RuntimeError(f"scene {scene_name(missing[0])} is missing after generation")
     return {"root": str(out), "version": cfg.version_dir, "generated": sorted(timings),
             "skipped": len(cfg.indices) - len(todo), "timings": timings, "counts": counts}
 
