@@ -113,6 +113,8 @@ def bench_generate(args) -> dict:
                           "worker_peak_rss_mib": [round(r) for r in rss[:4]]}
             if name.startswith("ray"):
                 rows[name]["ray_init_s"] = ray_init_s
+                rows[name]["renderers_built"] = sum(t["renderer_built"] for t in summary["timings"].values())
+                rows[name]["worker_processes"] = len({t["pid"] for t in summary["timings"].values()})
         import resource
         rows["workers 1"]["worker_peak_rss_mib"] = [round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)]
     one, steady = rows["workers 1"]["wall_s"], rows["workers 1"]["steady_s_per_scene"]

@@ -51,11 +51,13 @@ def _init(ray, address: str | None) -> bool:
 
 
 def _scene_task(cfg, index: int) -> tuple[int, dict]:
-    """One scene in a Ray worker; the pid shows which process (and so which renderer) made it."""
-    from simscenes.generate import generate_scene
+    """One scene in a Ray worker; its timings say which process made it and whether that process
+    built its renderer for it (only for its first scene)."""
+    from simscenes import generate
 
-    timings = generate_scene(cfg, index)
-    timings["pid"] = os.getpid()
+    built = (cfg.rig_scale, cfg.cue_scale) not in generate._PROCESS_RENDERER
+    timings = generate.generate_scene(cfg, index)
+    timings.update(pid=os.getpid(), renderer_built=built)
     return index, timings
 
 

@@ -410,7 +410,8 @@ def _train(run: TrainRun, ranks: distributed.Ranks) -> dict:
     step_module = _LossStep(model)
     if ranks.world > 1:
         step_module = torch.nn.parallel.DistributedDataParallel(
-            step_module, device_ids=[device] if device.startswith("cuda") else None, find_unused_parameters=True)
+            step_module, device_ids=[torch.device(device)] if device.startswith("cuda") else None,
+            find_unused_parameters=True)
 
     bar = tqdm(total=tc.max_steps, initial=step, desc=f"train {cfg.name}", dynamic_ncols=True,
                disable=not ranks.is_main)

@@ -98,4 +98,6 @@ def test_ray_tasks_give_the_sequential_bytes(single, tmp_path, ray_local):
     summary = generate_dataset(_config(tmp_path / "ray", executor="ray"))
     assert _tree(tmp_path / "ray") == _tree(single)
     assert summary["generated"] == [0, 1]
-    assert all(t["pid"] != os.getpid() for t in summary["timings"].values())  # made in Ray's workers
+    timings = summary["timings"].values()
+    assert all(t["pid"] != os.getpid() for t in timings)  # made in Ray's workers
+    assert sum(t["renderer_built"] for t in timings) == len({t["pid"] for t in timings})  # one per process
