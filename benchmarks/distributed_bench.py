@@ -4,8 +4,9 @@ shared host:
     generate  N scenes with --workers 1, --workers 2 and --executor ray (2 CPUs): seconds per scene,
               the speed-up over one worker, and the peak resident memory of each worker process
     train     vip3d train with 1 process and under torchrun with 2 gloo processes at the same global
-              batch: seconds per step, and one all-reduce of all gradients (measured on its own, 2 gloo
-              processes) as a share of the 2-process step
+              batch: seconds per step, and the all-reduces of a step (one of all gradients, and the
+              one-number ones of the loss's global counts; measured on their own, 2 gloo processes)
+              as a share of the 2-process step
 
     .venv/bin/python benchmarks/distributed_bench.py generate [--scenes 4] [--keyframes 8]
     .venv/bin/python benchmarks/distributed_bench.py train [--preset cpu-tiny] [--steps 8] [--data DIR]
@@ -130,16 +131,48 @@ def _allreduce_worker(rank: int, world: int, numel: int, repeats: int, port: int
 
     torch.set_num_threads(1)
     dist.init_process_group("gloo", init_method=f"tcp://127.0.0.1:{port}", rank=rank, world_size=world)
-    t = torch.randn(numel)
-    dist.all_reduce(t)  # warm-up
-    dist.barrier()
-    t0 = time.perf_counter()
-    for _ in range(repeats):
-        dist.all_reduce(t)
-    elapsed = (time.perf_counter() - t0) / repeats
+    times = {}
+    for name, n, reps in (("allreduce_s", numel, repeats), ("scalar_allreduce_s", 1, 20 * repeats)):
+        t = torch.randn(n)
+        dist.all_reduce(t)  # warm-up
+        dist.barrier()
+        t0 = time.perf_counter()
+        for _ in range(reps):
+            dist.all_reduce(t)
+        times[name] = (time.perf_counter() - t0) / reps
     if rank == 0:
-        Path(out).write_text(json.dumps({"allreduce_s": elapsed}))
+        Path(out).write_text(json.dumps(times))
     dist.destroy_process_group()
+
+
+def _scalar_allreduces_per_step(preset: str, data: Path) -> int:
+    """How many one-number all-reduces (vip3d.distributed.batch_div) one rank's training step makes:
+    the step's loss on one clip, the global counts replaced by counting calls."""
+    import torch
+
+    from vip3d import distributed
+    from vip3d.config import get_preset
+    from vip3d.criterion import build_criterion
+    from vip3d.data.dataset import ClipDataset
+    from vip3d.model import build_model
+
+    cfg = get_preset(preset)
+    calls = []
+
+    def count(value, like):
+        calls.append(1)
+        return torch.as_tensor(value, dtype=like.dtype).reshape(())
+
+    real_count, real_world = distributed._global_count, distributed.dist.get_world_size
+    distributed._global_count, distributed.dist.get_world_size = count, lambda: 1
+    try:
+        model = build_model(cfg.model).train()
+        clip = ClipDataset(data, "train", cfg.data)[0]
+        with distributed.global_batch(distributed.Ranks(world=2)):
+            build_criterion(cfg.train.loss, model)(model, clip, 0, 0.0, 0.0, True)
+    finally:
+        distributed._global_count, distributed.dist.get_world_size = real_count, real_world
+    return len(calls)
 
 
 def bench_train(args) -> dict:
@@ -180,11 +213,14 @@ def bench_train(args) -> dict:
             s.bind(("127.0.0.1", 0))
             port = s.getsockname()[1]
         tmp_mp.spawn(_allreduce_worker, args=(2, numel, 10, port, str(tmp / "ar.json")), nprocs=2, join=True)
-        allreduce_s = json.loads((tmp / "ar.json").read_text())["allreduce_s"]
+        times = json.loads((tmp / "ar.json").read_text())
+        scalars = _scalar_allreduces_per_step(args.preset, data)
     two = rows["2 gloo processes"]
     two["speedup_vs_1"] = rows["1 process"]["step_s"] / two["step_s"]
-    two["allreduce_s"] = allreduce_s
-    two["allreduce_share_of_step"] = allreduce_s / two["step_s"]
+    two["gradient_allreduce_s"] = times["allreduce_s"]
+    two["loss_count_allreduces"] = scalars
+    two["loss_count_allreduce_s"] = scalars * times["scalar_allreduce_s"]
+    two["allreduce_share_of_step"] = (times["allreduce_s"] + scalars * times["scalar_allreduce_s"]) / two["step_s"]
     return {"parameters": numel, **rows}
 
 
