@@ -21,9 +21,10 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(skip_slow)
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def ray_local():
-    """One local Ray instance of 2 CPUs for the session's Ray tests (starting Ray takes seconds)."""
+    """A local Ray instance of 2 CPUs for a module's Ray tests, stopped after them (Ray's processes
+    would otherwise stay beside every later test)."""
     ray = pytest.importorskip("ray")
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     yield ray
