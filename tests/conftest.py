@@ -19,3 +19,13 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(skip_bench)
         elif "slow" in item.keywords and not config.getoption("--run-slow"):
             item.add_marker(skip_slow)
+
+
+@pytest.fixture(scope="module")
+def ray_local():
+    """A local Ray instance of 2 CPUs for a module's Ray tests, stopped after them (Ray's processes
+    would otherwise stay beside every later test)."""
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    yield ray
+    ray.shutdown()
