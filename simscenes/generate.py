@@ -1,12 +1,15 @@
 """`simscenes generate`: simulate, render and write a nuScenes-format dataset, resumably.
 
-Each scene is simulated, rendered and written into its own staging folder
-(`<out>/.simscenes/staging/<scene>`), then moved in file by file; its table parts land last, as
-`<out>/.simscenes/scenes/<scene>.json`, and their presence is what marks the scene finished. The
-global tables are assembled from all parts at the end (temp file + os.replace each). So a crash or
-Ctrl-C never leaves half a scene or half a table, and rerunning the same command skips finished
-scenes and ends with the same bytes as an uninterrupted run. `<out>/.simscenes/manifest.json`
-holds the configuration hash; a different configuration in an existing folder is an error.
+Each scene is simulated, rendered and written into a staging folder of its own process
+(`<out>/.simscenes/staging/<scene>.<pid>`), then moved in file by file; its table parts land last, as
+`<out>/.simscenes/scenes/<scene>.json`, with the list of the scene's files and sizes: a resume counts
+a scene finished only when that file is there and every listed file too. The global tables are
+assembled from all parts at the end (temp file + os.replace each). So a crash, a kill or Ctrl-C never
+leaves half a scene or half a table, and rerunning the same command skips finished scenes and ends
+with the same bytes as an uninterrupted run. One run at a time writes a folder, pool workers die with
+their parent, and a run first removes what a killed one left (simscenes.run_safety).
+`<out>/.simscenes/manifest.json` holds the configuration hash; a different configuration in an
+existing folder is an error.
 """
 from __future__ import annotations
 
@@ -26,6 +29,7 @@ import numpy as np
 
 os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")  # before anything imports OpenGL
 
+from simscenes import run_safety
 from simscenes.errors import UserError
 from simscenes.writer.config import WriterConfig
 from simscenes.writer.dataset import assemble_dataset
@@ -213,7 +217,8 @@ def generate_scene(cfg: GenerateConfig, index: int) -> dict[str, float]:
     cpu_start = time.process_time()
     out = Path(cfg.out_dir)
     name = scene_name(index)
-    staging = out / STATE_DIR / "staging" / name
+    # One staging folder per process: an orphaned worker of a killed run can never touch this one's.
+    staging = out / STATE_DIR / "staging" / f"{name}.{os.getpid()}"
     if staging.exists():
         shutil.rmtree(staging)  # left by an interrupted run
     staging.mkdir(parents=True)
@@ -253,6 +258,7 @@ def generate_scene(cfg: GenerateConfig, index: int) -> dict[str, float]:
         map_bytes = (json.dumps(_jsonable(town.hd_map()), sort_keys=True, allow_nan=False) + "\n").encode()
         (staging / "maps" / "expansion").mkdir(parents=True, exist_ok=True)
         (staging / "maps" / "expansion" / f"{town.name}.json").write_bytes(map_bytes)
+        parts["files"] = run_safety.staged_files(staging)
         parts_bytes = json.dumps(round_floats(parts, cfg.writer.float_decimals)).encode()
         t_tables = time.perf_counter()
         _commit(staging, out, name, parts_bytes)
@@ -276,6 +282,8 @@ def generate_scene(cfg: GenerateConfig, index: int) -> dict[str, float]:
 
 def _commit(staging: Path, out: Path, name: str, parts_bytes: bytes) -> None:
     """Move a scene's files into the dataset, then its parts file, which marks it finished."""
+    if run_safety.parent_gone():
+        raise run_safety.ParentGone(f"{name}: the generate process is gone; not committed")
     for path in sorted(p for p in staging.rglob("*") if p.is_file()):
         target = out / path.relative_to(staging)
         target.parent.mkdir(parents=True, exist_ok=True)
@@ -342,7 +350,13 @@ def _load_parts(out: Path, name: str, digest: str) -> dict | None:
         parts = json.loads(path.read_text())
     except (OSError, ValueError):
         return None
-    return parts if parts.get("config_hash") == digest else None
+    if not isinstance(parts, dict) or parts.get("config_hash") != digest:
+        return None
+    # A mark without a file list comes from a generator before the list existed: trusted as before.
+    files = parts.get("files")
+    if files is not None and not (isinstance(files, dict) and run_safety.files_complete(out, files)):
+        return None
+    return parts
 
 
 def generate_dataset(cfg: GenerateConfig) -> dict:
@@ -350,6 +364,14 @@ def generate_dataset(cfg: GenerateConfig) -> dict:
     out = Path(cfg.out_dir)
     record = config_record(cfg)
     _check_manifest(cfg, record)
+    with run_safety.DatasetLock(out / STATE_DIR, out):
+        run_safety.clean_stale(out, out / STATE_DIR, cfg.version_dir)
+        return _generate_locked(cfg, record)
+
+
+def _generate_locked(cfg: GenerateConfig, record: dict) -> dict:
+    """generate_dataset's work, run while holding the dataset's lock."""
+    out = Path(cfg.out_dir)
     digest = config_hash(record)
     done_dir = out / STATE_DIR / "scenes"
     extra = sorted(p.stem for p in done_dir.glob("scene-*.json")
@@ -372,7 +394,8 @@ def generate_dataset(cfg: GenerateConfig) -> dict:
             import multiprocessing as mp
 
             # spawn: every worker starts clean and builds its own OpenGL context and renderer.
-            with mp.get_context("spawn").Pool(min(cfg.workers, len(todo))) as pool:
+            with mp.get_context("spawn").Pool(min(cfg.workers, len(todo)), initializer=run_safety.init_pool_worker,
+                                              initargs=(os.getpid(),)) as pool:
                 for i, t in pool.imap_unordered(_scene_job, [(cfg, i) for i in todo]):
                     timings[i] = t
                     bar.update(1)

@@ -4,7 +4,10 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 from pathlib import Path
+
+_TEMP_NAME = re.compile(r"^\..+\.tmp(\d+)$")  # what atomic_write_bytes writes before its os.replace
 
 
 def round_floats(obj, decimals: int):
@@ -34,7 +37,7 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
     """Write `data` to `path` so that readers see either the old file or the whole new one."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")  # see _TEMP_NAME
     with open(tmp, "wb") as f:
         f.write(data)
         f.flush()
@@ -45,3 +48,26 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
 def atomic_write_json(path: Path, records) -> None:
     """Write a JSON table atomically (see `dumps_table`)."""
     atomic_write_bytes(path, dumps_table(records))
+
+
+def _process_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_stray_temp_files(folder: Path) -> list[Path]:
+    """Delete the temp files of interrupted atomic writes in `folder` whose writer is dead; returns them."""
+    removed = []
+    if not Path(folder).is_dir():
+        return removed
+    for path in sorted(Path(folder).iterdir()):
+        m = _TEMP_NAME.match(path.name)
+        if m and path.is_file() and (int(m.group(1)) == os.getpid() or not _process_alive(int(m.group(1)))):
+            path.unlink(missing_ok=True)
+            removed.append(path)
+    return removed

@@ -154,6 +154,127 @@ def test_resume_after_kill_matches_uninterrupted_run(dataset, tmp_path):
     assert _tree(out) == _tree(root)
 
 
+def _proc_stat(pid: int) -> list[str] | None:
+    """Fields of /proc/PID/stat after the command name (state first), None if there is no such process."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+
+
+def _pool_workers(parent: int) -> list[int]:
+    """Pids of the multiprocessing spawn workers whose parent is `parent`."""
+    pids = []
+    for d in Path("/proc").iterdir():
+        stat = _proc_stat(int(d.name)) if d.name.isdigit() else None
+        if stat is not None and int(stat[1]) == parent:
+            try:
+                if b"spawn_main" in (d / "cmdline").read_bytes():
+                    pids.append(int(d.name))
+            except OSError:
+                pass
+    return pids
+
+
+def _alive(pid: int) -> bool:
+    stat = _proc_stat(pid)
+    return stat is not None and stat[0] != "Z"
+
+
+def test_kill_with_two_workers_kills_the_workers_and_the_rerun_matches(dataset, tmp_path):
+    """kill -9 of `generate --workers 2` while both workers are mid-scene: the workers die with it (an
+    orphan moving files in races the rerun's cleanup and lost 147 files), the rerun gives the bytes
+    of an uninterrupted run."""
+    root, _ = dataset
+    out = tmp_path / "killed2"
+    env = dict(os.environ, PYOPENGL_PLATFORM="osmesa", OMP_NUM_THREADS="1")
+    proc = subprocess.Popen([sys.executable, "-m", "simscenes.cli", "generate", "--out", str(out), *CLI,
+                             "--workers", "2"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    staging = out / ".simscenes" / "staging"
+    deadline = time.time() + 120
+    while (proc.poll() is None and time.time() < deadline and
+           len(list(staging.glob("scene-*"))) < 2):  # both workers inside a scene (simulating first)
+        time.sleep(0.05)
+    workers = _pool_workers(proc.pid)
+    proc.kill()
+    proc.wait()
+    assert len(workers) == 2, "killed too late: two workers were not both inside a scene"
+    assert not list((out / ".simscenes" / "scenes").glob("*.json")), "killed too late: a scene was finished"
+    time.sleep(0.5)
+    assert [p for p in workers if _alive(p)] == [], "pool workers outlived their killed parent"
+    summary = generate_dataset(_config(out))
+    assert summary["generated"] == [0, 1]
+    assert _tree(out) == _tree(root)
+
+
+def test_resume_regenerates_a_finished_scene_with_a_missing_file(dataset, tmp_path):
+    """A finished mark lists the scene's files: a resume does not trust it when one is gone."""
+    import shutil
+
+    root, _ = dataset
+    out = tmp_path / "lost"
+    shutil.copytree(root, out)
+    lost = sorted(out.glob("samples/CAM_BACK/scene-0001__*.jpg"))[1]
+    mark = json.loads((out / ".simscenes" / "scenes" / "scene-0001.json").read_text())
+    assert mark.get("files", {}).get(str(lost.relative_to(out))) == lost.stat().st_size
+    lost.unlink()
+    summary = generate_dataset(_config(out))
+    assert summary["generated"] == [1] and summary["skipped"] == 1
+    assert _tree(out) == _tree(root)
+
+
+def test_rerun_removes_a_killed_runs_temp_files_and_staging(dataset, tmp_path):
+    """A kill while a table was being written leaves `.NAME.tmpPID`; the next run removes it (and a
+    stale staging folder), and a live writer's temp file is left alone."""
+    import shutil
+
+    root, _ = dataset
+    out = tmp_path / "stray"
+    shutil.copytree(root, out)
+    dead_pid = 4194305  # above Linux's largest pid_max: no such process
+    stray = [out / "v1.0-mini" / f".sample_annotation.json.tmp{dead_pid}",
+             out / ".simscenes" / "scenes" / f".scene-0000.json.tmp{dead_pid}",
+             out / "maps" / f".x.png.tmp{dead_pid}",
+             out / ".simscenes" / "staging" / f"scene-0001.{dead_pid}" / "samples" / "CAM_FRONT" / "a.jpg"]
+    for path in stray:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(b'[{"tok')
+    live = out / "v1.0-mini" / f".scene.json.tmp{os.getppid()}"  # a live process (pytest's parent)
+    live.write_bytes(b"[")
+    summary = generate_dataset(_config(out))
+    assert summary["generated"] == [] and summary["skipped"] == 2
+    live.unlink()
+    assert _tree(out) == _tree(root)
+
+
+def test_a_second_live_run_into_the_same_folder_is_one_line(dataset, capsys):
+    from simscenes.cli import main
+    from simscenes.run_safety import DatasetLock
+
+    root, _ = dataset
+    before = _tree(root)
+    with DatasetLock(root / ".simscenes", root):  # another open file: flock conflicts within one process too
+        assert main(["generate", "--out", str(root), *CLI]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        f"simscenes generate: error: {root} is being written by another simscenes generate (it holds "
+        f"{root / '.simscenes' / 'generate.lock'}); wait for it to finish or use another --out"]
+    assert _tree(root) == before
+
+
+def test_an_orphaned_worker_never_commits(tmp_path, monkeypatch):
+    from simscenes import run_safety
+    from simscenes.generate import _commit
+
+    staging = tmp_path / "ds" / ".simscenes" / "staging" / "scene-0000.1"
+    (staging / "samples").mkdir(parents=True)
+    (staging / "samples" / "a.jpg").write_bytes(b"jpg")
+    monkeypatch.setattr(run_safety, "_PARENT_PID", os.getppid() + 1)  # "the parent" is not ours
+    with pytest.raises(run_safety.ParentGone, match="scene-0000: the generate process is gone"):
+        _commit(staging, tmp_path / "ds", "scene-0000", b"{}")
+    assert (staging / "samples" / "a.jpg").read_bytes() == b"jpg"
+    assert not (tmp_path / "ds" / "samples").exists() and not (tmp_path / "ds" / ".simscenes" / "scenes").exists()
+
+
 def test_hide_cues_changes_pixels_only(dataset, tmp_path):
     """Cues hidden: same behaviour, same annotations and cue ground truth; a new config hash."""
     root, _ = dataset
