@@ -15,8 +15,7 @@ import json
 import shlex
 from pathlib import Path
 
-import torch
-
+from vip3d.safe_load import safe_torch_load
 from vip3d.weights import file_sha256
 
 
@@ -44,7 +43,7 @@ def main() -> None:
     p.add_argument("--check-fp32", required=True, type=Path)
     p.add_argument("--note", default="")
     a = p.parse_args()
-    ckpt = torch.load(a.run / "checkpoint.pt", map_location="cpu", weights_only=False)
+    ckpt = safe_torch_load(a.run / "checkpoint.pt")
     name = a.weights.name
     card = {
         "weights": name, "sha256": file_sha256(a.weights), "size_bytes": a.weights.stat().st_size,

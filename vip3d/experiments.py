@@ -151,7 +151,8 @@ def weights_sha256(path: Path) -> str:
     """sha256 of the weights in a checkpoint or predictor file (their names, dtypes, shapes and values),
     not of the file, which also holds timings: a training repeated bit for bit has the same digest."""
     import torch
-    state = torch.load(path, map_location="cpu", weights_only=False)["model"]
+    from vip3d.safe_load import safe_torch_load
+    state = safe_torch_load(path)["model"]
     digest = hashlib.sha256()
     for name in sorted(state):
         t = state[name].detach().cpu().contiguous().reshape(-1)

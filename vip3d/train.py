@@ -36,6 +36,7 @@ from vip3d.data.dataset import ClipDataset, collate_clips
 from vip3d.errors import NonFiniteError, UserError
 from vip3d.model import ViP3D, build_model
 from vip3d.output_paths import check_output_dir
+from vip3d.safe_load import safe_torch_load
 from vip3d.weights import WEIGHTS_FORMAT, init_from_perception, read_weights
 
 CHECKPOINT = "checkpoint.pt"
@@ -167,12 +168,9 @@ def _first_line(err: Exception) -> str:
 
 def read_checkpoint(path: Path, device: str = "cpu", required: tuple[str, ...] = ("config",)) -> dict:
     """The payload of a checkpoint or weights file, read onto ``device``; a file torch cannot read (cut
-    short, random bytes) or one without the ``required`` entries raises UserError naming it."""
-    try:
-        payload = torch.load(path, map_location=device, weights_only=False)
-    except Exception as err:  # torch.load fails in many ways on a damaged file (zip, pickle, EOF errors)
-        raise UserError(f"{path}: not a vip3d checkpoint: torch cannot read it ({_first_line(err)}); "
-                        "the file is damaged or not a checkpoint") from None
+    short, random bytes) or one without the ``required`` entries raises UserError naming it, and
+    one that asks to run code is refused unread (vip3d.safe_load)."""
+    payload = safe_torch_load(path, map_location=device)
     if not isinstance(payload, dict):
         raise UserError(f"{path}: not a vip3d checkpoint: it holds a {type(payload).__name__}, not a checkpoint's dict")
     missing = [k for k in required if k not in payload]

@@ -19,6 +19,7 @@ import torch
 
 from vip3d.config import ViP3DConfig, from_dict, to_dict
 from vip3d.errors import UserError
+from vip3d.safe_load import safe_torch_load
 
 WEIGHTS_FORMAT = "vip3d-perception-weights/1"
 MANIFEST = "SHA256SUMS"
@@ -70,10 +71,10 @@ def read_weights(path: str | Path) -> tuple[dict[str, torch.Tensor], ViP3DConfig
     if expected is not None and expected != sha:
         raise UserError(f"{path}: sha256 {sha[:12]}... does not match {path.parent / MANIFEST} ({expected[:12]}...): "
                         f"the file is damaged or not the shipped one (a Git LFS pointer?); fetch it again")
+    payload = safe_torch_load(path, what="vip3d perception weights file or checkpoint")  # runs nothing in the file
     try:
-        payload = torch.load(path, map_location="cpu", weights_only=False)
         state, cfg = payload["model"], from_dict(payload["config"])
-    except Exception as err:  # noqa: BLE001 - a truncated zip, random bytes, a foreign pickle: all one message
+    except Exception as err:  # noqa: BLE001 - a list, a dict without the entries, a foreign config: one message
         raise UserError(f"{path}: not vip3d perception weights or a vip3d checkpoint ({type(err).__name__}: {err})") from None
     if not isinstance(state, dict):
         raise UserError(f"{path}: its 'model' entry is not a state dict")

@@ -113,13 +113,20 @@ def test_unknown_method_and_missing_predictor_are_user_errors(tiny_run):
     ("truncated", "not a vip3d checkpoint: torch cannot read it (PytorchStreamReader failed reading zip archive"),
     ("list", "not a vip3d checkpoint: it holds a list, not a checkpoint's dict"),
     ("no config", "not a vip3d checkpoint: it lacks 'config'"),
+    ("code", "refused, not loaded: a vip3d checkpoint holds only tensors and plain data, this file asks for "
+             "exec; nothing in it was run"),
 ])
 def test_damaged_checkpoint_is_one_line_naming_it(tiny_run, tmp_path, capsys, kind, message):
     from vip3d.cli import main
 
+    from hostile_files import write_code_running_checkpoint
+
     root, ckpt, _ = tiny_run
     bad = tmp_path / "bad.pt"
-    if kind == "random":
+    marker = tmp_path / "code-ran"
+    if kind == "code":
+        write_code_running_checkpoint(bad, marker)
+    elif kind == "random":
         bad.write_bytes(np.random.default_rng(0).bytes(4000).replace(b"P", b"Q"))  # not a zip's 'PK' magic
     elif kind == "truncated":
         bad.write_bytes(ckpt.read_bytes()[:3000])
@@ -129,7 +136,7 @@ def test_damaged_checkpoint_is_one_line_naming_it(tiny_run, tmp_path, capsys, ki
     assert main(["predict", "--checkpoint", str(bad), "--data", str(root), "--out", str(out), "--no-progress"]) == 2
     [line] = capsys.readouterr().err.splitlines()
     assert line.startswith(f"vip3d predict: error: {bad}: {message}")
-    assert not out.exists()
+    assert not out.exists() and not marker.exists()
 
 
 @pytest.mark.parametrize("device, message", [

@@ -183,6 +183,8 @@ def test_divergence_stops_with_one_line_and_keeps_the_last_good_checkpoint(data,
     ("truncated", "not a vip3d checkpoint: torch cannot read it (PytorchStreamReader failed reading zip archive"),
     ("list", "not a vip3d checkpoint: it holds a list, not a checkpoint's dict"),
     ("no optimiser", "not a vip3d checkpoint: it lacks 'optimizer', 'scheduler', 'rng'"),
+    ("code", "refused, not loaded: a vip3d checkpoint holds only tensors and plain data, this file asks for "
+             "exec; nothing in it was run"),
 ])
 def test_damaged_checkpoint_on_resume_is_one_line(data, two_steps, tmp_path, capsys, kind, message):
     import shutil
@@ -191,7 +193,11 @@ def test_damaged_checkpoint_on_resume_is_one_line(data, two_steps, tmp_path, cap
     run = tmp_path / "run"
     shutil.copytree(two_steps, run)
     ckpt = run / "checkpoint.pt"
-    if kind == "random":
+    marker = tmp_path / "code-ran"
+    if kind == "code":
+        from hostile_files import write_code_running_checkpoint
+        write_code_running_checkpoint(ckpt, marker)
+    elif kind == "random":
         ckpt.write_bytes(np.random.default_rng(0).bytes(4000).replace(b"P", b"Q"))  # not a zip's 'PK' magic
     elif kind == "truncated":
         ckpt.write_bytes(ckpt.read_bytes()[:3000])
@@ -205,7 +211,7 @@ def test_damaged_checkpoint_on_resume_is_one_line(data, two_steps, tmp_path, cap
                  "--resume", "--max-steps", "3"]) == 2
     [line] = capsys.readouterr().err.splitlines()
     assert line.startswith(f"vip3d train: error: {ckpt}: {message}")
-    assert (run / "metrics.jsonl").read_bytes() == metrics
+    assert (run / "metrics.jsonl").read_bytes() == metrics and not marker.exists()
 
 
 def test_half_written_metrics_line_is_dropped_on_resume(data, two_steps, tmp_path, capsys):

@@ -131,7 +131,7 @@ def test_a_damaged_shipped_file_is_refused_by_its_sha256(perception, tmp_path):
     with pytest.raises(UserError, match="does not match"):
         init_from_perception(model, folder / "tiny.pt")
     (folder / "junk.pt").write_bytes(b"version https://git-lfs.github.com/spec/v1\n")
-    with pytest.raises(UserError, match="not vip3d perception weights"):
+    with pytest.raises(UserError, match="not a vip3d perception weights file or checkpoint: torch cannot read it"):
         init_from_perception(model, folder / "junk.pt")
 
 

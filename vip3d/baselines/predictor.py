@@ -25,6 +25,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from vip3d.errors import UserError
+from vip3d.safe_load import safe_torch_load
 
 
 @dataclass(frozen=True)
@@ -237,7 +238,7 @@ def load_predictor(path, device: str = "cpu") -> TrajectoryPredictor:
     path = Path(path)
     if not path.is_file():
         raise UserError(f"{path}: predictor checkpoint not found (train one with `vip3d experiments`)")
-    payload = torch.load(path, map_location=device, weights_only=False)
+    payload = safe_torch_load(path, map_location=device, what="trajectory-predictor checkpoint")
     if not isinstance(payload, dict) or payload.get("kind") != "vip3d-trajectory-predictor":
         raise UserError(f"{path}: not a trajectory-predictor checkpoint")
     model = TrajectoryPredictor(PredictorConfig(**payload["config"]))
