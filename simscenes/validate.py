@@ -2,14 +2,17 @@
 
 Checks, in order: the table files parse; each record has the required keys with the right types;
 every token points to an existing record and prev/next chains are consistent; every sample_data
-file exists and decodes to its recorded size; numbers are finite, quaternions unit, sizes
+file exists, has the size the generator wrote (when `.simscenes/scenes/*.json` lists it), is in its
+recorded format and decodes to its recorded size; numbers are finite, quaternions unit, sizes
 positive, timestamps increasing, visibility tokens valid; map files are present and parse.
-A line reads "<file>: record <token>: <what is wrong>".
+A line reads "<file>: record <token>: <what is wrong>". A record with a wrongly typed field is
+reported once and no later check reads its fields, so a hostile table cannot stop the checker.
 """
 from __future__ import annotations
 
 import json
 import math
+import reprlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -42,14 +45,14 @@ SCHEMA = {
                     "fileformat": "str", "is_key_frame": "bool", "height": "int", "width": "int",
                     "filename": "str", "prev": "link:sample_data", "next": "link:sample_data"},
     "sample_annotation": {"token": "token", "sample_token": "ref:sample", "instance_token": "ref:instance",
-                          "visibility_token": "ref:visibility", "attribute_tokens": "list",
+                          "visibility_token": "ref:visibility", "attribute_tokens": "strs",
                           "translation": "vec3", "size": "size", "rotation": "quat",
                           "prev": "link:sample_annotation", "next": "link:sample_annotation",
                           "num_lidar_pts": "int", "num_radar_pts": "int"},
     "instance": {"token": "token", "category_token": "ref:category", "nbr_annotations": "int",
                  "first_annotation_token": "ref:sample_annotation",
                  "last_annotation_token": "ref:sample_annotation"},
-    "map": {"token": "token", "category": "str", "filename": "str", "log_tokens": "list"},
+    "map": {"token": "token", "category": "str", "filename": "str", "log_tokens": "strs"},
     "simscenes_cues": {"sample_annotation_token": "ref:sample_annotation", "instance_token": "ref:instance",
                        "sample_token": "ref:sample", "turn_signal": "str", "indicator_lit": "bool",
                        "brake": "bool", "intent": "str", "ambiguous": "bool"},
@@ -57,6 +60,11 @@ SCHEMA = {
                           "signalled": "bool", "noisy": "bool"},
 }
 TURN_SIGNALS = ("off", "left", "right", "hazard")
+IMAGE_FORMATS = {"jpg": "JPEG", "png": "PNG"}  # sample_data fileformat -> what PIL must find in the file
+POINT_BYTES = 20  # a .pcd.bin point: x, y, z, intensity, ring as float32
+
+_short = reprlib.Repr()  # a bad value in a message: bounded length and depth, whatever its nesting
+_short.maxlevel, _short.maxstring, _short.maxother, _short.maxlist, _short.maxdict = 3, 60, 60, 6, 4
 
 
 @dataclass
@@ -94,7 +102,9 @@ class _Checker:
         self.root, self.table_dir = root, table_dir
         self.problems: list[str] = []
         self.tables: dict[str, list] = {}
-        self.index: dict[str, dict[str, dict]] = {}
+        self.index: dict[str, dict[str, dict]] = {}  # every record with a string token, for references
+        self.valid: dict[str, set[str]] = {}  # tokens of the records whose fields all have their types
+        self.written = _written_sizes(root)  # dataset-relative path -> bytes, from the finished marks
 
     def add(self, file: str, token, what: str) -> None:
         where = f": record {token}" if token is not None else ""
@@ -115,10 +125,19 @@ class _Checker:
         except (ValueError, UnicodeDecodeError) as err:
             self.add(self.fname(table), None, f"not valid JSON ({err})")
             return
+        except RecursionError:
+            self.add(self.fname(table), None, "JSON nested too deeply to parse (no nuScenes table nests past 3 levels)")
+            return
         except OSError as err:
             self.add(self.fname(table), None, f"cannot be read ({err})")
             return
         self.tables[table] = data
+
+    def good(self, table: str, token) -> dict | None:
+        """The record `token` of `table` if it exists and passed the schema (its fields can be read)."""
+        if not isinstance(token, str) or token not in self.valid.get(table, ()):
+            return None
+        return self.index[table][token]
 
     def check_schema(self, table: str) -> None:
         data = self.tables.get(table)
@@ -128,12 +147,14 @@ class _Checker:
             self.add(self.fname(table), None, f"top level is {type(data).__name__}, not a list of records")
             del self.tables[table]
             return
-        keep, idx = [], {}
+        keep, idx, valid = [], {}, set()
         for i, rec in enumerate(data):
             if not isinstance(rec, dict):
                 self.add(self.fname(table), f"#{i}", f"is {type(rec).__name__}, not an object")
                 continue
             tok = rec.get("token", rec.get("sample_annotation_token", rec.get("instance_token", f"#{i}")))
+            if not isinstance(tok, str):
+                tok = f"#{i}"
             ok = True
             for key, kind in SCHEMA[table].items():
                 if key not in rec:
@@ -151,8 +172,11 @@ class _Checker:
                 idx[rec["token"]] = rec
             if ok:
                 keep.append(rec)
+                if isinstance(rec.get("token"), str):
+                    valid.add(rec["token"])
         self.tables[table] = keep
         self.index[table] = idx
+        self.valid[table] = valid
 
     @staticmethod
     def _type_ok(v, kind: str) -> bool:
@@ -164,6 +188,8 @@ class _Checker:
             return isinstance(v, bool)
         if kind == "list":
             return isinstance(v, list)
+        if kind == "strs":
+            return isinstance(v, list) and all(isinstance(x, str) for x in v)
         if kind == "token":
             return _is_token(v)
         if kind.startswith("ref:"):
@@ -180,8 +206,10 @@ class _Checker:
     def _type_msg(v, kind: str) -> str:
         if kind in ("vec3", "size", "quat"):
             return _bad_numbers(v) if isinstance(v, list) and len(v) == (4 if kind == "quat" else 3) \
-                else f"must be {4 if kind == 'quat' else 3} finite numbers, got {v!r}"[:200]
-        return f"must be {kind}, got {v!r}"[:200]
+                else f"must be {4 if kind == 'quat' else 3} finite numbers, got {_short.repr(v)}"
+        if kind == "strs":
+            return f"must be a list of strings (tokens), got {_short.repr(v)}"
+        return f"must be {kind}, got {_short.repr(v)}"
 
     # -- references and chains --
     def check_refs(self, table: str) -> None:
@@ -206,15 +234,15 @@ class _Checker:
 
     def check_chain(self, table: str, group_key: str) -> None:
         """prev/next are mutual, stay within one group (scene, instance, sensor), time increases."""
-        idx = self.index.get(table, {})
         for rec in self.tables.get(table, []):
             for key, back in (("next", "prev"), ("prev", "next")):
-                other = idx.get(rec[key]) if rec[key] else None
+                other = self.good(table, rec[key]) if rec[key] else None
                 if other is None:
                     continue
                 if other.get(back) != rec["token"]:
                     self.add(self.fname(table), rec["token"], f"{key} is {rec[key]} but its {back} is {other.get(back) or 'empty'}")
-                if self._group(table, other, group_key) != self._group(table, rec, group_key):
+                groups = self._group(table, other, group_key), self._group(table, rec, group_key)
+                if None not in groups and groups[0] != groups[1]:  # None: a sample it needs is reported already
                     self.add(self.fname(table), rec["token"], f"{key} {rec[key]} belongs to another {group_key}")
                 if key == "next":
                     t0, t1 = self._time(table, rec), self._time(table, other)
@@ -223,30 +251,33 @@ class _Checker:
 
     def _group(self, table: str, rec: dict, group_key: str):
         if table == "sample_data":
-            return rec.get("calibrated_sensor_token"), self._sample_scene(rec.get("sample_token"))
+            scene = self._sample_scene(rec.get("sample_token"))
+            return None if scene is None else (rec.get("calibrated_sensor_token"), scene)
         return rec.get(group_key)
 
     def _sample_scene(self, sample_token: str):
-        s = self.index.get("sample", {}).get(sample_token)
+        s = self.good("sample", sample_token)
         return s["scene_token"] if s else None
 
     def _time(self, table: str, rec: dict):
         if "timestamp" in rec:
             return rec["timestamp"] if isinstance(rec["timestamp"], int) else None
-        s = self.index.get("sample", {}).get(rec.get("sample_token"))
+        s = self.good("sample", rec.get("sample_token"))
         return s["timestamp"] if s else None
 
     def walk(self, table: str, first: str, expected: int, last: str, owner_file: str, owner: str,
              member_key: str, owner_token: str) -> None:
         """Follow next from `first`: count, end and membership match the owner's summary."""
-        idx, n, tok, seen, prev = self.index.get(table, {}), 0, first, set(), None
-        while tok and tok in idx and tok not in seen:
+        n, tok, seen, prev = 0, first, set(), None
+        while tok and self.good(table, tok) is not None and tok not in seen:
             seen.add(tok)
-            rec = idx[tok]
+            rec = self.good(table, tok)
             if rec.get(member_key) != owner_token:
                 self.add(owner_file, owner, f"chain reaches {table} {tok} of another {member_key[:-6]}")
                 return
             n, prev, tok = n + 1, tok, rec.get("next")
+        if isinstance(tok, str) and tok in self.index.get(table, {}) and self.good(table, tok) is None:
+            return  # the chain runs through a record with a wrongly typed field, reported already
         if tok and tok in seen:
             self.add(owner_file, owner, f"{table} chain loops at {tok}")
         elif n != expected:
@@ -289,20 +320,34 @@ class _Checker:
             if not path.is_file():
                 self.add(self.fname("sample_data"), tok, f"file {rel} is missing")
                 continue
-            if rec["fileformat"] in ("jpg", "png"):
+            nbytes = path.stat().st_size
+            wrote = self.written.get(rel)
+            if wrote is not None and nbytes != wrote:
+                what = (f"{nbytes // POINT_BYTES} points ({nbytes} bytes), the generator wrote "
+                        f"{wrote // POINT_BYTES} ({wrote} bytes)") if rec["fileformat"] == "pcd" else \
+                       f"{nbytes} bytes, the generator wrote {wrote}"
+                self.add(self.fname("sample_data"), tok, f"file {rel} is cut short or changed: {what}")
+                continue
+            if rec["fileformat"] in IMAGE_FORMATS:
                 try:
                     with Image.open(path) as im:
                         im.load()
-                        size = im.size
+                        size, found = im.size, im.format
                 except Exception as err:  # any decoder failure is the file's fault
                     self.add(self.fname("sample_data"), tok, f"image {rel} does not decode ({err})")
+                    continue
+                if found != IMAGE_FORMATS[rec["fileformat"]]:
+                    self.add(self.fname("sample_data"), tok, f"image {rel} holds a {found} image, "
+                             f"its fileformat says {rec['fileformat']} ({IMAGE_FORMATS[rec['fileformat']]})")
                     continue
                 if size != (rec["width"], rec["height"]):
                     self.add(self.fname("sample_data"), tok,
                              f"image {rel} is {size[0]}x{size[1]}, record says {rec['width']}x{rec['height']}")
             elif rec["fileformat"] == "pcd":
-                nbytes = path.stat().st_size
-                if nbytes % 20:
+                if nbytes == 0:
+                    self.add(self.fname("sample_data"), tok, f"point cloud {rel} is empty (0 bytes, no points)")
+                    continue
+                if nbytes % POINT_BYTES:
                     self.add(self.fname("sample_data"), tok, f"point cloud {rel} has {nbytes} bytes, not a multiple of 20 (N x 5 float32)")
                     continue
                 pts = np.fromfile(path, dtype="<f4")
@@ -335,6 +380,9 @@ class _Checker:
             except (ValueError, UnicodeDecodeError, OSError) as err:
                 self.add(rel, None, f"not valid JSON ({err})")
                 continue
+            except RecursionError:
+                self.add(rel, None, "JSON nested too deeply to parse")
+                continue
             if not isinstance(m, dict):
                 self.add(rel, None, "top level is not an object")
                 continue
@@ -354,8 +402,9 @@ class _Checker:
         splits = self.tables.get("simscenes_splits")
         if splits is not None:
             names = {r["name"] for r in self.tables.get("scene", [])}
-            if not isinstance(splits, dict) or not all(isinstance(splits.get(k), list) for k in ("train", "val")):
-                self.add(self.fname("simscenes_splits"), None, "must be {\"train\": [...], \"val\": [...]}")
+            if not isinstance(splits, dict) or not all(isinstance(splits.get(k), list) and
+                                                       all(isinstance(s, str) for s in splits[k]) for k in ("train", "val")):
+                self.add(self.fname("simscenes_splits"), None, "must be {\"train\": [scene names], \"val\": [scene names]}")
             else:
                 both = set(splits["train"]) & set(splits["val"])
                 if both:
@@ -397,9 +446,8 @@ class _Checker:
     def _check_keyframes(self) -> None:
         """Every sample has a key-frame LIDAR_TOP sample_data (the devkit keys samples on it)."""
         channel_of = {}
-        sensors = self.index.get("sensor", {})
         for cs in self.tables.get("calibrated_sensor", []):
-            s = sensors.get(cs["sensor_token"])
+            s = self.good("sensor", cs["sensor_token"])
             channel_of[cs["token"]] = s["channel"] if s else None
         have = {}
         for sd in self.tables.get("sample_data", []):
@@ -410,6 +458,21 @@ class _Checker:
         for s in self.tables.get("sample", []):
             if "LIDAR_TOP" not in have.get(s["token"], set()):
                 self.add(self.fname("sample"), s["token"], "has no key-frame LIDAR_TOP sample_data")
+
+
+def _written_sizes(root: Path) -> dict[str, int]:
+    """Dataset-relative path -> size [bytes] of every file simscenes generate listed in a scene's
+    finished mark ({} for other datasets; a mark that does not parse is skipped, it is resume state)."""
+    sizes: dict[str, int] = {}
+    folder = root / ".simscenes" / "scenes"
+    for mark in sorted(folder.glob("scene-*.json")) if folder.is_dir() else []:
+        try:
+            files = json.loads(mark.read_bytes()).get("files")
+        except (ValueError, UnicodeDecodeError, OSError, RecursionError, AttributeError):
+            continue
+        if isinstance(files, dict):
+            sizes.update({k: v for k, v in files.items() if isinstance(v, int) and not isinstance(v, bool)})
+    return sizes
 
 
 def find_table_dir(root: Path, version: str | None) -> tuple[Path | None, str | None]:

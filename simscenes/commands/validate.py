@@ -1,4 +1,5 @@
-"""`simscenes validate DIR [--version NAME]`: one line per problem, exit code 1 if there are any."""
+"""`simscenes validate DIR [--version NAME]`: one line per problem, exit code 1 if there are any;
+a DIR that is no dataset folder (missing, a file, no v1.0-* tables) is a usage error (exit 2)."""
 from __future__ import annotations
 
 import argparse
@@ -16,8 +17,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Validate and print the problems (or a one-line OK)."""
-    from simscenes.validate import validate_dataset
+    from simscenes.errors import UserError
+    from simscenes.validate import find_table_dir, validate_dataset
 
+    if args.max_problems < 0:
+        raise UserError(f"--max-problems must be >= 0, got {args.max_problems}")
+    if not args.root.exists():
+        raise UserError(f"{args.root}: no such folder; give a dataset root (it holds v1.0-*/, samples/, maps/)")
+    if not args.root.is_dir():
+        raise UserError(f"{args.root} is a file; give a dataset root folder (it holds v1.0-*/, samples/, maps/)")
+    table_dir, why = find_table_dir(args.root, args.version)
+    if table_dir is None:
+        raise UserError(why)
     report = validate_dataset(args.root, args.version)
     for line in report.problems[: args.max_problems]:
         print(line)

@@ -334,9 +334,15 @@ def test_validator_reports_corruption_of_a_generated_copy(dataset, tmp_path):
     sd = json.loads((bad / "v1.0-mini" / "sample_data.json").read_text())
     jpg = next(s for s in sd if s["fileformat"] == "jpg")
     (bad / jpg["filename"]).unlink()
+    pcd = next(s for s in sd if s["fileformat"] == "pcd")
+    full = (bad / pcd["filename"]).stat().st_size
+    with open(bad / pcd["filename"], "r+b") as f:
+        f.truncate(full - 20 * 100)  # 100 points fewer: still N x 20 bytes, only the finished mark knows
     assert validate_dataset(bad).problems == [
         f"v1.0-mini/sample_annotation.json: record {anns[5]['token']}: translation [2] is nan",
-        f"v1.0-mini/sample_data.json: record {jpg['token']}: file {jpg['filename']} is missing"]
+        f"v1.0-mini/sample_data.json: record {jpg['token']}: file {jpg['filename']} is missing",
+        f"v1.0-mini/sample_data.json: record {pcd['token']}: file {pcd['filename']} is cut short or changed: "
+        f"{full // 20 - 100} points ({full - 2000} bytes), the generator wrote {full // 20} ({full} bytes)"]
 
 
 def test_other_config_in_same_folder_is_an_error(dataset, capsys):
