@@ -32,7 +32,7 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")  # before anything imports 
 from simscenes import run_safety
 from simscenes.errors import UserError
 from simscenes.writer.config import WriterConfig
-from simscenes.writer.dataset import assemble_dataset
+from simscenes.writer.dataset import assemble_dataset, split_scenes
 from simscenes.writer.jsonio import atomic_write_bytes, atomic_write_json, round_floats
 from simscenes.writer.scene_writer import SceneWriter
 
@@ -413,5 +413,7 @@ def _generate_locked(cfg: GenerateConfig, record: dict) -> dict:
     generator = {"version": GENERATOR_VERSION, "dataset_version": cfg.version_dir, "preset": cfg.preset,
                  "seed": cfg.seed, "hide_cues": cfg.hide_cues, "scenes": cfg.scenes, "config": record}
     counts = assemble_dataset(out, cfg.version_dir, parts, generator, cfg.writer, cfg.seed)
+    splits = split_scenes([p["scene_name"] for p in parts], cfg.writer.train_fraction, cfg.seed)  # as written
     return {"root": str(out), "version": cfg.version_dir, "generated": sorted(timings),
-            "skipped": cfg.scenes - len(todo), "timings": timings, "counts": counts}
+            "skipped": cfg.scenes - len(todo), "timings": timings, "counts": counts,
+            "splits": {name: len(scenes) for name, scenes in splits.items()}}

@@ -199,8 +199,8 @@ def _gt_attributes(agents) -> BoxAttributes:
 
 
 def _split_scenes(gt, split: str) -> list[str]:
-    from vip3d.data.splits import split_scene_names
-    return split_scene_names(gt.reader, split)
+    from vip3d.data.splits import nonempty_split
+    return nonempty_split(gt.reader, split, "evaluate")
 
 
 def _epa_sample(p, agents, gt_xy, cfg: EvalConfig, token: str) -> EPACounts:

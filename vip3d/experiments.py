@@ -45,6 +45,8 @@ import numpy as np
 from vip3d.baselines.predictor import PredictorConfig, PredictorTrainConfig
 from vip3d.cell_lock import claim, holder_of, release
 from vip3d.config import FRAME_HEADINGS, DecoderKind, PredictionFrame, changed_fields, get_preset, load_config
+from vip3d.data.nuscenes_reader import NuScenesReader
+from vip3d.data.splits import nonempty_split
 from vip3d.errors import UserError
 from vip3d.evaluate import SUBSETS
 from vip3d.experiment_tables import expected_outcomes, format_tables, summarise
@@ -197,6 +199,10 @@ class Grid:
             if not root.is_dir():
                 flag = "--data" if tag == "cues" else "--data-hidden"
                 raise UserError(f"{root}: dataset directory not found ({flag})")
+        for root in self.datasets.values():  # before any cell: the grid trains on train, scores on val
+            reader = NuScenesReader(root)
+            nonempty_split(reader, "train", "train the grid's models on")
+            nonempty_split(reader, "val", "evaluate the grid on")
         self.fingerprints = {t: dataset_fingerprint(r) for t, r in self.datasets.items()}
         self.base_cfg = self._base_cfg()
         self.cells: dict[str, dict] = {}

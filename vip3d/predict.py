@@ -217,7 +217,7 @@ def predict(run: PredictRun) -> dict:
 
     from vip3d.data.dataset import scene_frames
     from vip3d.data.nuscenes_reader import NuScenesReader
-    from vip3d.data.splits import split_scene_names
+    from vip3d.data.splits import nonempty_split
     from vip3d.train import load_checkpoint
 
     t_start = time.perf_counter()
@@ -228,7 +228,7 @@ def predict(run: PredictRun) -> dict:
                         f"head, so method {run.method!r} means nothing; use --method detections or a traditional "
                         f"pipeline, or fine-tune it first (vip3d train --init {run.checkpoint})")
     reader = NuScenesReader(run.data_dir)
-    scenes = list(run.scenes) if run.scenes is not None else split_scene_names(reader, run.split)
+    scenes = list(run.scenes) if run.scenes is not None else nonempty_split(reader, run.split, "predict")
     pipeline = build_pipeline(run, model, cfg, reader)
     total = sum(len(reader.scene(n).sample_tokens) for n in scenes)
     samples: dict[str, SamplePredictions] = {}

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 
@@ -40,4 +41,9 @@ def run(args: argparse.Namespace) -> int:
     print(f"{summary['root']}/{summary['version']}: {c['scene']} scenes, {c['sample']} samples, "
           f"{c['sample_annotation']} annotations ({len(summary['generated'])} generated, "
           f"{summary['skipped']} already there)")
+    empty = [name for name in ("train", "val") if summary["splits"].get(name) == 0]
+    if empty:
+        print(f"simscenes generate: note: with {c['scene']} scene(s) the {' and '.join(empty)} split is empty "
+              "(2 or more scenes give both splits one); vip3d eval, predict and experiments will refuse it",
+              file=sys.stderr)
     return 0

@@ -14,10 +14,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Read the dataset, fit the classifiers on train scenes, print the table (and JSON) for val."""
+    from simscenes.errors import UserError
     from simscenes.stats import format_table, intent_readability, tracks_from_dataset
 
     tracks, splits = tracks_from_dataset(args.dataset)
-    results = intent_readability(tracks, splits.get("train", []), splits.get("val", []))
+    if not isinstance(splits, dict):
+        raise UserError(f"{args.dataset}: simscenes_splits.json must be {{\"train\": [...], \"val\": [...]}}")
+    sizes = f"{len(splits.get('train') or [])} train and {len(splits.get('val') or [])} val scenes"
+    for split, purpose in (("train", "fit the classifiers on"), ("val", "score")):
+        if not splits.get(split):
+            raise UserError(f"{args.dataset}: the {split} split is empty ({sizes}), nothing to {purpose}; "
+                            "generate 2 or more scenes")
+    results = intent_readability(tracks, splits["train"], splits["val"])
+    if not any(r["n_val"] for r in results.values()):
+        raise UserError(f"{args.dataset}: no ambiguous agent in the val split ({sizes}), nothing to score; "
+                        "generate more or longer scenes")
     print(format_table(results))
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)

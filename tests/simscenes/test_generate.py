@@ -314,7 +314,9 @@ def test_cue_scale_is_recorded_and_changes_pixels_only(dataset, tmp_path, capsys
     assert main(args + ["--cue-scale", "3"]) == 2
     assert "different configuration (differs in: cue_scale)" in capsys.readouterr().err
     assert main(args + ["--cue-scale", "2"]) == 0  # the same scale resumes (nothing left to do)
-    capsys.readouterr()
+    assert capsys.readouterr().err.splitlines() == [  # one scene: said once, at generate time
+        "simscenes generate: note: with 1 scene(s) the val split is empty (2 or more scenes give both splits "
+        "one); vip3d eval, predict and experiments will refuse it"]
     assert main(["generate", "--out", str(tmp_path / "bad"), "--scenes", "1", "--cue-scale", "0"]) == 2
     err = capsys.readouterr().err
     assert "--cue-scale must be a number > 0" in err and "Traceback" not in err and len(err.splitlines()) == 1

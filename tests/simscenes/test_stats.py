@@ -95,3 +95,29 @@ def test_missing_tables_are_a_user_error(tmp_path):
     (tmp_path / "v1.0-x").mkdir()
     with pytest.raises(UserError, match="scene.json: missing"):
         tracks_from_dataset(tmp_path)
+
+
+@pytest.mark.parametrize("splits, message", [
+    ({"train": ["scene-0"], "val": []}, "the val split is empty (1 train and 0 val scenes), nothing to score; "
+                                        "generate 2 or more scenes"),
+    ({"train": [], "val": ["scene-0"]}, "the train split is empty (0 train and 1 val scenes), nothing to fit the "
+                                        "classifiers on; generate 2 or more scenes"),
+])
+def test_an_empty_split_is_one_line(tmp_path, capsys, splits, message):
+    from simscenes.cli import main
+
+    _write_dataset(tmp_path, {"scene-0": [("cross", 0.05), ("wait", 1.3)]})
+    (tmp_path / "v1.0-test" / "simscenes_splits.json").write_text(json.dumps(splits))
+    assert main(["stats", str(tmp_path)]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.splitlines() == [f"simscenes stats: error: {tmp_path}: {message}"]
+
+
+def test_no_ambiguous_agent_in_val_is_one_line(tmp_path, capsys):
+    from simscenes.cli import main
+
+    _write_dataset(tmp_path, {"scene-0": [("cross", 0.05), ("wait", 1.3)], "scene-1": []})
+    assert main(["stats", str(tmp_path)]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        f"simscenes stats: error: {tmp_path}: no ambiguous agent in the val split (1 train and 1 val scenes), "
+        "nothing to score; generate more or longer scenes"]

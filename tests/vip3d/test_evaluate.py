@@ -301,3 +301,15 @@ def test_cli_max_range_caps_the_class_ranges(gt, tmp_path, capsys):
     assert n["meta"]["config"]["class_range_m"] == {"vehicle": 0.01, "pedestrian": 0.01}
     assert main(["eval", "--results", str(res), "--data", str(gt.reader.root), "--max-range", "-3"]) == 2
     assert "--max-range must be > 0" in capsys.readouterr().err
+
+
+def test_an_empty_split_is_one_line_not_a_table_of_zeros(tmp_path, capsys):
+    """One scene: it is all train, val has no sample; eval refuses it instead of scoring nothing."""
+    data = make_fake_nuscenes(tmp_path / "one", num_scenes=1, num_samples=3)
+    res = tmp_path / "results.json"
+    save_results(res, ResultsFile({}, {}))
+    assert main(["eval", "--results", str(res), "--data", str(data), "--no-progress"]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.splitlines() == [
+        f"vip3d eval: error: {data}: split 'val' has no samples (0 of its 1 scene(s) are in it), nothing to "
+        "evaluate; choose another --split, or generate 2 or more scenes so that val gets one"]

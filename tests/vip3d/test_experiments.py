@@ -524,3 +524,15 @@ def test_init_starts_every_model_from_perception_weights_and_is_part_of_its_cell
     capsys.readouterr()
     assert main(args + ["--init", str(tmp_path / "missing.pt")]) == 2
     assert "perception weights not found" in capsys.readouterr().err
+
+
+def test_a_dataset_without_a_val_split_is_refused_before_any_cell(tmp_path, capsys):
+    from vip3d.cli import main
+
+    data = make_fake_nuscenes(tmp_path / "one", num_scenes=1, num_samples=3)
+    assert main(["experiments", "--preset", "cpu-tiny", "--data", str(data), "--out", str(tmp_path / "r"),
+                 "--seeds", "0", "--no-progress"]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        f"vip3d experiments: error: {data}: split 'val' has no samples (0 of its 1 scene(s) are in it), nothing "
+        "to evaluate the grid on; choose another --split, or generate 2 or more scenes so that val gets one"]
+    assert not (tmp_path / "r" / "cells").exists()

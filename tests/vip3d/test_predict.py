@@ -207,3 +207,16 @@ def test_detections_method_reports_every_query_above_the_floor_frame_by_frame(ti
                         torch.from_numpy(full.labels), 3.0).numpy()
     assert 0 < len(kept) < len(full)
     np.testing.assert_allclose(kept.translation, full.translation[expect], atol=1e-6)
+
+
+def test_predict_on_an_empty_split_is_one_line(tiny_run, tmp_path, capsys):
+    from vip3d.cli import main
+
+    _, ckpt, _ = tiny_run
+    data = make_fake_nuscenes(tmp_path / "one", num_scenes=1, num_samples=3)
+    out = tmp_path / "r.json"
+    assert main(["predict", "--checkpoint", str(ckpt), "--data", str(data), "--out", str(out), "--no-progress"]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        f"vip3d predict: error: {data}: split 'val' has no samples (0 of its 1 scene(s) are in it), nothing to "
+        "predict; choose another --split, or generate 2 or more scenes so that val gets one"]
+    assert not out.exists()

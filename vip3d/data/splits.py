@@ -70,3 +70,14 @@ def split_scene_names(reader: NuScenesReader, split: str) -> list[str]:
         raise UserError(f"unknown split {split!r} for {reader.root}; choose from "
                         f"{', '.join(sorted(splits) + ['all'])}")
     return splits[split]
+
+
+def nonempty_split(reader: NuScenesReader, split: str, purpose: str) -> list[str]:
+    """``split_scene_names``, but a split without a sample is a UserError (no table of zeros)."""
+    names = split_scene_names(reader, split)
+    if not sum(len(reader.scene(n).sample_tokens) for n in names):
+        total = len(reader.scene_names())
+        raise UserError(f"{reader.root}: split {split!r} has no samples ({len(names)} of its {total} scene(s) "
+                        f"are in it), nothing to {purpose}; choose another --split, or generate 2 or more "
+                        "scenes so that val gets one")
+    return names
