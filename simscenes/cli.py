@@ -5,7 +5,7 @@ import argparse
 import importlib
 import sys
 
-from simscenes.errors import UserError
+from simscenes.errors import UserError, disk_error_line
 
 # subcommand -> (module, one-line help). Modules are imported only when their command runs.
 COMMANDS = {
@@ -42,6 +42,12 @@ def dispatch(prog: str, commands: dict[str, tuple[str, str]], argv: list[str] | 
         return 130
     except UserError as err:
         print(f"{prog} {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    except OSError as err:  # a full or read-only disk: one line naming the file; any other OSError is a bug
+        line = disk_error_line(err)
+        if line is None:
+            raise
+        print(f"{prog} {args.command}: error: {line}", file=sys.stderr)
         return 2
 
 

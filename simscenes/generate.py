@@ -30,7 +30,7 @@ import numpy as np
 os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")  # before anything imports OpenGL
 
 from simscenes import run_safety
-from simscenes.errors import UserError
+from simscenes.errors import UserError, naming
 from simscenes.writer.config import WriterConfig
 from simscenes.writer.dataset import assemble_dataset, split_scenes
 from simscenes.writer.jsonio import atomic_write_bytes, atomic_write_json, round_floats
@@ -256,8 +256,9 @@ def generate_scene(cfg: GenerateConfig, index: int) -> dict[str, float]:
         parts = writer.finish(record.intents)
         parts["config_hash"] = config_hash(config_record(cfg))
         map_bytes = (json.dumps(_jsonable(town.hd_map()), sort_keys=True, allow_nan=False) + "\n").encode()
-        (staging / "maps" / "expansion").mkdir(parents=True, exist_ok=True)
-        (staging / "maps" / "expansion" / f"{town.name}.json").write_bytes(map_bytes)
+        with naming(staging / "maps" / "expansion" / f"{town.name}.json"):
+            (staging / "maps" / "expansion").mkdir(parents=True, exist_ok=True)
+            (staging / "maps" / "expansion" / f"{town.name}.json").write_bytes(map_bytes)
         parts["files"] = run_safety.staged_files(staging)
         parts_bytes = json.dumps(round_floats(parts, cfg.writer.float_decimals)).encode()
         t_tables = time.perf_counter()

@@ -5,7 +5,7 @@ import argparse
 import importlib
 import sys
 
-from vip3d.errors import UserError
+from vip3d.errors import UserError, disk_error_line
 
 # subcommand -> (module, one-line help). Modules are imported only when their command runs.
 COMMANDS = {
@@ -39,6 +39,12 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     except UserError as err:
         print(f"vip3d {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    except OSError as err:  # a full or read-only disk: one line naming the file; any other OSError is a bug
+        line = disk_error_line(err)
+        if line is None:
+            raise
+        print(f"vip3d {args.command}: error: {line}", file=sys.stderr)
         return 2
 
 

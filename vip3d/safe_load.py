@@ -57,7 +57,7 @@ def _reason(text: str) -> str:
 
 def _first_line(err: Exception) -> str:
     text = str(err).strip()
-    return text.splitlines()[0].split(". ")[0] if text else type(err).__name__
+    return text.splitlines()[0].split(". ")[0].strip() if text else type(err).__name__
 
 
 def safe_torch_load(path: str | Path, map_location="cpu", what: str = "vip3d checkpoint"):

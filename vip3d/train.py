@@ -33,7 +33,7 @@ from vip3d.criterion import ViP3DCriterion, build_criterion
 from vip3d.data.batch import ClipBatch
 from vip3d.data.cues import balanced_weights, cue_class_counts
 from vip3d.data.dataset import ClipDataset, collate_clips
-from vip3d.errors import NonFiniteError, UserError
+from vip3d.errors import NonFiniteError, UserError, naming
 from vip3d.model import ViP3D, build_model
 from vip3d.output_paths import check_output_dir
 from vip3d.safe_load import safe_torch_load
@@ -143,8 +143,16 @@ def save_checkpoint(path: Path, model, optimizer, scheduler, cfg: ViP3DConfig, s
                "scheduler": scheduler.state_dict(), "rng": rng_state(), "step": step, "epoch": epoch,
                "batch": batch, "seed": seed, "config": to_dict(cfg), "elapsed_s": elapsed_s}
     tmp = path.with_name(path.name + ".tmp")
-    torch.save(payload, tmp)
-    os.replace(tmp, path)
+    try:
+        with naming(tmp):
+            torch.save(payload, tmp)
+            os.replace(tmp, path)
+    except BaseException as err:
+        tmp.unlink(missing_ok=True)  # a full disk: the old checkpoint stays, no half a new one beside it
+        if isinstance(err, RuntimeError):  # torch's stream writer reports a failed write so, without errno
+            raise UserError(f"cannot write the checkpoint {tmp} ({_first_line(err)}: is the disk full?); "
+                            f"{path} is kept as it was: free some space and rerun with --resume") from None
+        raise
 
 
 def check_device(device: str) -> None:
@@ -163,7 +171,7 @@ def check_device(device: str) -> None:
 def _first_line(err: Exception) -> str:
     """The first sentence of an exception's message (torch's run on for lines)."""
     text = str(err).strip()
-    return text.splitlines()[0].split(". ")[0] if text else type(err).__name__
+    return text.splitlines()[0].split(". ")[0].strip() if text else type(err).__name__
 
 
 def read_checkpoint(path: Path, device: str = "cpu", required: tuple[str, ...] = ("config",)) -> dict:
@@ -331,7 +339,8 @@ def train(run: TrainRun) -> dict:
     model = build_model(cfg.model).to(run.device).train()
     if run.init is not None and resume_payload is None:
         info = init_from_perception(model, run.init)
-        (out / INIT).write_text(json.dumps(info, indent=1) + "\n")
+        with naming(out / INIT):
+            (out / INIT).write_text(json.dumps(info, indent=1) + "\n")
     cue_weights = None
     if cfg.model.head.cue_head:  # balanced over the train split's agents (a lit indicator is rare)
         counts = cue_class_counts(train_set.reader, train_set.scene_names)
@@ -408,8 +417,9 @@ def train(run: TrainRun) -> dict:
                     except NonFiniteError as err:
                         raise NonFiniteError(f"{err} in the validation loss after step {step}: training "
                                              f"diverged, lower train.lr; last good checkpoint {ckpt_path} kept") from None
-                log.write(json.dumps(row) + "\n")
-                log.flush()
+                with naming(metrics_path):  # a full disk: a half line, which a resume drops
+                    log.write(json.dumps(row) + "\n")
+                    log.flush()
                 bar.update(1)
                 bar.set_postfix({k: f"{v:.3f}" for k, v in last.items()}, refresh=False)
 

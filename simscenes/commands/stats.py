@@ -16,6 +16,7 @@ def run(args: argparse.Namespace) -> int:
     """Read the dataset, fit the classifiers on train scenes, print the table (and JSON) for val."""
     from simscenes.errors import UserError
     from simscenes.stats import format_table, intent_readability, tracks_from_dataset
+    from simscenes.writer.jsonio import atomic_write_bytes
 
     tracks, splits = tracks_from_dataset(args.dataset)
     if not isinstance(splits, dict):
@@ -31,6 +32,5 @@ def run(args: argparse.Namespace) -> int:
                         "generate more or longer scenes")
     print(format_table(results))
     if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"dataset": str(args.dataset), "groups": results}, indent=2))
+        atomic_write_bytes(args.json, json.dumps({"dataset": str(args.dataset), "groups": results}, indent=2).encode())
     return 0

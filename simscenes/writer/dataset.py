@@ -1,7 +1,8 @@
 """Global tables from per-scene parts: the 13 nuScenes tables, the extensions, the map records.
 
 Every table is written to a temporary file and moved into place with os.replace, so a reader (or
-a crash) never sees half a table.
+a crash) never sees half a table; all temporary files are written before any is moved in, so a full
+disk leaves the old tables, all of them.
 """
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ from pathlib import Path
 from PIL import Image
 
 from simscenes.writer.config import WriterConfig
-from simscenes.writer.jsonio import atomic_write_bytes, atomic_write_json, round_floats
+from simscenes.writer.jsonio import atomic_write_many, dumps_table, round_floats
 from simscenes.writer.scene_writer import SCENE_TABLES
 from simscenes.writer.static_tables import attribute_table, category_table, sensor_table, visibility_table
 from simscenes.writer.tokens import make_token
@@ -72,11 +73,12 @@ def assemble_dataset(root: Path, version: str, scene_parts: list[dict], generato
     for town in sorted(logs_by_town):
         tables["map"].append({"category": "semantic_prior", "token": make_token("map", town),
                               "filename": map_filename(town), "log_tokens": logs_by_town[town]})
-        atomic_write_bytes(root / map_filename(town), semantic_prior_png())
+    files = {root / map_filename(town): semantic_prior_png() for town in sorted(logs_by_town)}
     names = [p["scene_name"] for p in scene_parts]
     tables["simscenes_splits"] = split_scenes(names, cfg.train_fraction, seed)
     tables["simscenes_generator"] = generator
     table_dir = root / version
     for name, records in tables.items():
-        atomic_write_json(table_dir / f"{name}.json", round_floats(records, cfg.float_decimals))
+        files[table_dir / f"{name}.json"] = dumps_table(round_floats(records, cfg.float_decimals))
+    atomic_write_many(files)
     return {name: len(records) for name, records in tables.items() if isinstance(records, list)}

@@ -7,6 +7,8 @@ import os
 import re
 from pathlib import Path
 
+from simscenes.errors import naming
+
 _TEMP_NAME = re.compile(r"^\..+\.tmp(\d+)$")  # what atomic_write_bytes writes before its os.replace
 
 
@@ -35,14 +37,33 @@ def dumps_table(records) -> bytes:
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
     """Write `data` to `path` so that readers see either the old file or the whole new one."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")  # see _TEMP_NAME
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    atomic_write_many({Path(path): data})
+
+
+def atomic_write_many(files: dict[Path, bytes]) -> None:
+    """Write several files so that each is either all old or all new, and, when a write fails (a full
+    disk), all are old: every temp file is written first, then all are moved in.
+
+    A failure removes the temp files and raises the OSError with the file's path in it.
+    """
+    temps = {}
+    try:
+        for path, data in files.items():
+            path = Path(path)
+            with naming(path):
+                path.parent.mkdir(parents=True, exist_ok=True)
+                tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")  # see _TEMP_NAME
+                temps[path] = tmp
+                with open(tmp, "wb") as f:
+                    f.write(data)
+                    f.flush()
+                    os.fsync(f.fileno())
+    except BaseException:
+        for tmp in temps.values():
+            tmp.unlink(missing_ok=True)
+        raise
+    for path, tmp in temps.items():
+        os.replace(tmp, path)
 
 
 def atomic_write_json(path: Path, records) -> None:

@@ -16,6 +16,7 @@ import numpy as np
 from PIL import Image
 
 from renderers.rig import CameraRig
+from simscenes.errors import naming
 from simscenes.lidar import T_ego_lidar, depth_to_cloud, points_in_boxes
 from simscenes.writer.config import WriterConfig
 from simscenes.writer.geometry import quaternion_from_matrix, quaternion_from_yaw
@@ -113,8 +114,9 @@ class SceneWriter:
 
     def _put_file(self, rel: str, data: bytes) -> None:
         path = self.staging_dir / rel
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_bytes(data)
+        with naming(path):
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_bytes(data)
 
     def add_keyframe(self, index: int, keyframe, frames, visibility: dict[int, float]) -> None:
         """Write keyframe `index`: six JPEGs, the LIDAR_TOP cloud, its sample, sample_data and annotations.

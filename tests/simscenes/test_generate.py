@@ -275,6 +275,43 @@ def test_an_orphaned_worker_never_commits(tmp_path, monkeypatch):
     assert not (tmp_path / "ds" / "samples").exists() and not (tmp_path / "ds" / ".simscenes" / "scenes").exists()
 
 
+def test_a_full_disk_in_a_scene_is_one_line_and_keeps_the_finished_ones(dataset, tmp_path, monkeypatch, capsys):
+    """ENOSPC on scene-0002's first file (a plain write, no file name in the error): one line naming
+    the file, the two finished scenes and the tables as they were, no staging left; with space back
+    the same command finishes. (Simulated; the project runs as root.)"""
+    import errno
+    import shutil
+
+    from simscenes.cli import main
+
+    root, _ = dataset
+    out = tmp_path / "full"
+    shutil.copytree(root, out)
+    before = _tree(out)
+    real_write = Path.write_bytes
+
+    def disk_full(self, data):
+        if "/staging/scene-0002." in str(self):
+            with open(self, "wb"):  # a real write creates the file, then fails
+                pass
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return real_write(self, data)
+
+    monkeypatch.setattr(Path, "write_bytes", disk_full)
+    args = ["generate", "--out", str(out), *CLI]
+    args[args.index("--scenes") + 1] = "3"
+    assert main(args) == 2
+    [line] = capsys.readouterr().err.splitlines()
+    staged = f"{out}/.simscenes/staging/scene-0002.{os.getpid()}/samples/CAM_FRONT/"
+    assert line.startswith(f"simscenes generate: error: cannot write {staged}scene-0002__CAM_FRONT__")
+    assert line.endswith(".jpg: No space left on device (free some space, then run the same command again; "
+                         "what was finished is kept)")
+    assert _tree(out) == before
+    monkeypatch.setattr(Path, "write_bytes", real_write)
+    assert main(args) == 0
+    assert json.loads((out / "v1.0-mini" / "scene.json").read_text())[2]["name"] == "scene-0002"
+
+
 def test_hide_cues_changes_pixels_only(dataset, tmp_path):
     """Cues hidden: same behaviour, same annotations and cue ground truth; a new config hash."""
     root, _ = dataset

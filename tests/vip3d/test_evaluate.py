@@ -313,3 +313,40 @@ def test_an_empty_split_is_one_line_not_a_table_of_zeros(tmp_path, capsys):
     assert out == "" and err.splitlines() == [
         f"vip3d eval: error: {data}: split 'val' has no samples (0 of its 1 scene(s) are in it), nothing to "
         "evaluate; choose another --split, or generate 2 or more scenes so that val gets one"]
+
+
+def test_cli_full_disk_is_one_line_and_keeps_the_old_metrics(gt, tmp_path, capsys, monkeypatch):
+    """ENOSPC while writing --out (simulated: a write on the temp file fails, no file name in the error):
+    one line naming the file, no table printed, the old metrics.json and .md as they were, no temp file."""
+    import errno
+
+    res = tmp_path / "results.json"
+    save_results(res, results_from_gt(gt))
+    out = tmp_path / "out" / "m.json"
+    out.parent.mkdir()
+    out.write_text("old json")
+    out.with_suffix(".md").write_text("old md")
+    real_fdopen = os.fdopen
+
+    class FullDisk:
+        def __init__(self, f):
+            self.f = f
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            self.f.close()
+
+        def write(self, text):
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(os, "fdopen", lambda fd, *a, **k: FullDisk(real_fdopen(fd, *a, **k)))
+    assert main(["eval", "--results", str(res), "--data", str(gt.reader.root), "--future-steps", str(T),
+                 "--no-progress", "--out", str(out)]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and captured.err.splitlines() == [
+        f"vip3d eval: error: cannot write {out}: No space left on device (free some space, then run the same "
+        "command again; what was finished is kept)"]
+    assert sorted(p.name for p in out.parent.iterdir()) == ["m.json", "m.md"]
+    assert out.read_text() == "old json" and out.with_suffix(".md").read_text() == "old md"

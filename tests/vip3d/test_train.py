@@ -214,6 +214,35 @@ def test_damaged_checkpoint_on_resume_is_one_line(data, two_steps, tmp_path, cap
     assert (run / "metrics.jsonl").read_bytes() == metrics and not marker.exists()
 
 
+def test_a_full_disk_while_checkpointing_keeps_the_last_checkpoint(data, two_steps, tmp_path, capsys, monkeypatch):
+    """torch.save on a full disk fails with a RuntimeError and no errno (seen on a 1 MB tmpfs): one line,
+    the last checkpoint byte for byte, no half temp file; with space back --resume goes on."""
+    import shutil
+
+    ds, cfg_file = data
+    run = tmp_path / "run"
+    shutil.copytree(two_steps, run)
+    ckpt = run / "checkpoint.pt"
+    before = ckpt.read_bytes()
+    real_save = torch.save
+
+    def full_disk(obj, f, *args, **kwargs):
+        Path(f).write_bytes(before[:500])  # part of the zip is written before the write fails
+        raise RuntimeError("[enforce fail at inline_container.cc:672] . unexpected pos 576 vs 534")
+
+    monkeypatch.setattr(torch, "save", full_disk)
+    args = ["train", "--data", str(ds), "--preset", "cpu-tiny", "--config", str(cfg_file), "--out", str(run),
+            "--resume", "--max-steps", "4"]
+    assert main(args) == 2
+    assert capsys.readouterr().err.splitlines()[-1:] == [
+        f"vip3d train: error: cannot write the checkpoint {ckpt}.tmp ([enforce fail at inline_container.cc:672]: "
+        f"is the disk full?); {ckpt} is kept as it was: free some space and rerun with --resume"]
+    assert ckpt.read_bytes() == before and not (run / "checkpoint.pt.tmp").exists()
+    monkeypatch.setattr(torch, "save", real_save)
+    assert main(args) == 0
+    assert torch.load(ckpt, weights_only=False)["step"] == 4 and [r["step"] for r in _rows(run)] == [1, 2, 3, 4]
+
+
 def test_half_written_metrics_line_is_dropped_on_resume(data, two_steps, tmp_path, capsys):
     import shutil
 

@@ -8,7 +8,7 @@ from pathlib import Path
 from vip3d.errors import UserError
 from vip3d.evaluate import SUBSETS, EvalConfig, evaluate_files, format_markdown
 from vip3d.metrics.epa import EPAConfig
-from vip3d.metrics.results_file import write_json_atomic
+from vip3d.metrics.results_file import write_json_atomic, write_text_atomic
 from vip3d.output_paths import check_output_file
 
 
@@ -67,9 +67,10 @@ def run(args: argparse.Namespace) -> int:
                      epa=EPAConfig(fp_penalty=args.fp_penalty), subset=args.subset)
     metrics = evaluate_files(args.results, args.data, args.split, cfg, progress=not args.no_progress)
     table = format_markdown(metrics)
+    if args.out is not None:  # first: a disk that fills now is one line, not a table and then an error
+        write_json_atomic(args.out, _clean(metrics))
+        write_text_atomic(args.out.with_suffix(".md"), table)
     print(table, end="")
     if args.out is not None:
-        write_json_atomic(args.out, _clean(metrics))
-        args.out.with_suffix(".md").write_text(table)
         print(f"wrote {args.out} and {args.out.with_suffix('.md')}")
     return 0

@@ -15,6 +15,7 @@ from pathlib import Path
 
 from vip3d.config import Stage
 from vip3d.errors import UserError
+from vip3d.metrics.results_file import write_text_atomic
 from vip3d.predict import DETECTION_MIN_SCORE
 from vip3d.probe import (BANDS, BOX_FEATURES, CLASS_NAMES, COUNTS, MATCH_THRESHOLD_M, MAX_RANGE_M, SOURCES, FrameBoxes,
                          format_table, frame_samples, probe_report, watch_traffic_rad)
@@ -153,10 +154,7 @@ def run_probe(run: ProbeRun) -> dict:
 
 def _write_json(path: Path, obj: dict) -> None:
     """Atomically: a crash leaves the old file or none, never half of one."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=1))
-    tmp.replace(path)
+    write_text_atomic(path, json.dumps(obj, indent=1))
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

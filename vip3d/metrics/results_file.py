@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vip3d.errors import UserError
+from vip3d.errors import UserError, naming
 
 CLASS_NAMES: tuple[str, ...] = ("vehicle", "pedestrian")
 
@@ -175,18 +175,25 @@ def sample_records(token: str, p: SamplePredictions) -> list[dict]:
 
 def write_json_atomic(path: Path | str, obj) -> None:
     """Write JSON through a temporary file in the same folder, so a crash leaves no half file."""
+    write_text_atomic(path, json.dumps(obj))
+
+
+def write_text_atomic(path: Path | str, text: str) -> None:
+    """Write text through a temporary file in the same folder: a crash or a full disk leaves the old
+    file (an OSError then names ``path``)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(obj, fh)
-        os.chmod(tmp, 0o644)  # mkstemp makes it private; a results file is an ordinary file
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with naming(path):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        try:
+            with os.fdopen(fd, "w") as fh:
+                fh.write(text)
+            os.chmod(tmp, 0o644)  # mkstemp makes it private; a results file is an ordinary file
+            os.replace(tmp, path)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
 
 
 def save_results(path: Path | str, results: ResultsFile) -> None:
