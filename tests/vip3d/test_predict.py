@@ -80,7 +80,7 @@ def test_predict_writes_every_sample_in_the_global_frame(tiny_run):
     expect = pred.boxes[:, :3].double().numpy() @ T[:3, :3].T + T[:3, 3]
     got = np.array([r["translation"] for r in first])
     np.testing.assert_allclose(got, expect, atol=1e-4)
-    assert all(r["detection_name"] in ("vehicle", "pedestrian") for r in first)
+    assert all(r["detection_name"] in ("car", "pedestrian") and r["tracking_name"] == r["detection_name"] for r in first)
     assert not list(tmp.glob(".results.json.*"))
 
 

@@ -4,9 +4,16 @@ Format: the nuScenes detection/tracking submission plus trajectories, all in the
 
     {"meta": {"checkpoint": ..., "split": "val", "method": "vip3d", "version": ...},
      "results": {"<sample_token>": [{"sample_token", "translation": [x, y, z], "size": [w, l, h],
-        "rotation": [w, x, y, z], "velocity": [vx, vy], "detection_name": "vehicle|pedestrian",
-        "detection_score", "tracking_id": "7", "tracking_name", "tracking_score",
+        "rotation": [w, x, y, z], "velocity": [vx, vy], "detection_name": "car|pedestrian",
+        "detection_score", "attribute_name", "tracking_id": "7", "tracking_name", "tracking_score",
         "trajectories": [[[x, y] x T] x K] (absolute positions), "trajectory_scores": [K]}, ...]}}
+
+Every record passes the devkit's ``DetectionBox.deserialize`` and ``TrackingBox.deserialize``.
+ViP3D predicts two classes; a vehicle is written as nuScenes' ``car`` and reads back, like every
+other nuScenes vehicle name, as ``vehicle`` (``CLASS_OF_NAME``); ``attribute_name`` comes from the
+box's speed, as nuScenes baselines without an attribute head do (``attribute_of``). ``vehicle`` and
+``pedestrian`` as names (results files before the nuScenes names) still read; ``traffic_cone`` and
+``barrier`` boxes are no ViP3D class and are skipped.
 """
 from __future__ import annotations
 
@@ -22,6 +29,24 @@ import numpy as np
 from vip3d.errors import UserError, naming
 
 CLASS_NAMES: tuple[str, ...] = ("vehicle", "pedestrian")
+#: the nuScenes detection name each class is written as
+NUSCENES_NAME: tuple[str, ...] = ("car", "pedestrian")
+#: nuScenes detection names (and the project's own two) -> class index; vehicle = vehicle.*, as the GT
+CLASS_OF_NAME: dict[str, int] = {
+    **{n: 0 for n in ("car", "truck", "bus", "trailer", "construction_vehicle", "motorcycle", "bicycle", "vehicle")},
+    "pedestrian": 1}
+#: nuScenes detection names that are no ViP3D class: such boxes are skipped on reading
+IGNORED_NAMES: tuple[str, ...] = ("traffic_cone", "barrier")
+MOVING_MPS = 0.2  # a box faster than this is "moving" (attribute_name)
+
+
+def attribute_of(label: int, velocity_xy) -> str:
+    """nuScenes attribute of a predicted box from its speed: vehicle.moving / vehicle.stopped,
+    pedestrian.moving / pedestrian.standing."""
+    moving = float(np.hypot(*velocity_xy[:2])) > MOVING_MPS
+    if CLASS_NAMES[label] == "vehicle":
+        return "vehicle.moving" if moving else "vehicle.stopped"
+    return "pedestrian.moving" if moving else "pedestrian.standing"
 
 
 @dataclass(frozen=True)
@@ -103,8 +128,11 @@ def _parse_sample(token: str, records: list, path: Path) -> SamplePredictions:
         if rec.get("sample_token", token) != token:
             raise UserError(f"{where}: field 'sample_token' is {rec.get('sample_token')!r}, listed under {token!r}")
         name = rec.get("detection_name")
-        if name not in CLASS_NAMES:
-            raise UserError(f"{where}: field 'detection_name' must be one of {CLASS_NAMES}, got {name!r}")
+        if name in IGNORED_NAMES:
+            continue
+        if name not in CLASS_OF_NAME:
+            raise UserError(f"{where}: field 'detection_name' must be a nuScenes detection name "
+                            f"({', '.join(CLASS_OF_NAME)}; or {', '.join(IGNORED_NAMES)}, skipped), got {name!r:.60}")
         if "tracking_id" not in rec:
             raise UserError(f"{where}: field 'tracking_id' is missing")
         try:
@@ -120,14 +148,16 @@ def _parse_sample(token: str, records: list, path: Path) -> SamplePredictions:
         cols["size_wlh"].append(_vector(rec, "size", 3, where))
         cols["rotation"].append(_vector(rec, "rotation", 4, where))
         cols["velocity"].append(_vector(rec, "velocity", 2, where))
-        cols["labels"].append(CLASS_NAMES.index(name))
+        cols["labels"].append(CLASS_OF_NAME[name])
         cols["scores"].append(_number(rec, "detection_score", where))
         cols["tracking_ids"].append(str(rec["tracking_id"]))
         cols["tracking_scores"].append(_number(rec, "tracking_score", where) if "tracking_score" in rec
                                        else cols["scores"][-1])
         cols["trajectories"].append(trajs)
         cols["trajectory_scores"].append(_vector(rec, "trajectory_scores", shape[0], where))
-    ids = np.empty(len(records), dtype=object)
+    if not cols["labels"]:
+        return SamplePredictions.empty()
+    ids = np.empty(len(cols["labels"]), dtype=object)
     ids[:] = cols["tracking_ids"]
     return SamplePredictions(
         np.array(cols["translation"]), np.array(cols["size_wlh"]), np.array(cols["rotation"]),
@@ -160,12 +190,14 @@ def sample_records(token: str, p: SamplePredictions) -> list[dict]:
     """The JSON records of one sample's predictions."""
     out = []
     for i in range(len(p)):
-        name = CLASS_NAMES[int(p.labels[i])]
+        label = int(p.labels[i])
+        name = NUSCENES_NAME[label]
         out.append({
             "sample_token": token, "translation": [float(x) for x in p.translation[i]],
             "size": [float(x) for x in p.size_wlh[i]], "rotation": [float(x) for x in p.rotation[i]],
             "velocity": [float(x) for x in p.velocity[i]], "detection_name": name,
-            "detection_score": float(p.scores[i]), "tracking_id": str(p.tracking_ids[i]),
+            "detection_score": float(p.scores[i]), "attribute_name": attribute_of(label, p.velocity[i]),
+            "tracking_id": str(p.tracking_ids[i]),
             "tracking_name": name, "tracking_score": float(p.tracking_scores[i]),
             "trajectories": np.round(p.trajectories[i].astype(np.float64), 4).tolist(),
             "trajectory_scores": [float(x) for x in p.trajectory_scores[i]],
