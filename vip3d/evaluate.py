@@ -161,7 +161,8 @@ def evaluate(results: ResultsFile, gt, split: str = "val", config: EvalConfig = 
     for c in CLASS_NAMES:
         e, tr = data[c].epa, track[c]
         per_class[c] = {
-            "EPA": e.epa(cfg.epa.fp_penalty), "minADE": e.min_ade, "minFDE": e.min_fde, "MR": e.miss_rate,
+            "EPA": e.epa(cfg.epa.fp_penalty), "minADE": e.min_ade, "minADE_full": e.min_ade_full,
+            "minFDE": e.min_fde, "MR": e.miss_rate,
             "AMOTA": tr.amota, "AMOTP": tr.amotp, "IDS": tr.ids, "MOTA": tr.mota, "MOTP": tr.motp,
             "recall": tr.recall, "mAP": det["AP"][c], "AP_by_threshold": det["AP_by_threshold"][c],
             **tp_errors[c],
@@ -170,7 +171,7 @@ def evaluate(results: ResultsFile, gt, split: str = "val", config: EvalConfig = 
         }
     has_gt = [c for c in CLASS_NAMES if sum(len(s.gt_xy) for s in data[c].detection) > 0]
     mean = {m: mean_over_types({c: per_class[c][m] for c in CLASS_NAMES})
-            for m in ("EPA", "minADE", "minFDE", "MR", "AMOTA", "AMOTP", "MOTA", "MOTP", "recall")}
+            for m in ("EPA", "minADE", "minADE_full", "minFDE", "MR", "AMOTA", "AMOTP", "MOTA", "MOTP", "recall")}
     mean["IDS"] = float(np.nansum([per_class[c]["IDS"] for c in CLASS_NAMES]))
     for m in ("mAP", *TP_ERRORS):
         mean[m] = float(np.mean([per_class[c][m] for c in has_gt])) if has_gt else float("nan")
@@ -239,7 +240,14 @@ def evaluate_files(results_path: Path | str, data_dir: Path | str, split: str = 
     return out
 
 
-_ROWS = (("EPA", "EPA ↑", "{:.3f}"), ("minADE", "minADE [m] ↓", "{:.2f}"), ("minFDE", "minFDE [m] ↓", "{:.2f}"),
+#: the agents each prediction metric averages over: its count in EPACounts (shown beside the figure)
+POPULATION = {"EPA": "num_gt", "minADE": "ade_count", "minADE_full": "fde_count", "minFDE": "fde_count",
+              "MR": "fde_count"}
+POPULATIONS_NOTE = ("Agents counted (n in brackets): EPA over the GT agents with a full future; minADE over every "
+                    "matched GT agent with at least one annotated future step, as ViP3D's reference code; "
+                    "minADE (full), minFDE and MR over the matched agents with a full future only.")
+_ROWS = (("EPA", "EPA ↑", "{:.3f}"), ("minADE", "minADE [m] ↓", "{:.2f}"),
+         ("minADE_full", "minADE (full) [m] ↓", "{:.2f}"), ("minFDE", "minFDE [m] ↓", "{:.2f}"),
          ("MR", "MR ↓", "{:.3f}"), ("AMOTA", "AMOTA ↑", "{:.3f}"), ("AMOTP", "AMOTP [m] ↓", "{:.3f}"),
          ("IDS", "IDS ↓", "{:.0f}"), ("mAP", "mAP ↑", "{:.3f}"), ("ATE", "ATE [m] ↓", "{:.3f}"),
          ("ASE", "ASE ↓", "{:.3f}"), ("AOE", "AOE [rad] ↓", "{:.3f}"), ("AVE", "AVE [m/s] ↓", "{:.3f}"))
@@ -247,6 +255,12 @@ _ROWS = (("EPA", "EPA ↑", "{:.3f}"), ("minADE", "minADE [m] ↓", "{:.2f}"), (
 
 def _fmt(v, pattern: str) -> str:
     return "–" if v is None or (isinstance(v, float) and np.isnan(v)) else pattern.format(v)
+
+
+def _population(per_class: dict, key: str) -> str:
+    """" (n)": how many agents a prediction metric averages over ("" for the others)."""
+    counts = per_class.get("counts", {})
+    return f" ({counts[POPULATION[key]]})" if key in POPULATION and POPULATION[key] in counts else ""
 
 
 def format_markdown(metrics: dict) -> str:
@@ -259,10 +273,11 @@ def format_markdown(metrics: dict) -> str:
     for key, title, pattern in _ROWS:
         if key not in metrics["mean"]:  # a metrics file written before the metric existed
             continue
-        cells = [_fmt(metrics["per_class"][c][key], pattern) for c in CLASS_NAMES]
+        cells = [_fmt(metrics["per_class"][c][key], pattern) + _population(metrics["per_class"][c], key)
+                 for c in CLASS_NAMES]
         lines.append(f"| {title} | " + " | ".join(cells) + f" | {_fmt(metrics['mean'][key], pattern)} |")
     counts = {c: metrics["per_class"][c]["counts"] for c in CLASS_NAMES}
-    lines += ["", "EPA counts: " + "; ".join(
+    lines += ["", POPULATIONS_NOTE, "EPA counts: " + "; ".join(
         f"{c}: N_GT {counts[c]['num_gt']}, hits {counts[c]['num_hit']}, FP {counts[c]['num_fp']}, "
         f"predicted {counts[c]['num_pred']}" for c in CLASS_NAMES)]
     ages = {c: metrics["per_class"][c].get("on_agent_by_track_age") for c in CLASS_NAMES}

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from vip3d.evaluate import SUBSETS
+from vip3d.evaluate import POPULATION, SUBSETS
 
-METRICS = ("minADE", "minFDE", "MR", "EPA")
+METRICS = ("minADE", "minADE_full", "minFDE", "MR", "EPA")
 
 DECOMPOSITION = tuple(f"{c} {part}" for c in ("vehicle", "pedestrian")
                       for part in ("EPA", "match", "hit", "FP penalty"))
@@ -43,6 +43,10 @@ def summarise(results: list[dict]) -> dict:
         out[subset] = {m: {"mean": float(np.mean(v)) if v else None,
                            "std": float(np.std(v, ddof=1)) if len(v) > 1 else (0.0 if v else None), "n": len(v)}
                        for m, v in vals.items()}
+        for m, key in POPULATION.items():  # how many agents each figure averages: classes summed, mean over seeds
+            agents = [sum(c["counts"][key] for c in x["per_class"].values()) for x in scored
+                      if "per_class" in x and all(key in c.get("counts", {}) for c in x["per_class"].values())]
+            out[subset][m]["agents"] = float(np.mean(agents)) if agents else None
     return out
 
 
@@ -132,8 +136,9 @@ def _cell(summary: dict | None, metric: str, subset: str = "all") -> str:
     s = summary[subset][metric]
     if s["mean"] is None:
         return "–"
-    digits = 2 if metric in ("minADE", "minFDE") else 3
-    return f"{s['mean']:.{digits}f} ± {s['std']:.{digits}f} ({s['n']})"
+    digits = 2 if metric in ("minADE", "minADE_full", "minFDE") else 3
+    agents = f"; {s['agents']:.0f} agents" if s.get("agents") is not None else ""
+    return f"{s['mean']:.{digits}f} ± {s['std']:.{digits}f} ({s['n']}{agents})"
 
 
 def _table(title: str, rows: list[tuple[str, str]], summary: dict, metrics=METRICS, subset: str = "all") -> str:
@@ -148,7 +153,10 @@ def format_tables(summary: dict, report: dict) -> str:
     head = (f"# ViP3D on SimScenes: preset {report['preset']}, seeds {report['seeds']}\n\n"
             "Each cell: mean ± std over seeds (number of seeds that finished); metrics averaged over vehicle "
             f"and pedestrian; horizon {report['eval_future_steps']} keyframes; EPA with alpha 0.5 and 2 m "
-            "thresholds; MR: minFDE > 2 m on matched agents.\n\n")
+            "thresholds; MR: minFDE > 2 m on matched agents. Agents counted (after the seeds, classes summed, mean "
+            "over seeds): minADE over every matched GT agent with at least one annotated future step, as ViP3D's "
+            "reference code; minADE_full, minFDE and MR over the matched agents with a full future; EPA over the GT "
+            "agents with a full future.\n\n")
     t1 = _table("Table 1: traditional pipeline vs ViP3D",
                 [("Traditional (detector -> Kalman filter -> predictor)", "traditional-kf"),
                  ("Traditional (detector -> CenterPoint tracker -> predictor)", "traditional-centerpoint"),

@@ -129,6 +129,10 @@ def test_false_positives_and_misses(gt):
     assert v["minFDE"] == pytest.approx(4 * 3.0 / 10)
     # 13 matched vehicles with a valid step (truck_late at sample 3 has none); car_ahead ADE (0 + 3) / 2
     assert v["minADE"] == pytest.approx(4 * 1.5 / 13)
+    assert v["minADE_full"] == pytest.approx(4 * 1.5 / 10)  # minFDE's 10 agents with a full future
+    md = format_markdown(m)
+    assert "| minADE [m] ↓ | 0.46 (13) | 0.00 (4) | 0.23 |" in md
+    assert "| minADE (full) [m] ↓ | 0.60 (10) | 0.00 (4) | 0.30 |" in md and "| MR ↓ | 0.400 (10) |" in md
     assert v["mAP"] == pytest.approx(1.0)  # boxes untouched
 
 
@@ -183,7 +187,8 @@ def test_identity_switch(gt):
 
 def test_markdown_table(gt):
     md = format_markdown(evaluate(results_from_gt(gt, extra_fp=True), gt, "val", CFG))
-    assert "| EPA ↑ | 0.800 | 1.000 | 0.900 |" in md
+    assert "| EPA ↑ | 0.800 (10) | 1.000 (4) | 0.900 |" in md  # (n): the GT agents with a full future
+    assert "Agents counted (n in brackets): EPA over the GT agents with a full future; minADE over every " in md
     assert "Boxes within 2 m of an agent, by track age [keyframes] (boxes): vehicle: 0 " in md
     assert "Evaluation time" in md
 
@@ -205,7 +210,7 @@ def test_cli_writes_json_and_markdown(gt, tmp_path, capsys):
     m = json.loads(out.read_text())
     assert m["per_class"]["vehicle"]["EPA"] == pytest.approx(0.8)
     assert out.with_suffix(".md").read_text().startswith("Split `val`")
-    assert "| EPA ↑ | 0.800 |" in capsys.readouterr().out
+    assert "| EPA ↑ | 0.800 (10) |" in capsys.readouterr().out
 
 
 def test_cli_malformed_results_names_sample_and_field(gt, tmp_path, capsys):

@@ -536,3 +536,22 @@ def test_a_dataset_without_a_val_split_is_refused_before_any_cell(tmp_path, caps
         f"vip3d experiments: error: {data}: split 'val' has no samples (0 of its 1 scene(s) are in it), nothing "
         "to evaluate the grid on; choose another --split, or generate 2 or more scenes so that val gets one"]
     assert not (tmp_path / "r" / "cells").exists()
+
+
+def test_tables_name_how_many_agents_each_figure_averages():
+    """minADE counts every matched agent with a future step, minADE_full / minFDE / MR only those with a
+    full future, EPA the GT agents with a full future: classes summed, mean over seeds."""
+    from vip3d.experiment_tables import _cell
+
+    def cell(ade_count, fde_count):
+        rest = {"num_gt_all": 9, "num_hit": 1, "num_fp": 0}
+        per_class = {"vehicle": {"EPA": 0.1, "counts": {"ade_count": ade_count, "fde_count": fde_count, "num_gt": 9,
+                                                        **rest}},
+                     "pedestrian": {"EPA": 0.1, "counts": {"ade_count": 4, "fde_count": 3, "num_gt": 5, **rest}}}
+        return {"status": "done", "all": {"mean": {"EPA": 0.1, "minADE": 1.0, "minADE_full": 1.5, "minFDE": 2.0,
+                                                   "MR": 0.5}, "per_class": per_class,
+                                          "meta": {"config": {"epa": {"fp_penalty": 0.5}}}}}
+    s = summarise([cell(10, 8), cell(12, 8)])
+    assert [s["all"][m]["agents"] for m in ("minADE", "minADE_full", "minFDE", "MR", "EPA")] == [15, 11, 11, 11, 14]
+    assert _cell(s, "minADE") == "1.00 ± 0.00 (2; 15 agents)" and _cell(s, "EPA") == "0.100 ± 0.000 (2; 14 agents)"
+    assert _cell(s, "AMOTA") == "–"  # no population, no AMOTA in these cells

@@ -64,6 +64,8 @@ class EPACounts:
         num_fp: predicted agents matched to no GT agent.
         num_pred: predicted agents.
         ade_sum / ade_count: minADE [m] summed over matched selected agents with a valid step.
+        ade_full_sum: minADE [m] summed over matched selected agents with a full future (the minFDE
+            population, fde_count of them): a minADE comparable with minFDE.
         fde_sum / fde_count: minFDE [m] summed over matched selected agents with a full future.
         miss_count: of those, agents with minFDE > threshold.
     """
@@ -75,6 +77,7 @@ class EPACounts:
     num_pred: int = 0
     ade_sum: float = 0.0
     ade_count: int = 0
+    ade_full_sum: float = 0.0
     fde_sum: float = 0.0
     fde_count: int = 0
     miss_count: int = 0
@@ -92,6 +95,11 @@ class EPACounts:
     def min_ade(self) -> float:
         """Mean minADE [m] of matched agents; NaN when none."""
         return self.ade_sum / self.ade_count if self.ade_count else float("nan")
+
+    @property
+    def min_ade_full(self) -> float:
+        """Mean minADE [m] of matched full-future agents (minFDE's population); NaN when none."""
+        return self.ade_full_sum / self.fde_count if self.fde_count else float("nan")
 
     @property
     def min_fde(self) -> float:
@@ -150,7 +158,7 @@ def epa_frame(pred_xy: np.ndarray, pred_trajs: np.ndarray, gt_xy: np.ndarray, gt
     matched = match_agents(pred_xy, gt_xy, config.match_threshold_m)
     num_fp = len(pred_xy) - int((matched >= 0).sum())
     scored = (matched >= 0) & selected & gt_future_valid.any(axis=1)
-    ade_sum = fde_sum = 0.0
+    ade_sum = ade_full_sum = fde_sum = 0.0
     ade_count = fde_count = num_hit = miss_count = 0
     if scored.any():
         g = np.flatnonzero(scored)
@@ -163,11 +171,12 @@ def epa_frame(pred_xy: np.ndarray, pred_trajs: np.ndarray, gt_xy: np.ndarray, gt
         if with_full.any():
             fde = min_fde_k(trajs[with_full], gt_f[with_full], valid[with_full])
             fde_sum, fde_count = float(fde.sum()), int(with_full.sum())
+            ade_full_sum = float(ade[with_full].sum())
             num_hit = int((fde <= config.hit_threshold_m).sum())
             miss_count = fde_count - num_hit
     return EPACounts(num_gt=int((full & selected).sum()), num_gt_all=int(full.sum()), num_hit=num_hit,
                      num_fp=num_fp, num_pred=len(pred_xy), ade_sum=ade_sum, ade_count=ade_count,
-                     fde_sum=fde_sum, fde_count=fde_count, miss_count=miss_count)
+                     ade_full_sum=ade_full_sum, fde_sum=fde_sum, fde_count=fde_count, miss_count=miss_count)
 
 
 def mean_over_types(values: dict[str, float]) -> float:

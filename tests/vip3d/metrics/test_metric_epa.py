@@ -32,6 +32,8 @@ def test_scenario_counts_and_epa():
     assert c.epa() == pytest.approx((1 - 0.5 * 1) / 2)  # 0.25
     # minADE over the 3 matched agents: A 0.5 (mode 0), B 2.5, C 1.0 (its one valid step)
     assert c.min_ade == pytest.approx((0.5 + 2.5 + 1.0) / 3)
+    # the same over minFDE's population, the 2 with a full future: A 0.5, B 2.5 (C has one valid step)
+    assert c.min_ade_full == pytest.approx((0.5 + 2.5) / 2) and (c.ade_count, c.fde_count) == (3, 2)
     # minFDE and MR over the 2 matched agents with a full future: A 1, B 5
     assert c.min_fde == pytest.approx(3.0)
     assert c.miss_rate == pytest.approx(0.5)
