@@ -11,7 +11,8 @@ import pytest
 
 from test_writer_fakes import write_fake_dataset
 
-nuscenes = pytest.importorskip("nuscenes")
+nuscenes = pytest.importorskip("nuscenes",
+                               reason="nuscenes-devkit: scripts/setup.sh installs it (not .[test]: numpy<2 pin)")
 from nuscenes.nuscenes import NuScenes  # noqa: E402
 from nuscenes.utils.geometry_utils import view_points  # noqa: E402
 

@@ -313,17 +313,28 @@ def test_a_full_disk_in_a_scene_is_one_line_and_keeps_the_finished_ones(dataset,
 
 
 def test_hide_cues_changes_pixels_only(dataset, tmp_path):
-    """Cues hidden: same behaviour, same annotations and cue ground truth; a new config hash."""
+    """Cues hidden: same behaviour, same annotations and cue ground truth; a new config hash; the images
+    of the scene whose annotated agents show brake lights and heads change. (Scene-0000's change too,
+    from agents beyond the 60 m annotation range: a braking car, pedestrians' heads.)"""
     root, _ = dataset
     out = tmp_path / "hidden"
-    generate_dataset(GenerateConfig(out_dir=out, scenes=1, seed=SEED, preset="mini", rig_scale=SCALE,
+    generate_dataset(GenerateConfig(out_dir=out, scenes=SCENES, seed=SEED, preset="mini", rig_scale=SCALE,
                                     hide_cues=True, world_overrides=keyframe_override("mini", KEYFRAMES),
                                     progress=False))
-    part = lambda r: json.loads((r / ".simscenes" / "scenes" / "scene-0000.json").read_text())
-    shown, hidden = part(root), part(out)
-    assert shown["config_hash"] != hidden["config_hash"]
-    for table in ("sample", "sample_annotation", "instance", "ego_pose", "simscenes_cues", "simscenes_intents"):
-        assert shown["tables"][table] == hidden["tables"][table], table
+    for name in ("scene-0000", "scene-0001"):
+        part = lambda r: json.loads((r / ".simscenes" / "scenes" / f"{name}.json").read_text())  # noqa: E731
+        shown, hidden = part(root), part(out)
+        assert shown["config_hash"] != hidden["config_hash"]
+        for table in ("sample", "sample_annotation", "instance", "ego_pose", "simscenes_cues", "simscenes_intents"):
+            assert shown["tables"][table] == hidden["tables"][table], (name, table)
+        cues = shown["tables"]["simscenes_cues"]
+        shows = any(c["indicator_lit"] or c["brake"] or c.get("head_yaw") not in (None, 0.0) for c in cues)
+        assert shows == (name == "scene-0001"), name  # this seed: scene-0000 shows no cue, scene-0001 does
+        images = sorted(p.relative_to(root) for p in root.glob(f"samples/CAM_*/{name}__*.jpg"))
+        assert len(images) == 6 * KEYFRAMES
+        changed = [p for p in images if (root / p).read_bytes() != (out / p).read_bytes()]
+        if shows:  # a --hide-cues that did nothing would pass every check above
+            assert changed, f"--hide-cues left every image of {name} unchanged"
     gen = json.loads((out / "v1.0-mini" / "simscenes_generator.json").read_text())
     assert gen["hide_cues"] is True
 

@@ -12,8 +12,10 @@ from simscenes.hdmap import arcline_path
 from simscenes.scene import simulate_scene
 from simscenes.town import build_town
 
-map_api = pytest.importorskip("nuscenes.map_expansion.map_api")
-arcline_utils = pytest.importorskip("nuscenes.map_expansion.arcline_path_utils")
+map_api = pytest.importorskip("nuscenes.map_expansion.map_api",
+                              reason="nuscenes-devkit: scripts/setup.sh installs it (not .[test]: numpy<2 pin)")
+arcline_utils = pytest.importorskip("nuscenes.map_expansion.arcline_path_utils",
+                                    reason="nuscenes-devkit: scripts/setup.sh installs it (not .[test]: numpy<2 pin)")
 
 
 def test_arcline_straight_and_arc():

@@ -55,8 +55,10 @@ def test_generated_dataset_reads_and_is_consistent(generated):
 
 @pytest.mark.slow
 def test_generated_geometry_agrees_with_the_devkit(generated):
-    nuscenes = pytest.importorskip("nuscenes.nuscenes")
-    geometry_utils = pytest.importorskip("nuscenes.utils.geometry_utils")
+    nuscenes = pytest.importorskip("nuscenes.nuscenes",
+                                   reason="nuscenes-devkit: scripts/setup.sh installs it (not .[test]: numpy<2 pin)")
+    geometry_utils = pytest.importorskip("nuscenes.utils.geometry_utils",
+                                         reason="nuscenes-devkit: scripts/setup.sh installs it (not .[test]: numpy<2 pin)")
     reader = NuScenesReader(generated)
     nusc = nuscenes.NuScenes(version=reader.version, dataroot=str(generated), verbose=False)
     token = reader.scenes[0].sample_tokens[3]

@@ -105,8 +105,10 @@ def test_camera_with_its_own_ego_pose_maps_into_the_lidar_ego_frame(fake_copy):
 
 def test_box_centres_in_camera_frames_agree_with_the_devkit(fake_copy):
     """The devkit's get_sample_data (boxes in each camera frame) against our ego-frame ground truth."""
-    nuscenes = pytest.importorskip("nuscenes.nuscenes")
-    geometry_utils = pytest.importorskip("nuscenes.utils.geometry_utils")
+    nuscenes = pytest.importorskip("nuscenes.nuscenes",
+                                   reason="nuscenes-devkit: scripts/setup.sh installs it (not .[test]: numpy<2 pin)")
+    geometry_utils = pytest.importorskip("nuscenes.utils.geometry_utils",
+                                         reason="nuscenes-devkit: scripts/setup.sh installs it (not .[test]: numpy<2 pin)")
     meta = fake_copy / "v1.0-fake"
     poses = json.loads((meta / "ego_pose.json").read_text())
     for p in poses:  # a camera that fired 0.7 m later than the lidar, like real nuScenes

@@ -43,7 +43,8 @@ def test_curved_arclines_quarter_circles():
 
 
 def test_matches_devkit_discretisation():
-    au = pytest.importorskip("nuscenes.map_expansion.arcline_path_utils")
+    au = pytest.importorskip("nuscenes.map_expansion.arcline_path_utils",
+                             reason="nuscenes-devkit: scripts/setup.sh installs it (not .[test]: numpy<2 pin)")
     for path in (MAP_STRAIGHT, MAP_CURVE, {"start_pose": [3.0, -2.0, 2.0], "shape": "RLR", "radius": 7.0,
                                            "segment_length": [4.0, 6.0, 3.0]}):
         ours = discretize_arcline(path, 0.5)

@@ -37,7 +37,8 @@ def test_samples_in_order_and_sweeps_ignored(reader):
 
 
 def test_sample_matches_devkit_sample_data(fake_root, reader):
-    nuscenes = pytest.importorskip("nuscenes.nuscenes")
+    nuscenes = pytest.importorskip("nuscenes.nuscenes",
+                                   reason="nuscenes-devkit: scripts/setup.sh installs it (not .[test]: numpy<2 pin)")
     nusc = nuscenes.NuScenes(version="v1.0-fake", dataroot=str(fake_root), verbose=False)
     for rec in nusc.sample:
         ours = {ch: sd["token"] for ch, sd in reader.sample_data[rec["token"]].items()}
@@ -122,7 +123,8 @@ def test_splits_file_then_fallback(fake_copy):
 
 
 def test_official_splits_for_real_nuscenes_names():
-    pytest.importorskip("nuscenes.utils.splits")
+    pytest.importorskip("nuscenes.utils.splits",
+                        reason="nuscenes-devkit: scripts/setup.sh installs it (not .[test]: numpy<2 pin)")
     assert _official_splits("v1.0-mini", {"scene-0061", "scene-0103"}) == {
         "train": ["scene-0061"], "val": ["scene-0103"]}
     assert _official_splits("v1.0-mini", {"scene-0061", "my-scene"}) is None

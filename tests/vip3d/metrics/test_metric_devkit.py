@@ -8,7 +8,8 @@ from vip3d.metrics.detection import (DIST_THRESHOLDS_M, BoxAttributes, Detection
 from vip3d.metrics.prediction import is_miss, min_ade_k, min_fde_k
 from vip3d.metrics.tracking import TrackingFrame, interpolate_tracks, tracking_metrics
 
-pred_metrics = pytest.importorskip("nuscenes.eval.prediction.metrics", reason="nuscenes-devkit not installed")
+pred_metrics = pytest.importorskip("nuscenes.eval.prediction.metrics",
+                                   reason="nuscenes-devkit: scripts/setup.sh installs it (not .[test]: numpy<2 pin)")
 
 
 def test_prediction_metrics_match_devkit_for_every_k():

@@ -7,7 +7,8 @@ import pytest
 
 from vip3d.metrics.results_file import ResultsFile, SamplePredictions, attribute_of, load_results, save_results
 
-loaders = pytest.importorskip("nuscenes.eval.common.loaders", reason="nuscenes-devkit not installed")
+loaders = pytest.importorskip("nuscenes.eval.common.loaders",
+                              reason="nuscenes-devkit: scripts/setup.sh installs it (not .[test]: numpy<2 pin)")
 
 
 def _predictions() -> SamplePredictions:
