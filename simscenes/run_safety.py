@@ -9,8 +9,8 @@ their parent, a finished mark that lists the scene's files, and no stray temp fi
   rerun cleans up; where that is not available, a worker whose parent is gone refuses to commit.
 - `staged_files` / `files_complete`: a scene's finished mark (its parts file) lists every file it
   moved in with its size; a resume trusts the mark only if they are all there.
-- `clean_stale`: the staging folders and `.NAME.tmpPID` files a kill left behind are removed (under
-  the lock) before any scene is generated.
+- `clean_stale`: the staging folders (`<scene>.<pid>`) and `.NAME.tmpPID` files a kill left behind
+  are removed before any scene is generated: those of processes that are not alive on this host.
 """
 from __future__ import annotations
 
@@ -24,7 +24,7 @@ import sys
 from pathlib import Path
 
 from simscenes.errors import UserError
-from simscenes.writer.jsonio import remove_stray_temp_files
+from simscenes.writer.jsonio import process_alive, remove_stray_temp_files
 
 _PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 _PARENT_PID: int | None = None  # set in pool workers only: the pid of the generate process
@@ -35,10 +35,11 @@ class ParentGone(RuntimeError):
 
 
 class DatasetLock:
-    """Exclusive, non-blocking flock on `<state_dir>/generate.lock` for one generate run."""
+    """Exclusive, non-blocking flock on `<state_dir>/<name>` for one generate run (a run that shares
+    the folder with others on purpose, one shard of several, would take a lock of its own name)."""
 
-    def __init__(self, state_dir: Path, out: Path):
-        self.path = Path(state_dir) / "generate.lock"
+    def __init__(self, state_dir: Path, out: Path, name: str = "generate.lock"):
+        self.path = Path(state_dir) / name
         self.out = out
         self._fd: int | None = None
 
@@ -96,12 +97,13 @@ def files_complete(out: Path, files: dict[str, int]) -> bool:
 
 
 def clean_stale(out: Path, state_dir: Path, version_dir: str) -> None:
-    """Remove what a killed run left behind: staging folders and temp files of interrupted writes.
-
-    Call only while holding the DatasetLock: no other run can be using them then, and orphaned
-    workers of a killed run died with it.
-    """
-    shutil.rmtree(state_dir / "staging", ignore_errors=True)
+    """Remove what a killed run left behind: the staging folders and temp files of interrupted writes
+    whose process is dead (orphaned workers of a killed run died with it; a live process's are kept)."""
+    staging = state_dir / "staging"
+    for folder in sorted(staging.iterdir()) if staging.is_dir() else []:
+        pid = folder.name.rsplit(".", 1)[-1]
+        if not pid.isdigit() or int(pid) == os.getpid() or not process_alive(int(pid)):  # no pid: an older run's
+            shutil.rmtree(folder, ignore_errors=True)
     for folder in (out, state_dir, state_dir / "scenes", out / version_dir, out / "maps",
                    out / "maps" / "expansion"):
         remove_stray_temp_files(folder)

@@ -71,7 +71,8 @@ def atomic_write_json(path: Path, records) -> None:
     atomic_write_bytes(path, dumps_table(records))
 
 
-def _process_alive(pid: int) -> bool:
+def process_alive(pid: int) -> bool:
+    """Whether a process with this pid runs on this host."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -88,7 +89,7 @@ def remove_stray_temp_files(folder: Path) -> list[Path]:
         return removed
     for path in sorted(Path(folder).iterdir()):
         m = _TEMP_NAME.match(path.name)
-        if m and path.is_file() and (int(m.group(1)) == os.getpid() or not _process_alive(int(m.group(1)))):
+        if m and path.is_file() and (int(m.group(1)) == os.getpid() or not process_alive(int(m.group(1)))):
             path.unlink(missing_ok=True)
             removed.append(path)
     return removed

@@ -224,8 +224,8 @@ def test_resume_regenerates_a_finished_scene_with_a_missing_file(dataset, tmp_pa
 
 
 def test_rerun_removes_a_killed_runs_temp_files_and_staging(dataset, tmp_path):
-    """A kill while a table was being written leaves `.NAME.tmpPID`; the next run removes it (and a
-    stale staging folder), and a live writer's temp file is left alone."""
+    """A kill while a table was being written leaves `.NAME.tmpPID`; the next run removes it (and the
+    staging folders of dead processes), and a live process's temp file and staging folder are left alone."""
     import shutil
 
     root, _ = dataset
@@ -239,11 +239,19 @@ def test_rerun_removes_a_killed_runs_temp_files_and_staging(dataset, tmp_path):
     for path in stray:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_bytes(b'[{"tok')
-    live = out / "v1.0-mini" / f".scene.json.tmp{os.getppid()}"  # a live process (pytest's parent)
-    live.write_bytes(b"[")
+    stray.append(out / ".simscenes" / "staging" / "scene-0000" / "a.jpg")  # an older generator's staging
+    stray[-1].parent.mkdir(parents=True)
+    stray[-1].write_bytes(b"x")
+    live = [out / "v1.0-mini" / f".scene.json.tmp{os.getppid()}",  # a live process's (pytest's parent)
+            out / ".simscenes" / "staging" / f"scene-0001.{os.getppid()}" / "a.jpg"]
+    for path in live:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(b"[")
     summary = generate_dataset(_config(out))
     assert summary["generated"] == [] and summary["skipped"] == 2
-    live.unlink()
+    assert not any(p.exists() for p in stray) and all(p.read_bytes() == b"[" for p in live)
+    live[0].unlink()
+    shutil.rmtree(live[1].parent.parent)
     assert _tree(out) == _tree(root)
 
 
