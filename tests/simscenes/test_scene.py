@@ -65,6 +65,9 @@ def test_no_box_overlaps(scene):
 
 def test_right_turns_have_negative_yaw_rate(scene):
     town, rec, _ = scene
+    if town.kind == "arterial":
+        assert not any(it.intent in ("left", "right") for it in rec.intents.values())
+        pytest.skip("the arterial has no turning routes (its lane changes are MOBIL's, not routes)")
     seen = 0
     for iid, tr in _tracks(rec).items():
         intent = rec.intents[iid]
@@ -74,9 +77,9 @@ def test_right_turns_have_negative_yaw_rate(scene):
         turn = yaws[-1] - yaws[0]
         if abs(turn) < np.radians(60):  # left the scene before finishing its turn
             continue
-        seen += 1
-        assert np.sign(turn) == (-1 if intent.intent == "right" else 1) or town.kind == "roundabout"
-    assert town.kind == "arterial" or seen >= 1
+        seen += 1  # the roundabout too: a completed exit's net heading change has the turn's sign
+        assert np.sign(turn) == (-1 if intent.intent == "right" else 1), (iid, intent.intent, np.degrees(turn))
+    assert seen >= 1, "no agent finished a turn: nothing was checked"
 
 
 def test_indicator_on_before_the_manoeuvre(scene):
@@ -103,11 +106,16 @@ def test_indicator_on_before_the_manoeuvre(scene):
 
 
 def test_brake_lights_when_stopped(scene):
-    _town, rec, _ = scene
+    town, rec, _ = scene
+    stopped = 0
     for tr in _tracks(rec).values():
         for _k, a in tr:
             if a.kind in VEHICLES and np.linalg.norm(a.velocity) < 0.05:
                 assert a.cue.brake and a.visual.lamps.brake_lit
+                stopped += 1
+    if town.kind == "arterial" and stopped == 0:
+        pytest.skip("no vehicle stops on the arterial (no junction to yield at): nothing to check")
+    assert stopped > 0, "no vehicle stopped: nothing was checked"
 
 
 def test_pedestrian_head_at_the_kerb(scene):

@@ -44,20 +44,25 @@ def test_vehicles_drive_on_the_right(town):
 
 
 def test_turn_handedness(town):
-    for r in town.routes:
+    turns = [r for r in town.routes if r.intent in ("left", "right")]
+    if town.kind == "arterial":
+        assert turns == []
+        pytest.skip("the arterial has no turning routes (its lane changes are MOBIL's, not routes)")
+    assert {r.intent for r in turns} == {"left", "right"}, "both turns must be checked"
+    for r in turns:  # the whole route's heading change: the roundabout's exits too
         d = heading_change(town.lanes, r.lanes)
         if r.intent == "right":
             assert d < -np.radians(45)
-        elif r.intent == "left":
+        else:
             assert d > np.radians(45)
+    if town.kind == "roundabout":
+        return  # its first junction lane is the entry, a right curve whatever the exit
     # inside junction lanes a right turn has a negative yaw rate along the lane
-    for r in town.routes:
-        if r.intent in ("left", "right"):
-            k = next(k for k in r.lanes if town.lanes[k].role == "junction")
-            lane = town.lanes[k].lane
-            rate = (lane.heading_at(lane.length) - lane.heading_at(0.0)) / lane.length
-            if town.kind != "roundabout":
-                assert np.sign(rate) == (-1 if r.intent == "right" else 1)
+    for r in turns:
+        k = next(k for k in r.lanes if town.lanes[k].role == "junction")
+        lane = town.lanes[k].lane
+        rate = (lane.heading_at(lane.length) - lane.heading_at(0.0)) / lane.length
+        assert np.sign(rate) == (-1 if r.intent == "right" else 1)
 
 
 def test_roundabout_circulates_counter_clockwise():
