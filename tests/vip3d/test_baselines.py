@@ -237,16 +237,30 @@ def test_baseline_methods_run_through_predict_and_eval(baseline_setup, method, p
     assert data["meta"]["method"] == method and len(data["results"]) == 6
     boxes = [b for recs in data["results"].values() for b in recs]
     assert boxes and all(np.array(b["trajectories"]).shape == (2, 12, 2) for b in boxes)
-    assert main(["eval", "--results", str(out), "--data", str(root), "--future-steps", "2", "--no-progress"]) == 0
+    metrics = tmp / f"{method}-metrics.json"
+    assert main(["eval", "--results", str(out), "--data", str(root), "--future-steps", "2", "--no-progress",
+                 "--out", str(metrics)]) == 0
+    m = json.loads(metrics.read_text())
+    # the evaluation of these results: the val scene's 6 samples, 4 with a 2-step horizon, its 10 vehicles /
+    # 4 pedestrians with a full future; every box of the file counted once at those 4 samples or not at all
+    assert (m["meta"]["num_samples"], m["meta"]["num_samples_prediction"]) == (6, 4)
+    counts = {c: m["per_class"][c]["counts"] for c in ("vehicle", "pedestrian")}
+    assert (counts["vehicle"]["num_gt"], counts["pedestrian"]["num_gt"]) == (10, 4)
+    assert 0 < sum(k["num_pred"] for k in counts.values()) <= len(boxes)
+    for c, k in counts.items():  # EPA from its own counts, as the paper defines it
+        epa = k["num_hit"] / k["num_gt"] - 0.5 * k["num_fp"] / k["num_gt_all"]
+        assert m["per_class"][c]["EPA"] == pytest.approx(epa) and k["num_fp"] <= k["num_pred"]
 
 
-def test_query_predictor_with_the_wrong_method_is_a_user_error(baseline_setup):
+def test_query_predictor_with_the_wrong_method_is_a_user_error(baseline_setup, capsys):
     from vip3d.cli import main
 
     root, ckpt, tmp, _, _ = baseline_setup
     rc = main(["predict", "--checkpoint", str(ckpt), "--data", str(root), "--out", str(tmp / "x.json"),
                "--method", "trajectories", "--predictor", str(tmp / "queries.pt"), "--no-progress"])
     assert rc == 2
+    assert capsys.readouterr().err.splitlines() == [
+        f"vip3d predict: error: {tmp / 'queries.pt'}: method 'trajectories' needs a predictor without query inputs"]
 
 
 def test_track_scores_set_the_traditional_trackers_thresholds(baseline_setup):
