@@ -1,4 +1,5 @@
-"""Projection: every camera sees each agent inside that agent's projected 3D box, and never behind it."""
+"""Projection: every camera sees each agent inside that agent's projected 3D box, never behind it,
+and a box in full view is covered by its agent (a box drawn too large would contain it too)."""
 import math
 
 import numpy as np
@@ -39,6 +40,8 @@ def test_projection_all_six_cameras(renderer, flat_world, rig):
     frames = renderer.render(EGO, agents)
     assert [f.name for f in frames] == list(rig.names)
     checked = {name: 0 for name in rig.names}
+    covered = 0
+    boxy = (AgentKind.CAR, AgentKind.TRUCK, AgentKind.BUS, AgentKind.PARKED_CAR)  # fill their boxes' sides
     for cam, f in zip(rig, frames):
         assert f.rgb.shape == (225, 400, 3) and f.rgb.dtype == np.uint8
         assert f.depth.shape == (225, 400) and f.depth.dtype == np.float32
@@ -55,8 +58,17 @@ def test_projection_all_six_cameras(renderer, flat_world, rig):
             inside = shapely.contains_xy(hull, xs + 0.5, ys + 0.5).mean()
             assert inside >= 0.95, f"{cam.name}: only {inside:.1%} of agent {a.instance_id} inside its box"
             checked[cam.name] += 1
+            (x0, y0), (x1, y1) = uv.min(axis=0), uv.max(axis=0)
+            if x0 >= 0 and y0 >= 0 and x1 <= f.instance.shape[1] and y1 <= f.instance.shape[0]:  # in full view
+                tall = (ys.max() + 1 - ys.min()) / (y1 - y0)  # measured here: 0.90-0.99 for every kind
+                assert tall >= 0.85, f"{cam.name}: agent {a.instance_id} spans {tall:.0%} of its box's height"
+                if a.kind in boxy:  # measured: width 0.99-1.0, 66-89 % of the box's outline
+                    wide, fill = (xs.max() + 1 - xs.min()) / (x1 - x0), len(xs) / hull.area
+                    assert wide >= 0.85 and fill >= 0.5, f"{cam.name}: agent {a.instance_id} {wide:.0%} {fill:.0%}"
+                    covered += 1
     # Every camera really saw agents (a wrong extrinsic would leave a camera empty or mismatched).
     assert all(n >= 2 for n in checked.values()), checked
+    assert covered >= 5, covered
 
 
 def test_agents_not_listed_are_hidden(renderer, flat_world):
