@@ -45,6 +45,8 @@ import numpy as np
 from vip3d.baselines.predictor import PredictorConfig, PredictorTrainConfig
 from vip3d.cell_lock import claim, holder_of, release
 from vip3d.config import FRAME_HEADINGS, DecoderKind, PredictionFrame, changed_fields, get_preset, load_config
+from vip3d.data.nuscenes_reader import NuScenesReader
+from vip3d.data.splits import nonempty_split
 from vip3d.errors import UserError
 from vip3d.evaluate import SUBSETS
 from vip3d.experiment_tables import expected_outcomes, format_tables, summarise
@@ -156,7 +158,8 @@ def weights_sha256(path: Path) -> str:
     """sha256 of the weights in a checkpoint or predictor file (their names, dtypes, shapes and values),
     not of the file, which also holds timings: a training repeated bit for bit has the same digest."""
     import torch
-    state = torch.load(path, map_location="cpu", weights_only=False)["model"]
+    from vip3d.safe_load import safe_torch_load
+    state = safe_torch_load(path)["model"]
     digest = hashlib.sha256()
     for name in sorted(state):
         t = state[name].detach().cpu().contiguous().reshape(-1)
@@ -201,6 +204,10 @@ class Grid:
             if not root.is_dir():
                 flag = "--data" if tag == "cues" else "--data-hidden"
                 raise UserError(f"{root}: dataset directory not found ({flag})")
+        for root in self.datasets.values():  # before any cell: the grid trains on train, scores on val
+            reader = NuScenesReader(root)
+            nonempty_split(reader, "train", "train the grid's models on")
+            nonempty_split(reader, "val", "evaluate the grid on")
         self.fingerprints = {t: dataset_fingerprint(r) for t, r in self.datasets.items()}
         self.base_cfg = self._base_cfg()
         self.cells: dict[str, dict] = {}

@@ -129,6 +129,10 @@ def test_false_positives_and_misses(gt):
     assert v["minFDE"] == pytest.approx(4 * 3.0 / 10)
     # 13 matched vehicles with a valid step (truck_late at sample 3 has none); car_ahead ADE (0 + 3) / 2
     assert v["minADE"] == pytest.approx(4 * 1.5 / 13)
+    assert v["minADE_full"] == pytest.approx(4 * 1.5 / 10)  # minFDE's 10 agents with a full future
+    md = format_markdown(m)
+    assert "| minADE [m] ↓ | 0.46 (13) | 0.00 (4) | 0.23 |" in md
+    assert "| minADE (full) [m] ↓ | 0.60 (10) | 0.00 (4) | 0.30 |" in md and "| MR ↓ | 0.400 (10) |" in md
     assert v["mAP"] == pytest.approx(1.0)  # boxes untouched
 
 
@@ -183,7 +187,8 @@ def test_identity_switch(gt):
 
 def test_markdown_table(gt):
     md = format_markdown(evaluate(results_from_gt(gt, extra_fp=True), gt, "val", CFG))
-    assert "| EPA ↑ | 0.800 | 1.000 | 0.900 |" in md
+    assert "| EPA ↑ | 0.800 (10) | 1.000 (4) | 0.900 |" in md  # (n): the GT agents with a full future
+    assert "Agents counted (n in brackets): EPA over the GT agents with a full future; minADE over every " in md
     assert "Boxes within 2 m of an agent, by track age [keyframes] (boxes): vehicle: 0 " in md
     assert "Evaluation time" in md
 
@@ -205,7 +210,7 @@ def test_cli_writes_json_and_markdown(gt, tmp_path, capsys):
     m = json.loads(out.read_text())
     assert m["per_class"]["vehicle"]["EPA"] == pytest.approx(0.8)
     assert out.with_suffix(".md").read_text().startswith("Split `val`")
-    assert "| EPA ↑ | 0.800 |" in capsys.readouterr().out
+    assert "| EPA ↑ | 0.800 (10) |" in capsys.readouterr().out
 
 
 def test_cli_malformed_results_names_sample_and_field(gt, tmp_path, capsys):
@@ -301,3 +306,52 @@ def test_cli_max_range_caps_the_class_ranges(gt, tmp_path, capsys):
     assert n["meta"]["config"]["class_range_m"] == {"vehicle": 0.01, "pedestrian": 0.01}
     assert main(["eval", "--results", str(res), "--data", str(gt.reader.root), "--max-range", "-3"]) == 2
     assert "--max-range must be > 0" in capsys.readouterr().err
+
+
+def test_an_empty_split_is_one_line_not_a_table_of_zeros(tmp_path, capsys):
+    """One scene: it is all train, val has no sample; eval refuses it instead of scoring nothing."""
+    data = make_fake_nuscenes(tmp_path / "one", num_scenes=1, num_samples=3)
+    res = tmp_path / "results.json"
+    save_results(res, ResultsFile({}, {}))
+    assert main(["eval", "--results", str(res), "--data", str(data), "--no-progress"]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.splitlines() == [
+        f"vip3d eval: error: {data}: split 'val' has no samples (0 of its 1 scene(s) are in it), nothing to "
+        "evaluate; choose another --split, or generate 2 or more scenes so that val gets one"]
+
+
+def test_cli_full_disk_is_one_line_and_keeps_the_old_metrics(gt, tmp_path, capsys, monkeypatch):
+    """ENOSPC while writing --out (simulated: a write on the temp file fails, no file name in the error):
+    one line naming the file, no table printed, the old metrics.json and .md as they were, no temp file."""
+    import errno
+
+    res = tmp_path / "results.json"
+    save_results(res, results_from_gt(gt))
+    out = tmp_path / "out" / "m.json"
+    out.parent.mkdir()
+    out.write_text("old json")
+    out.with_suffix(".md").write_text("old md")
+    real_fdopen = os.fdopen
+
+    class FullDisk:
+        def __init__(self, f):
+            self.f = f
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            self.f.close()
+
+        def write(self, text):
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(os, "fdopen", lambda fd, *a, **k: FullDisk(real_fdopen(fd, *a, **k)))
+    assert main(["eval", "--results", str(res), "--data", str(gt.reader.root), "--future-steps", str(T),
+                 "--no-progress", "--out", str(out)]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and captured.err.splitlines() == [
+        f"vip3d eval: error: cannot write {out}: No space left on device (free some space, then run the same "
+        "command again; what was finished is kept)"]
+    assert sorted(p.name for p in out.parent.iterdir()) == ["m.json", "m.md"]
+    assert out.read_text() == "old json" and out.with_suffix(".md").read_text() == "old md"

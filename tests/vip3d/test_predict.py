@@ -80,7 +80,7 @@ def test_predict_writes_every_sample_in_the_global_frame(tiny_run):
     expect = pred.boxes[:, :3].double().numpy() @ T[:3, :3].T + T[:3, 3]
     got = np.array([r["translation"] for r in first])
     np.testing.assert_allclose(got, expect, atol=1e-4)
-    assert all(r["detection_name"] in ("vehicle", "pedestrian") for r in first)
+    assert all(r["detection_name"] in ("car", "pedestrian") and r["tracking_name"] == r["detection_name"] for r in first)
     assert not list(tmp.glob(".results.json.*"))
 
 
@@ -113,13 +113,20 @@ def test_unknown_method_and_missing_predictor_are_user_errors(tiny_run):
     ("truncated", "not a vip3d checkpoint: torch cannot read it (PytorchStreamReader failed reading zip archive"),
     ("list", "not a vip3d checkpoint: it holds a list, not a checkpoint's dict"),
     ("no config", "not a vip3d checkpoint: it lacks 'config'"),
+    ("code", "refused, not loaded: a vip3d checkpoint holds only tensors and plain data, this file asks for "
+             "exec; nothing in it was run"),
 ])
 def test_damaged_checkpoint_is_one_line_naming_it(tiny_run, tmp_path, capsys, kind, message):
     from vip3d.cli import main
 
+    from hostile_files import write_code_running_checkpoint
+
     root, ckpt, _ = tiny_run
     bad = tmp_path / "bad.pt"
-    if kind == "random":
+    marker = tmp_path / "code-ran"
+    if kind == "code":
+        write_code_running_checkpoint(bad, marker)
+    elif kind == "random":
         bad.write_bytes(np.random.default_rng(0).bytes(4000).replace(b"P", b"Q"))  # not a zip's 'PK' magic
     elif kind == "truncated":
         bad.write_bytes(ckpt.read_bytes()[:3000])
@@ -129,7 +136,7 @@ def test_damaged_checkpoint_is_one_line_naming_it(tiny_run, tmp_path, capsys, ki
     assert main(["predict", "--checkpoint", str(bad), "--data", str(root), "--out", str(out), "--no-progress"]) == 2
     [line] = capsys.readouterr().err.splitlines()
     assert line.startswith(f"vip3d predict: error: {bad}: {message}")
-    assert not out.exists()
+    assert not out.exists() and not marker.exists()
 
 
 @pytest.mark.parametrize("device, message", [
@@ -200,3 +207,16 @@ def test_detections_method_reports_every_query_above_the_floor_frame_by_frame(ti
                         torch.from_numpy(full.labels), 3.0).numpy()
     assert 0 < len(kept) < len(full)
     np.testing.assert_allclose(kept.translation, full.translation[expect], atol=1e-6)
+
+
+def test_predict_on_an_empty_split_is_one_line(tiny_run, tmp_path, capsys):
+    from vip3d.cli import main
+
+    _, ckpt, _ = tiny_run
+    data = make_fake_nuscenes(tmp_path / "one", num_scenes=1, num_samples=3)
+    out = tmp_path / "r.json"
+    assert main(["predict", "--checkpoint", str(ckpt), "--data", str(data), "--out", str(out), "--no-progress"]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        f"vip3d predict: error: {data}: split 'val' has no samples (0 of its 1 scene(s) are in it), nothing to "
+        "predict; choose another --split, or generate 2 or more scenes so that val gets one"]
+    assert not out.exists()
