@@ -15,6 +15,7 @@ import os
 import shutil
 from pathlib import Path
 
+from simscenes import run_safety
 from simscenes.errors import UserError
 from simscenes.generate import STATE_DIR, config_hash, scene_name, write_tables
 from simscenes.writer.jsonio import atomic_write_json
@@ -113,14 +114,17 @@ def merge_shards(out: Path, parts: list[Path]) -> dict[str, int]:
             if rel in owner and (owner[rel] / rel).read_bytes() != (part / rel).read_bytes():
                 raise UserError(f"{owner[rel]} and {part} hold different {rel}")
             owner.setdefault(rel, part)
-    try:
-        atomic_write_json(manifest, {"config_hash": digest, "config": record})
-        for rel, part in sorted(owner.items()):
-            _copy(part / rel, out / rel)
-        # The table parts last: their presence marks a scene finished, as in `simscenes generate`.
-        for part in parts:
-            for src in sorted((part / STATE_DIR / "scenes").glob("scene-*.json")):
-                _copy(src, out / STATE_DIR / "scenes" / src.name)
-    except OSError as err:
-        raise UserError(f"{out}: cannot write {err.filename or out} ({err.strerror})") from None
-    return write_tables(out, record, records[0]["shard"]["scenes"])
+    # The lock a generate run takes: no generate writes into the merge meanwhile (and the merged
+    # tree holds the same lock file as one run's).
+    with run_safety.DatasetLock(out / STATE_DIR, out):
+        try:
+            atomic_write_json(manifest, {"config_hash": digest, "config": record})
+            for rel, part in sorted(owner.items()):
+                _copy(part / rel, out / rel)
+            # The table parts last: their presence marks a scene finished, as in `simscenes generate`.
+            for part in parts:
+                for src in sorted((part / STATE_DIR / "scenes").glob("scene-*.json")):
+                    _copy(src, out / STATE_DIR / "scenes" / src.name)
+        except OSError as err:
+            raise UserError(f"{out}: cannot write {err.filename or out} ({err.strerror})") from None
+        return write_tables(out, record, records[0]["shard"]["scenes"])
