@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.metadata
 import sys
 
 from simscenes.errors import UserError, disk_error_line
@@ -17,6 +18,14 @@ COMMANDS = {
 }
 
 
+
+def package_version() -> str:
+    """The installed distribution's version (the source tree's when it is not installed)."""
+    try:
+        return importlib.metadata.version("simscenes-vip3d")
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown (not installed)"
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the `simscenes` console script."""
     return dispatch("simscenes", COMMANDS, argv)
@@ -25,6 +34,7 @@ def main(argv: list[str] | None = None) -> int:
 def dispatch(prog: str, commands: dict[str, tuple[str, str]], argv: list[str] | None) -> int:
     """Parse `argv`, run the chosen subcommand and turn user errors into one clear line."""
     parser = argparse.ArgumentParser(prog=prog)
+    parser.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     argv = sys.argv[1:] if argv is None else argv
     chosen = next((a for a in argv if not a.startswith("-")), None)

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.metadata
 import sys
 
 from vip3d.errors import UserError, disk_error_line
@@ -19,9 +20,18 @@ COMMANDS = {
 }
 
 
+
+def package_version() -> str:
+    """The installed distribution's version (the source tree's when it is not installed)."""
+    try:
+        return importlib.metadata.version("simscenes-vip3d")
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown (not installed)"
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the `vip3d` console script."""
     parser = argparse.ArgumentParser(prog="vip3d")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     argv = sys.argv[1:] if argv is None else argv
     chosen = next((a for a in argv if not a.startswith("-")), None)
