@@ -72,6 +72,7 @@ class TrainRun:
         init: a perception checkpoint or weights file whose perception part (backbone, FPN, image
             head, DETR3D head) the new run starts from, architecture and weights (``with_perception_of``,
             vip3d/weights.py); None: random weights.
+        progress: show the progress bar (rank 0 only).
     """
 
     data_dir: Path
@@ -83,6 +84,7 @@ class TrainRun:
     max_minutes: float | None = None
     device: str = "cpu"
     init: Path | None = None
+    progress: bool = True
 
 
 def with_perception_of(cfg: ViP3DConfig, perception: ViP3DConfig) -> ViP3DConfig:
@@ -421,7 +423,7 @@ def _train(run: TrainRun, ranks: distributed.Ranks) -> dict:
             find_unused_parameters=True)
 
     bar = tqdm(total=tc.max_steps, initial=step, desc=f"train {cfg.name}", dynamic_ncols=True,
-               disable=not ranks.is_main)
+               disable=not (ranks.is_main and run.progress))
     data_s_total = step_s_total = 0.0
     last = last_logged_loss(metrics_path) if resume_payload is not None else {}  # a finished run resumed: its own
     stopped_by_time = False

@@ -312,3 +312,13 @@ def test_history_frames_lengthen_the_clips_and_leave_the_loss_to_the_last_ones(d
     bad.write_text(json.dumps({"train": {"history_frames": -1}}))
     with pytest.raises(UserError, match="history_frames"):
         load_config(bad, CPU_TINY)
+
+
+@pytest.mark.parametrize("flag, bar", [([], True), (["--no-progress"], False)])
+def test_no_progress_silences_the_bar_only(data, tmp_path, capsys, flag, bar):
+    ds, cfg_file = data
+    assert main(["train", "--data", str(ds), "--preset", "cpu-tiny", "--config", str(cfg_file),
+                 "--out", str(tmp_path / "run"), "--max-steps", "1", *flag]) == 0
+    out = capsys.readouterr()
+    assert ("train cpu-tiny" in out.err) is bar  # tqdm's bar, on stderr
+    assert "vip3d train: 1 steps, loss" in out.out

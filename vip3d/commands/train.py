@@ -33,6 +33,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--device", default="cpu", choices=("cpu", "cuda"), help="where to train")
     parser.add_argument("--threads", type=int, default=1,
                         help="CPU threads of torch; 2 only on an otherwise idle 2-core machine (shared: 7x slower)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -62,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         summary = train(TrainRun(data_dir=args.data, cfg=cfg, out_dir=args.out, seed=args.seed, resume=args.resume,
                                  max_steps=args.max_steps, max_minutes=args.max_minutes, device=args.device,
-                                 init=args.init))
+                                 init=args.init, progress=not args.no_progress))
     except UserError:
         if rank != 0:  # rank 0 meets the same mistake, and torchrun stops this rank before it repeats the line
             time.sleep(5)
