@@ -1,5 +1,5 @@
 # The two commands of the README: `make demo` (the main job) and `make test` (the tests).
-.PHONY: setup demo test test-all bench
+.PHONY: setup demo test test-all bench notebook
 
 setup: .venv/.installed
 .venv/.installed: pyproject.toml constraints-cpu.txt scripts/setup.sh
@@ -16,3 +16,6 @@ test-all: setup
 
 bench: setup
 	.venv/bin/python -m pytest -q --run-benchmark -m benchmark -s
+
+notebook: setup
+	.venv/bin/python scripts/run_notebook.py

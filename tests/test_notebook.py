@@ -1,4 +1,5 @@
-"""notebooks/quickstart.ipynb runs end to end (nbclient), so it cannot rot.
+"""notebooks/quickstart.ipynb runs end to end (nbclient), so it cannot rot, and is committed with
+its outputs (`make notebook` reruns it in place).
 
 It generates 3 scenes of 16 keyframes, trains cpu-tiny for 20 steps, predicts, evaluates and writes
 a recording: about 75 s on 2 busy cores, so it runs by default (the suite's longest test).
@@ -37,12 +38,18 @@ def test_quickstart_notebook_runs(tmp_path, monkeypatch):
     assert sorted(p.suffix for p in (tmp_path / "pictures").iterdir()) == [".png", ".png"]
 
 
-def test_notebook_is_clean_and_valid():
-    """The committed notebook has no outputs (they would go stale) and is valid nbformat 4."""
+def test_committed_notebook_shows_its_outputs():
+    """The committed notebook is valid nbformat 4 and was run top to bottom by scripts/run_notebook.py
+    (`make notebook`): every code cell in order, no error, both pictures and the printed lines there."""
     nb = nbformat.read(NOTEBOOK, as_version=4)
     nbformat.validate(nb)
     code = [c for c in nb.cells if c.cell_type == "code"]
-    assert len(code) == 7 and all(not c.outputs and c.execution_count is None for c in code)
+    assert len(code) == 7
+    assert [c.execution_count for c in code] == list(range(1, 8))
+    assert not [o for c in code for o in c.outputs if o.get("output_type") == "error"]
+    assert len(_outputs(nb, "image/png")) == 2  # the camera mosaic and the bird's-eye view
+    printed = "".join(o.get("text", "") for c in code for o in c.outputs if o.get("output_type") == "stream")
+    assert "v1.0-mini: 3 scenes" in printed and "quickstart.rrd" in printed
     sources = "\n".join(c.source for c in code)
     for command in ('"generate"', '"train"', '"predict"', '"eval"', '"visualize"'):
         assert command in sources
