@@ -18,13 +18,15 @@ from simscenes.errors import UserError
 def view_scene(root: Path, scene: str | None, output: Path | None, png_dir: Path | None = None,
                keyframes: str = "mid", images: bool = True, progress: bool = True,
                version: str | None = None) -> list[Path]:
-    """Write `output` (.rrd; None: ./<scene>.rrd) and pictures under `png_dir` for `scene` (None: the first)."""
+    """Write `output` (.rrd; None: no recording) and pictures under `png_dir` (None: none) for `scene`
+    (None: the first). One of the two must be given: it writes nowhere unasked."""
+    if output is None and png_dir is None:
+        raise UserError("nothing to write: give -o FILE.rrd (a rerun recording) and/or --png-dir DIR (pictures)")
     try:
         data = DatasetView(root, version)
         name = scene if scene is not None else (data.scene_names() or [None])[0]
         if name is None:
             raise UserError(f"{root}: the dataset has no scenes")
-        output = output if output is not None else Path(f"{name}.rrd")
         req = VisualizeRequest(scene=name, recording=output, png_dir=png_dir, keyframes=keyframes,
                                options=RecordingOptions(images=images), progress=progress)
         _, written = visualize(data, None, req)

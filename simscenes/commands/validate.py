@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
+
+from simscenes.commands import add_dataset_argument, dataset_root
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of `simscenes validate`."""
-    parser.add_argument("root", type=Path, help="dataset root (holds v1.0-*/, samples/, maps/)")
+    add_dataset_argument(parser, "dataset root (holds v1.0-*/, samples/, maps/)")
     parser.add_argument("--version", default=None,
                         help="table folder to check, e.g. v1.0-mini (default: the only v1.0-* folder)")
     parser.add_argument("--max-problems", type=int, default=200, help="stop listing after this many")
@@ -17,25 +18,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Validate and print the problems (or a one-line OK)."""
+    root = dataset_root(args)
     from simscenes.errors import UserError
     from simscenes.validate import find_table_dir, validate_dataset
 
     if args.max_problems < 0:
         raise UserError(f"--max-problems must be >= 0, got {args.max_problems}")
-    if not args.root.exists():
-        raise UserError(f"{args.root}: no such folder; give a dataset root (it holds v1.0-*/, samples/, maps/)")
-    if not args.root.is_dir():
-        raise UserError(f"{args.root} is a file; give a dataset root folder (it holds v1.0-*/, samples/, maps/)")
-    table_dir, why = find_table_dir(args.root, args.version)
+    if not root.exists():
+        raise UserError(f"{root}: no such folder; give a dataset root (it holds v1.0-*/, samples/, maps/)")
+    if not root.is_dir():
+        raise UserError(f"{root} is a file; give a dataset root folder (it holds v1.0-*/, samples/, maps/)")
+    table_dir, why = find_table_dir(root, args.version)
     if table_dir is None:
         raise UserError(why)
-    report = validate_dataset(args.root, args.version)
+    report = validate_dataset(root, args.version)
     for line in report.problems[: args.max_problems]:
         print(line)
     if len(report.problems) > args.max_problems:
         print(f"... and {len(report.problems) - args.max_problems} more problems")
     if report.problems:
-        print(f"{args.root}: {len(report.problems)} problem(s)", file=sys.stderr)
+        print(f"{root}: {len(report.problems)} problem(s)", file=sys.stderr)
         return 1
     print(f"{report.table_dir}: OK ({report.summary})")
     return 0

@@ -1,18 +1,21 @@
-"""`simscenes view DIR [--scene NAME] [-o scene.rrd] [--png-dir DIR]`: look at a generated scene."""
+"""`simscenes view DIR [--scene NAME] [-o scene.rrd] [--png-dir DIR]`: look at a generated scene (it
+writes only what -o / --png-dir ask for)."""
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
 
+from simscenes.commands import add_dataset_argument, dataset_root
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of `simscenes view`."""
-    parser.add_argument("root", type=Path, help="dataset root (written by `simscenes generate`)")
+    add_dataset_argument(parser, "dataset root (written by `simscenes generate`)")
     parser.add_argument("--scene", default=None, help="scene name (default: the first scene)")
     parser.add_argument("-o", "--output", type=Path, default=None,
-                        help="recording to write (default: ./<scene>.rrd)")
+                        help="rerun recording to write (.rrd); this and/or --png-dir is required")
     parser.add_argument("--png-dir", type=Path, default=None,
-                        help="also write a six-camera mosaic and a bird's-eye PNG per picked keyframe")
+                        help="write a six-camera mosaic and a bird's-eye PNG per picked keyframe here")
     parser.add_argument("--keyframes", default="mid",
                         help="keyframes that get pictures: mid (default), all, or indices like 0,10,-1")
     parser.add_argument("--version", default=None, help="table folder v1.0-NAME (default: the only one)")
@@ -25,7 +28,7 @@ def run(args: argparse.Namespace) -> int:
     """Write the recording (and pictures) and print where they are."""
     from simscenes.view import view_scene
 
-    written = view_scene(args.root, args.scene, args.output, args.png_dir, args.keyframes,
+    written = view_scene(dataset_root(args), args.scene, args.output, args.png_dir, args.keyframes,
                          images=not args.no_images, progress=not args.no_progress, version=args.version)
     for path in written:
         print(path)

@@ -2,6 +2,8 @@
 import sys
 from pathlib import Path
 
+import pytest
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "vip3d" / "viz"))  # shared viz test helpers
 
 from rrd_reading import counts, entity_rows, verify  # noqa: E402
@@ -25,12 +27,50 @@ def test_view_writes_ground_truth_recording(tmp_path, capsys):
         "scene-0000_002_bev.png", "scene-0000_002_cameras.png"]
 
 
-def test_view_default_scene_and_output(tmp_path, monkeypatch, capsys):
+def test_view_default_scene_without_images(tmp_path, capsys):
     root = fake_dataset(tmp_path / "ds")
+    rrd = tmp_path / "out" / "first.rrd"
+    assert main(["view", "--data", str(root), "-o", str(rrd), "--no-images", "--no-progress"]) == 0
+    assert f"open the recording with: rerun {rrd}" in capsys.readouterr().out
+    rows = entity_rows(rrd)
+    assert "/world/ego/CAM_FRONT/image" not in rows and rows  # the first scene, its boxes but no images
+
+
+def test_view_writes_nowhere_unasked(tmp_path, monkeypatch, capsys):
+    root = fake_dataset(tmp_path / "ds")
+    work = tmp_path / "cwd"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    assert main(["view", str(root), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err == ("simscenes view: error: nothing to write: give -o FILE.rrd (a rerun recording) and/or "
+                   "--png-dir DIR (pictures)\n")
+    assert list(work.iterdir()) == []
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["validate"], "give the dataset: --data DIR (or DIR)"),
+    (["validate", "A", "--data", "B"], "two datasets given (A and --data B); give one"),
+    (["stats", "--data", "nowhere/x"], None),
+])
+def test_dataset_argument_positional_or_data(argv, message, tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
-    assert main(["view", str(root), "--no-images", "--no-progress"]) == 0
-    assert (tmp_path / "scene-0000.rrd").is_file()
-    assert "/world/ego/CAM_FRONT/image" not in entity_rows(tmp_path / "scene-0000.rrd")
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    if message is not None:
+        assert err == f"simscenes {argv[0]}: error: {message}\n"
+    else:
+        assert "nowhere/x" in err  # --data reached the command
+
+
+def test_validate_reads_data_as_the_positional(tmp_path, capsys):
+    root = fake_dataset(tmp_path / "ds")
+    results = []
+    for argv in (["validate", str(root)], ["validate", "--data", str(root)], ["validate", str(root), "--data", str(root)]):
+        rc = main(argv)
+        results.append((rc, capsys.readouterr().out))
+    assert results[0] == results[1] == results[2]
 
 
 def test_view_bad_folder_is_one_line(tmp_path, capsys):
