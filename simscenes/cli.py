@@ -3,10 +3,10 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import importlib.metadata
 import sys
 
 from simscenes.errors import UserError, disk_error_line
+from vip3d.cli import package_version  # one distribution, one version
 
 # subcommand -> (module, one-line help). Modules are imported only when their command runs.
 COMMANDS = {
@@ -17,14 +17,6 @@ COMMANDS = {
     "view": ("simscenes.commands.view", "write a rerun recording of one scene"),
 }
 
-
-
-def package_version() -> str:
-    """The installed distribution's version (the source tree's when it is not installed)."""
-    try:
-        return importlib.metadata.version("simscenes-vip3d")
-    except importlib.metadata.PackageNotFoundError:
-        return "unknown (not installed)"
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the `simscenes` console script."""
