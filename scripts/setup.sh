@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Installs everything from scratch: Debian's OSMesa, a virtual environment in .venv, the project,
 # PyOpenGL 3.1.10 (after pyrender, whose pin 3.1.0 fails under OSMesa) and the nuscenes-devkit test
-# dependency (on its own: it pins numpy<2, which rerun-sdk cannot live with; it reads fine under 2).
+# dependency (on its own: it pins numpy<2, which rerun-sdk cannot live with; it reads fine under 2),
+# and the devkit once more in .venv-devkit with its own pins (scripts/devkit_env.sh).
 # Idempotent: a second run only checks.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -28,5 +29,8 @@ if ! .venv/bin/python -c 'import nuscenes, motmetrics' 2>/dev/null; then
   $PIP install -q -c constraints-cpu.txt cachetools descartes fire opencv-python-headless \
     pyquaternion scikit-learn pycocotools parameterized 'motmetrics==1.4.0' xmltodict
 fi
+# The devkit as its users install it, in an environment of its own with its own pins (numpy<2),
+# for tests/simscenes/test_devkit_env.py (~40 s and ~560 MB the first time).
+bash scripts/devkit_env.sh
 touch .venv/.installed
 echo "setup: done (.venv)"

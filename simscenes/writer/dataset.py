@@ -6,13 +6,12 @@ disk leaves the old tables, all of them.
 """
 from __future__ import annotations
 
-import io
+import json
 from pathlib import Path
-
-from PIL import Image
 
 from simscenes.writer.config import WriterConfig
 from simscenes.writer.jsonio import atomic_write_many, dumps_table, round_floats
+from simscenes.writer.map_mask import semantic_prior_mask
 from simscenes.writer.scene_writer import SCENE_TABLES
 from simscenes.writer.static_tables import attribute_table, category_table, sensor_table, visibility_table
 from simscenes.writer.tokens import make_token
@@ -20,17 +19,6 @@ from simscenes.writer.tokens import make_token
 NUSCENES_TABLES = ("category", "attribute", "visibility", "instance", "sensor", "calibrated_sensor",
                    "ego_pose", "log", "scene", "sample", "sample_data", "sample_annotation", "map")
 EXTENSION_TABLES = ("simscenes_cues", "simscenes_intents", "simscenes_splits", "simscenes_generator")
-
-
-def semantic_prior_png() -> bytes:
-    """A small all-background PNG: the devkit opens one semantic-prior mask per map record.
-
-    The towns' global frame has negative coordinates, which a nuScenes map mask (origin at its
-    bottom-left pixel) cannot hold, so the real geometry is only in maps/expansion/<town>.json.
-    """
-    buf = io.BytesIO()
-    Image.new("L", (16, 16), 0).save(buf, format="PNG", optimize=False)
-    return buf.getvalue()
 
 
 def map_filename(town_name: str) -> str:
@@ -57,7 +45,8 @@ def assemble_dataset(root: Path, version: str, scene_parts: list[dict], generato
     """Write `<root>/<version>/*.json` from scene parts (in scene order); returns record counts.
 
     `generator` is the content of simscenes_generator.json. The maps/expansion files are expected to
-    be in place already (each scene brings its town's map).
+    be in place already (each scene brings its town's map); each town's semantic-prior mask is
+    rasterised from it (`simscenes.writer.map_mask`), its origin kept in the map record.
     """
     root = Path(root)
     tables: dict[str, list] = {t: [] for t in NUSCENES_TABLES + EXTENSION_TABLES[:2]}
@@ -70,10 +59,13 @@ def assemble_dataset(root: Path, version: str, scene_parts: list[dict], generato
         for name in SCENE_TABLES:
             tables[name].extend(part["tables"][name])
         logs_by_town.setdefault(part["town_name"], []).append(part["log_token"])
+    files = {}
     for town in sorted(logs_by_town):
+        mask = semantic_prior_mask(json.loads((root / "maps" / "expansion" / f"{town}.json").read_bytes()))
         tables["map"].append({"category": "semantic_prior", "token": make_token("map", town),
-                              "filename": map_filename(town), "log_tokens": logs_by_town[town]})
-    files = {root / map_filename(town): semantic_prior_png() for town in sorted(logs_by_town)}
+                              "filename": map_filename(town), "log_tokens": logs_by_town[town],
+                              "simscenes_mask_origin_m": list(mask.origin_xy_m)})
+        files[root / map_filename(town)] = mask.png
     names = [p["scene_name"] for p in scene_parts]
     tables["simscenes_splits"] = split_scenes(names, cfg.train_fraction, seed)
     tables["simscenes_generator"] = generator

@@ -33,12 +33,14 @@ def test_arcline_straight_and_arc():
 
 
 @pytest.mark.parametrize("kind", ["intersection", "tjunction", "roundabout", "arterial"])
-def test_devkit_reads_the_map(kind, tmp_path, monkeypatch):
+def test_devkit_reads_the_map(kind, tmp_path):
     town = build_town(kind, 3, f"simtown-{kind}-0")
     (tmp_path / "maps" / "expansion").mkdir(parents=True)
     (tmp_path / "maps" / "expansion" / f"{town.name}.json").write_text(json.dumps(town.hd_map()))
-    monkeypatch.setattr(map_api, "locations", map_api.locations + [town.name])  # the only check lifted
-    nmap = map_api.NuScenesMap(dataroot=str(tmp_path), map_name=town.name)
+    from simscenes.export.devkit_compat import open_map
+
+    nmap = open_map(tmp_path, town.name)  # the city-name check lifted for this one call
+    assert town.name not in map_api.locations
     ours = [i for i in town.lanes.values() if i.role != "junction"] + \
            [i for i in town.lanes.values() if i.role == "junction"]
     records = nmap.lane + nmap.lane_connector

@@ -1,0 +1,1 @@
+"""Reading SimScenes datasets with other tools: `devkit_compat` for nuscenes-devkit."""
