@@ -17,7 +17,7 @@ from simscenes.errors import UserError
 
 def view_scene(root: Path, scene: str | None, output: Path | None, png_dir: Path | None = None,
                keyframes: str = "mid", images: bool = True, progress: bool = True,
-               version: str | None = None) -> list[Path]:
+               version: str | None = None, lidar: bool = True) -> list[Path]:
     """Write `output` (.rrd; None: no recording) and pictures under `png_dir` (None: none) for `scene`
     (None: the first). One of the two must be given: it writes nowhere unasked."""
     if output is None and png_dir is None:
@@ -28,7 +28,7 @@ def view_scene(root: Path, scene: str | None, output: Path | None, png_dir: Path
         if name is None:
             raise UserError(f"{root}: the dataset has no scenes")
         req = VisualizeRequest(scene=name, recording=output, png_dir=png_dir, keyframes=keyframes,
-                               options=RecordingOptions(images=images), progress=progress)
+                               options=RecordingOptions(images=images, lidar=lidar), progress=progress)
         _, written = visualize(data, None, req)
     except Vip3dUserError as err:  # the same one-line message, under simscenes' error type
         raise UserError(str(err)) from None

@@ -21,6 +21,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--version", default=None, help="table folder v1.0-NAME (default: the only one)")
     parser.add_argument("--no-images", action="store_true",
                         help="leave the camera images out of the recording (a much smaller file)")
+    parser.add_argument("--no-lidar", action="store_true", help="leave the LIDAR_TOP point clouds out of the recording")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -29,7 +30,8 @@ def run(args: argparse.Namespace) -> int:
     from simscenes.view import view_scene
 
     written = view_scene(dataset_root(args), args.scene, args.output, args.png_dir, args.keyframes,
-                         images=not args.no_images, progress=not args.no_progress, version=args.version)
+                         images=not args.no_images, progress=not args.no_progress, version=args.version,
+                         lidar=not args.no_lidar)
     for path in written:
         print(path)
     rrd = next((p for p in written if p.suffix == ".rrd"), None)

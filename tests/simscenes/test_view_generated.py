@@ -6,7 +6,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "vip3d" / "viz"))  # shared viz test helpers
 
-from rrd_reading import counts, entity_rows, verify  # noqa: E402
+from rrd_reading import counts, entity_rows, logged_as, verify  # noqa: E402
 
 from simscenes.cli import main  # noqa: E402
 
@@ -31,3 +31,13 @@ def test_view_of_a_generated_scene(tmp_path):
     lanes = sum(1 for lane in hd_map["lane"] if hd_map["arcline_path_3"].get(lane["token"]))
     assert counts(rows, "/world/map/lanes", "LineStrips3D:strips") == [lanes] and lanes > 0
     assert counts(rows, "/world/map/crosswalks", "LineStrips3D:strips") == [len(hd_map["ped_crossing"])]
+    # Calibrations once, static; each keyframe's LIDAR_TOP cloud, every point of its file.
+    kinds = logged_as(rrd)
+    for sensor in CAMERAS + ("LIDAR_TOP",):
+        assert kinds[f"/world/ego/{sensor}"]["Transform3D:translation"] == {"static"}
+        assert len(rows[f"/world/ego/{sensor}"]["Transform3D:translation"]) == 1
+    assert all(kinds[f"/world/ego/{cam}"]["Pinhole:image_from_camera"] == {"static"} for cam in CAMERAS)
+    data = {d["sample_token"]: d for d in json.loads((tables / "sample_data.json").read_text())
+            if d["filename"].startswith("samples/LIDAR_TOP/")}
+    sizes = [(root / data[s["token"]]["filename"]).stat().st_size // 20 for s in samples]  # 5 float32 a point
+    assert counts(rows, "/world/ego/LIDAR_TOP/points", "Points3D:positions") == sizes and min(sizes) > 1000

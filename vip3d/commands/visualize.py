@@ -25,6 +25,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="predictions below this detection score are not drawn (default 0.3)")
     parser.add_argument("--no-images", action="store_true",
                         help="leave the camera images out of the recording (a much smaller file)")
+    parser.add_argument("--no-lidar", action="store_true", help="leave the LIDAR_TOP point clouds out of the recording")
     parser.add_argument("--no-recording", action="store_true", help="pictures only")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -55,7 +56,8 @@ def run(args: argparse.Namespace) -> int:
         output = (args.results.parent if args.results is not None else Path(".")) / f"{scene}.rrd"
     req = VisualizeRequest(scene=scene, recording=None if args.no_recording else output,
                            png_dir=args.png_dir, keyframes=args.keyframes,
-                           options=RecordingOptions(args.score_threshold, images=not args.no_images),
+                           options=RecordingOptions(args.score_threshold, images=not args.no_images,
+                                                    lidar=not args.no_lidar),
                            progress=not args.no_progress, summary_markdown=summary)
     shown, written = visualize(data, results, req)
     for path in written:

@@ -4,6 +4,8 @@ from __future__ import annotations
 import colorsys
 import zlib
 
+import numpy as np
+
 # RGB 0-255. Ground truth is drawn in its class colour, predictions in their track's colour.
 CLASS_COLORS = {
     "vehicle": (40, 120, 255),
@@ -32,3 +34,11 @@ def track_color(track_id: str) -> tuple[int, int, int]:
     hue = (zlib.crc32(str(track_id).encode()) * 0.6180339887) % 1.0
     r, g, b = colorsys.hsv_to_rgb(hue, 0.85, 0.95)
     return int(r * 255), int(g * 255), int(b * 255)
+
+
+def range_colors(range_m: np.ndarray, max_m: float = 80.0) -> np.ndarray:
+    """(N, 3) uint8 RGB of lidar points by range [m]: matplotlib's turbo, near blue to far red."""
+    from matplotlib import colormaps
+
+    rgba = colormaps["turbo"](np.clip(np.asarray(range_m, dtype=np.float64) / max_m, 0.0, 1.0))
+    return (rgba[:, :3] * 255).astype(np.uint8)

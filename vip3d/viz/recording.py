@@ -1,11 +1,14 @@
-"""A rerun recording (`.rrd`) of one scene: cameras, map, ego, ground truth, cues and predictions.
+"""A rerun recording (`.rrd`) of one scene: cameras, lidar, map, ego, ground truth, cues and predictions.
 
 Entity tree (global frame under /world, x east, y north, z up):
 
     /world/map/{lanes,lane_connectors,crosswalks,walkways,drivable}   LineStrips3D, static
     /world/ego                                      Transform3D: the ego pose of each keyframe
     /world/ego/body                                 Boxes3D of the ego car
-    /world/ego/CAM_*                                Transform3D (camera -> ego) + Pinhole (OpenCV axes)
+    /world/ego/CAM_*                                Transform3D (camera -> ego) + Pinhole (OpenCV axes),
+                                                    static when the same in every keyframe
+    /world/ego/LIDAR_TOP                            Transform3D (lidar -> ego), static likewise
+    /world/ego/LIDAR_TOP/points                     Points3D: the keyframe's cloud, coloured by range
     /world/ego/CAM_*/image                          EncodedImage (the JPEG as written)
     /world/ego/CAM_*/{gt_boxes,pred_boxes}          LineStrips2D: box wireframes projected into it
     /world/gt/boxes                                 Boxes3D, class colours, labels "veh 12 L BRK (left)"
@@ -50,11 +53,13 @@ class RecordingOptions:
         score_threshold: predictions below this detection score are not drawn.
         images: log the camera JPEGs (off gives a small map-and-boxes-only file).
         project_boxes: draw box wireframes into each camera image.
+        lidar: log each keyframe's LIDAR_TOP point cloud.
     """
 
     score_threshold: float = 0.3
     images: bool = True
     project_boxes: bool = True
+    lidar: bool = True
 
     def __post_init__(self):
         if not 0.0 <= self.score_threshold <= 1.0:
@@ -100,13 +105,54 @@ def _log_map(rec: rr.RecordingStream, scene: SceneView) -> None:
             rec.log(f"world/map/{name}", rr.LineStrips3D(strips, radii=radius, colors=_rgba(rgb)), static=True)
 
 
-def _log_cameras(rec, frame: FrameView, preds: list[PredictedAgent], opts: RecordingOptions) -> None:
+def _same(a: np.ndarray, b: np.ndarray) -> bool:
+    return a.shape == b.shape and bool(np.allclose(a, b, rtol=0.0, atol=1e-6))
+
+
+def static_sensors(scene: SceneView) -> set[str]:
+    """Sensors whose calibration is the same in every keyframe of `scene`, to be logged once as static.
+
+    Always all of them in SimScenes (a keyframe's sensors share one ego pose); in real nuScenes each
+    camera maps into the lidar's ego frame through its own ego pose, which moves between frames.
+    """
+    if not scene.frames:
+        return set()
+    first = scene.frames[0]
+    out = set()
+    for cam in first.cameras:
+        others = [f.camera(cam.name) for f in scene.frames]
+        if all(c is not None and (c.width, c.height) == (cam.width, cam.height) and _same(c.K, cam.K)
+               and _same(c.T_ego_cam, cam.T_ego_cam) for c in others):
+            out.add(cam.name)
+    if first.lidar is not None and all(f.lidar is not None and _same(f.lidar.T_ego_lidar, first.lidar.T_ego_lidar)
+                                       for f in scene.frames):
+        out.add("LIDAR_TOP")
+    return out
+
+
+def _log_calibration(rec, cam: CameraView, static: bool) -> None:
+    t = cam.T_ego_cam
+    rec.log(f"world/ego/{cam.name}", rr.Transform3D(translation=t[:3, 3], mat3x3=t[:3, :3]),
+            rr.Pinhole(image_from_camera=cam.K, resolution=[cam.width, cam.height],
+                       camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=2.0), static=static)
+
+
+def _log_lidar(rec, frame: FrameView, static_calibration: bool) -> None:
+    lidar = frame.lidar
+    if not static_calibration:
+        t = lidar.T_ego_lidar
+        rec.log("world/ego/LIDAR_TOP", rr.Transform3D(translation=t[:3, 3], mat3x3=t[:3, :3]))
+    xyz = lidar.points()
+    rec.log("world/ego/LIDAR_TOP/points", rr.Points3D(xyz, colors=colors.range_colors(np.linalg.norm(xyz, axis=1)),
+                                                      radii=0.05))
+
+
+def _log_cameras(rec, frame: FrameView, preds: list[PredictedAgent], opts: RecordingOptions,
+                 static: set[str]) -> None:
     for cam in frame.cameras:
         path = f"world/ego/{cam.name}"
-        t = cam.T_ego_cam
-        rec.log(path, rr.Transform3D(translation=t[:3, 3], mat3x3=t[:3, :3]))
-        rec.log(path, rr.Pinhole(image_from_camera=cam.K, resolution=[cam.width, cam.height],
-                                 camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=2.0))
+        if cam.name not in static:
+            _log_calibration(rec, cam, static=False)
         if opts.images:
             try:
                 data = cam.image_path.read_bytes()
@@ -225,6 +271,13 @@ def write_recording(
         rec.log("world/ego/body", rr.Boxes3D(centers=[EGO_CENTER], half_sizes=[EGO_HALF_SIZE],
                                              colors=_rgba(colors.EGO_COLOR), labels=["ego"]), static=True)
         _log_map(rec, scene)
+        static = static_sensors(scene)
+        for cam in (scene.frames[0].cameras if scene.frames else ()):
+            if cam.name in static:
+                _log_calibration(rec, cam, static=True)
+        if "LIDAR_TOP" in static and options.lidar:
+            t = scene.frames[0].lidar.T_ego_lidar
+            rec.log("world/ego/LIDAR_TOP", rr.Transform3D(translation=t[:3, 3], mat3x3=t[:3, :3]), static=True)
         if summary_markdown is not None:
             rec.log("summary", rr.TextDocument(summary_markdown, media_type=rr.MediaType.MARKDOWN), static=True)
         for frame in scene.frames:
@@ -234,7 +287,9 @@ def write_recording(
             rec.log("world/ego", rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]))
             preds = [p for p in (predictions or {}).get(frame.sample_token, [])
                      if p.score >= options.score_threshold]
-            _log_cameras(rec, frame, preds, options)
+            _log_cameras(rec, frame, preds, options, static)
+            if options.lidar and frame.lidar is not None:
+                _log_lidar(rec, frame, "LIDAR_TOP" in static)
             _log_ground_truth(rec, frame)
             if predictions is not None:
                 _log_predictions(rec, preds)

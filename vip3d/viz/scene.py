@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from vip3d.data.geometry import quat_yaw
-from vip3d.data.nuscenes_reader import NuScenesReader
+from vip3d.data.geometry import invert, quat_yaw, transform
+from vip3d.data.nuscenes_reader import KEY_CHANNEL, NuScenesReader
 from vip3d.errors import UserError
 from vip3d.viz.hdmap import MapView, load_map
 
@@ -89,8 +89,27 @@ class CameraView:
 
 
 @dataclass(frozen=True)
+class LidarView:
+    """A keyframe's LIDAR_TOP cloud: its `.pcd.bin` and T_ego_lidar (4, 4), lidar -> the sample's ego."""
+
+    path: Path
+    T_ego_lidar: np.ndarray
+
+    def points(self) -> np.ndarray:
+        """(N, 3) x, y, z in the lidar frame [m] (the file: float32 x, y, z, intensity, ring per point)."""
+        try:
+            raw = np.fromfile(self.path, dtype=np.float32)
+        except OSError:
+            raise UserError(f"{self.path}: lidar point cloud missing") from None
+        if raw.size % 5:
+            raise UserError(f"{self.path}: {raw.size} floats, not 5 per point (x, y, z, intensity, ring)")
+        return raw.reshape(-1, 5)[:, :3]
+
+
+@dataclass(frozen=True)
 class FrameView:
-    """One keyframe: index in the scene, sample token, time [us], ego pose (4, 4), cameras, boxes."""
+    """One keyframe: index in the scene, sample token, time [us], ego pose (4, 4), cameras, boxes, and
+    the LIDAR_TOP cloud (None where the sample has none)."""
 
     index: int
     sample_token: str
@@ -98,6 +117,7 @@ class FrameView:
     T_global_ego: np.ndarray
     cameras: tuple[CameraView, ...]  # in the reader's camera order, those present
     agents: tuple[AgentView, ...]
+    lidar: LidarView | None = None
 
     def camera(self, name: str) -> CameraView | None:
         """The camera called `name`, or None."""
@@ -163,7 +183,18 @@ class DatasetView:
         cams = tuple(CameraView(c.channel, c.width, c.height, c.intrinsics, c.T_ego_cam, c.path)
                      for c in s.cameras.values())
         agents = tuple(self._agent(a) for a in self.reader.sample_annotations.get(token, []))
-        return FrameView(index, token, s.timestamp_us, s.T_global_ego, cams, agents)
+        return FrameView(index, token, s.timestamp_us, s.T_global_ego, cams, agents, self._lidar(token, s.T_global_ego))
+
+    def _lidar(self, token: str, T_global_ego: np.ndarray) -> LidarView | None:
+        r = self.reader
+        sd = r.sample_data.get(token, {}).get(KEY_CHANNEL)
+        if sd is None:
+            return None
+        cs = r.calibrated.get(sd["calibrated_sensor_token"], f"sample_data {sd['token']}")
+        ep = r.ego_poses.get(sd["ego_pose_token"], f"sample_data {sd['token']}")
+        T = invert(T_global_ego) @ transform(ep["translation"], ep["rotation"]) @ transform(cs["translation"],
+                                                                                         cs["rotation"])
+        return LidarView(r.root / sd["filename"], T)
 
     def _agent(self, ann: dict) -> AgentView:
         r = self.reader

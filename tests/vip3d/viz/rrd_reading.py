@@ -43,6 +43,17 @@ def entity_rows(path: Path) -> dict[str, dict[str, list]]:
     return out
 
 
+def logged_as(path: Path) -> dict[str, dict[str, set[str]]]:
+    """entity path -> component column -> {"static"} / {"temporal"} / both: how its rows were logged."""
+    out: dict[str, dict[str, set[str]]] = defaultdict(lambda: defaultdict(set))
+    for chunk in RrdReader(path).stream().to_chunks():
+        kind = "static" if chunk.is_static else "temporal"
+        for name in chunk.to_record_batch().schema.names:
+            if ":" in name:
+                out[chunk.entity_path][name].add(kind)
+    return out
+
+
 def counts(rows: dict[str, dict[str, list]], entity: str, component: str) -> list[int]:
     """Number of instances of `component` in each row of `entity` (e.g. boxes per keyframe)."""
     return [len(v) if v is not None else 0 for v in rows[entity][component]]

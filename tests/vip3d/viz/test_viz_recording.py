@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 from rerun.chunk import RrdReader
-from rrd_reading import counts, entity_rows, verify
+from rrd_reading import counts, entity_rows, logged_as, verify
 from viz_fixtures import CAR_TRACK, fake_dataset, fake_results
 
 from vip3d.viz.colors import track_color
@@ -95,3 +95,62 @@ def test_predictions_and_metrics(written):
     assert [v[0] for v in rows["/metrics/num_gt"]["Scalars:scalars"]] == [4, 5, 4, 5]
     assert [v[0] for v in rows["/metrics/num_matched"]["Scalars:scalars"]] == [2, 2, 2, 2]
     assert "/metrics/min_fde_m" not in rows  # no agent has a full 12-step future in 4 keyframes
+
+
+def test_calibrations_are_logged_once_as_static(written):
+    """Every camera's Transform3D and Pinhole, and the lidar's Transform3D, in static rows only, once."""
+    kinds, rows = logged_as(written), entity_rows(written)
+    for sensor in CAMERAS + ("LIDAR_TOP",):
+        comps = [c for c in kinds[f"/world/ego/{sensor}"] if c.split(":")[0] in ("Transform3D", "Pinhole")]
+        assert "Transform3D:translation" in comps and (sensor == "LIDAR_TOP" or "Pinhole:image_from_camera" in comps)
+        for c in comps:
+            assert kinds[f"/world/ego/{sensor}"][c] == {"static"}, (sensor, c)
+            assert len(rows[f"/world/ego/{sensor}"][c]) == 1, (sensor, c)
+    # The fake rig's lidar sits at (0.94, 0, 1.84) in the ego frame, unrotated.
+    assert rows["/world/ego/LIDAR_TOP"]["Transform3D:translation"][0][0] == pytest.approx([0.94, 0.0, 1.84])
+    assert kinds["/world/ego"]["Transform3D:translation"] == {"temporal"}  # the ego still moves
+
+
+def test_lidar_points_are_each_keyframes_cloud(written):
+    rows = entity_rows(written)
+    root = written.parent.parent / "ds"
+    tables = root / "v1.0-fake"
+    import json
+    samples = sorted(json.loads((tables / "sample.json").read_text()), key=lambda s: s["timestamp"])
+    sensors = {s["token"]: s["channel"] for s in json.loads((tables / "sensor.json").read_text())}
+    calib = {c["token"]: sensors[c["sensor_token"]] for c in json.loads((tables / "calibrated_sensor.json").read_text())}
+    clouds = {sd["sample_token"]: sd["filename"] for sd in json.loads((tables / "sample_data.json").read_text())
+              if sd["is_key_frame"] and calib[sd["calibrated_sensor_token"]] == "LIDAR_TOP"}
+    positions = rows["/world/ego/LIDAR_TOP/points"]["Points3D:positions"]
+    assert len(positions) == len(samples) == 4
+    for logged, sample in zip(positions, samples):
+        xyz = np.fromfile(root / clouds[sample["token"]], dtype=np.float32).reshape(-1, 5)[:, :3]
+        np.testing.assert_array_equal(np.array(logged, dtype=np.float32), xyz)
+
+
+def test_a_camera_that_moves_against_the_lidar_frame_stays_per_keyframe(tmp_path):
+    """Real nuScenes: a camera's ego pose differs from the lidar's, so its T_ego_cam changes between
+    keyframes; that camera is logged every keyframe, the others still once."""
+    import json
+
+    from vip3d.viz.recording import static_sensors
+
+    root = fake_dataset(tmp_path / "ds")
+    tables = root / "v1.0-fake"
+    sensors = {s["token"]: s["channel"] for s in json.loads((tables / "sensor.json").read_text())}
+    calib = {c["token"]: sensors[c["sensor_token"]] for c in json.loads((tables / "calibrated_sensor.json").read_text())}
+    samples = sorted(json.loads((tables / "sample.json").read_text()), key=lambda s: s["timestamp"])
+    sd = next(d for d in json.loads((tables / "sample_data.json").read_text()) if d["is_key_frame"]
+              and d["sample_token"] == samples[2]["token"] and calib[d["calibrated_sensor_token"]] == "CAM_FRONT")
+    poses = json.loads((tables / "ego_pose.json").read_text())
+    next(p for p in poses if p["token"] == sd["ego_pose_token"])["translation"][0] += 0.3  # 0.3 m further east
+    (tables / "ego_pose.json").write_text(json.dumps(poses))
+    scene = DatasetView(root).scene("scene-0000")
+    assert static_sensors(scene) == (set(CAMERAS) - {"CAM_FRONT"}) | {"LIDAR_TOP"}
+    rrd = tmp_path / "moved.rrd"
+    visualize(DatasetView(root), None, VisualizeRequest(recording=rrd, progress=False))
+    kinds, rows = logged_as(rrd), entity_rows(rrd)
+    assert kinds["/world/ego/CAM_FRONT"]["Pinhole:image_from_camera"] == {"temporal"}
+    xs = [t[0][0] for t in rows["/world/ego/CAM_FRONT"]["Transform3D:translation"]]
+    assert len(xs) == 4 and xs[2] == pytest.approx(xs[0] + 0.3, abs=1e-5) and xs[1] == pytest.approx(xs[0])
+    assert kinds["/world/ego/CAM_BACK"]["Pinhole:image_from_camera"] == {"static"}
