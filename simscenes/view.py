@@ -8,7 +8,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from vip3d.errors import UserError as Vip3dUserError
-from vip3d.viz.outputs import VisualizeRequest, visualize
+from vip3d.viz.outputs import VisualizeRequest, require_output, visualize
 from vip3d.viz.recording import RecordingOptions
 from vip3d.viz.scene import DatasetView
 
@@ -20,9 +20,8 @@ def view_scene(root: Path, scene: str | None, output: Path | None, png_dir: Path
                version: str | None = None, lidar: bool = True) -> list[Path]:
     """Write `output` (.rrd; None: no recording) and pictures under `png_dir` (None: none) for `scene`
     (None: the first). One of the two must be given: it writes nowhere unasked."""
-    if output is None and png_dir is None:
-        raise UserError("nothing to write: give -o FILE.rrd (a rerun recording) and/or --png-dir DIR (pictures)")
     try:
+        require_output(output, png_dir)
         data = DatasetView(root, version)
         name = scene if scene is not None else (data.scene_names() or [None])[0]
         if name is None:

@@ -37,6 +37,13 @@ class VisualizeRequest:
     summary_markdown: str | None = None
 
 
+def require_output(recording: Path | None, png_dir: Path | None) -> None:
+    """Both viewing commands write only what they are asked for: a recording (-o), pictures
+    (--png-dir), or both; neither is one line."""
+    if recording is None and png_dir is None:
+        raise UserError("nothing to write: give -o FILE.rrd (a rerun recording) and/or --png-dir DIR (pictures)")
+
+
 def pick_scene(data: DatasetView, results: ResultsFile | None, name: str | None) -> str:
     """The scene to draw: `name`, else the first (in dataset order) that the results cover, else the first."""
     if name is not None:
@@ -70,6 +77,7 @@ def keyframe_indices(spec: str, count: int) -> list[int]:
 
 def visualize(data: DatasetView, results: ResultsFile | None, req: VisualizeRequest) -> tuple[SceneView, list[Path]]:
     """Write the recording and pictures of one scene; returns the scene and the files written."""
+    require_output(req.recording, req.png_dir)
     scene = data.scene(pick_scene(data, results, req.scene))
     picked = keyframe_indices(req.keyframes, len(scene.frames)) if req.png_dir is not None else []
     preds = None if results is None else {f.sample_token: results.by_sample.get(f.sample_token, [])

@@ -17,11 +17,11 @@ def files(tmp_path_factory):
 
 def test_visualize_writes_recording_and_pictures(files, capsys):
     tmp, root, results = files
-    rc = main(["visualize", "--data", str(root), "--results", str(results), "--png-dir", str(tmp / "png"),
-               "--keyframes", "0,-1", "--no-progress"])
+    rrd = tmp / "scene-0000.rrd"
+    rc = main(["visualize", "--data", str(root), "--results", str(results), "-o", str(rrd), "--png-dir",
+               str(tmp / "png"), "--keyframes", "0,-1", "--no-progress"])
     assert rc == 0
     out = capsys.readouterr().out
-    rrd = tmp / "scene-0000.rrd"  # default: next to the results file, named after the scene
     assert str(rrd) in out and f"rerun {rrd}" in out
     assert verify(rrd).returncode == 0
     names = sorted(p.name for p in (tmp / "png").iterdir())
@@ -40,6 +40,20 @@ def test_user_errors_are_one_line(files, capsys, extra, message):
                "--no-recording", "--no-progress"] + extra)
     err = capsys.readouterr().err
     assert rc == 2 and message in err and err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_it_writes_nothing_unasked(files, capsys, tmp_path, monkeypatch):
+    """As `simscenes view`: no -o and no --png-dir is one line, and nothing is written anywhere."""
+    _, root, results = files
+    monkeypatch.chdir(tmp_path)
+    before = sorted(p.name for p in results.parent.iterdir())
+    assert main(["visualize", "--data", str(root), "--results", str(results), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err == ("vip3d visualize: error: nothing to write: give -o FILE.rrd (a rerun recording) and/or "
+                   "--png-dir DIR (pictures)\n")
+    assert list(tmp_path.iterdir()) == [] and sorted(p.name for p in results.parent.iterdir()) == before
+    assert main(["visualize", "--data", str(root), "-o", "x.rrd", "--no-recording"]) == 2
+    assert "--no-recording and -o contradict each other" in capsys.readouterr().err
 
 
 def test_bad_results_file(files, capsys, tmp_path):
