@@ -485,7 +485,7 @@ def find_table_dir(root: Path, version: str | None) -> tuple[Path | None, str | 
     if not found:
         return None, f"{root}: no v1.0-* table folder"
     if len(found) > 1:
-        return None, f"{root}: several table folders ({', '.join(p.name for p in found)}); pass --version"
+        return None, f"{root}: several table folders ({', '.join(p.name for p in found)}); pass --dataset-version NAME"
     return found[0], None
 
 

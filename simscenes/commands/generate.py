@@ -6,6 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from vip3d.commands import add_dataset_version_argument
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of `simscenes generate`."""
@@ -19,8 +21,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="scale of the cue lamps (indicators, brake and tail lights) and pedestrians' "
                              "heads about their own centres, to sweep cue visibility (default 1: realistic)")
     parser.add_argument("--workers", type=int, default=1, help="processes, each with its own renderer")
-    parser.add_argument("--version", default=None,
-                        help="table folder v1.0-NAME (default: the preset name)")
+    add_dataset_version_argument(parser, "table folder v1.0-NAME (default: the preset name)")
     parser.add_argument("--keyframes", type=int, default=None,
                         help="keyframes per scene instead of the preset's (shorter scenes)")
     parser.add_argument("--camera-scale", type=float, default=0.25,

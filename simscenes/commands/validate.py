@@ -1,4 +1,4 @@
-"""`simscenes validate DIR [--version NAME]`: one line per problem, exit code 1 if there are any;
+"""`simscenes validate DIR [--dataset-version NAME]`: one line per problem, exit code 1 if there are any;
 a DIR that is no dataset folder (missing, a file, no v1.0-* tables) is a usage error (exit 2)."""
 from __future__ import annotations
 
@@ -6,13 +6,13 @@ import argparse
 import sys
 
 from simscenes.commands import add_dataset_argument, dataset_root
+from vip3d.commands import add_dataset_version_argument
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of `simscenes validate`."""
     add_dataset_argument(parser, "dataset root (holds v1.0-*/, samples/, maps/)")
-    parser.add_argument("--version", default=None,
-                        help="table folder to check, e.g. v1.0-mini (default: the only v1.0-* folder)")
+    add_dataset_version_argument(parser, "table folder to check, e.g. v1.0-mini (default: the only v1.0-* folder)")
     parser.add_argument("--max-problems", type=int, default=200, help="stop listing after this many")
 
 

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from simscenes.commands import add_dataset_argument, dataset_root
+from vip3d.commands import add_dataset_version_argument
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -18,7 +19,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="write a six-camera mosaic and a bird's-eye PNG per picked keyframe here")
     parser.add_argument("--keyframes", default="mid",
                         help="keyframes that get pictures: mid (default), all, or indices like 0,10,-1")
-    parser.add_argument("--version", default=None, help="table folder v1.0-NAME (default: the only one)")
+    add_dataset_version_argument(parser, "table folder v1.0-NAME (default: the only one)")
     parser.add_argument("--no-images", action="store_true",
                         help="leave the camera images out of the recording (a much smaller file)")
     parser.add_argument("--no-lidar", action="store_true", help="leave the LIDAR_TOP point clouds out of the recording")

@@ -5,11 +5,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from vip3d.commands import add_dataset_version_argument
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of `vip3d visualize`."""
     parser.add_argument("--data", required=True, type=Path, help="dataset root (nuScenes layout)")
-    parser.add_argument("--version", default=None, help="table folder v1.0-NAME (default: the only one)")
+    add_dataset_version_argument(parser, "table folder v1.0-NAME (default: the only one)")
     parser.add_argument("--results", type=Path, default=None,
                         help="results JSON of `vip3d predict` (default: ground truth only)")
     parser.add_argument("-o", "--output", type=Path, default=None,

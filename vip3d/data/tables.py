@@ -41,7 +41,7 @@ def find_version_dir(root: Path, version: str | None = None) -> Path:
         raise UserError(f"no v1.0-* table folder under {root}: is it a nuScenes-layout dataset?")
     if len(found) > 1:
         names = ", ".join(p.name for p in found)
-        raise UserError(f"several table folders under {root} ({names}): pass the version to use")
+        raise UserError(f"several table folders under {root} ({names}): pass the version to use (--dataset-version NAME)")
     return found[0]
 
 
