@@ -360,6 +360,11 @@ class _Checker:
         from PIL import Image
 
         for rec in self.tables.get("map", []):
+            origin = rec.get("simscenes_mask_origin_m", [0.0, 0.0])
+            if not (isinstance(origin, list) and len(origin) == 2 and all(
+                    isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in origin)):
+                self.add(self.fname("map"), rec["token"],
+                         f"simscenes_mask_origin_m {reprlib.repr(origin)} is not [x, y] in finite metres")
             path = self.root / rec["filename"]
             if not path.is_file():
                 self.add(self.fname("map"), rec["token"], f"map mask {rec['filename']} is missing")

@@ -217,3 +217,14 @@ def test_empty_and_cut_short_point_clouds(copy):
         "(0 bytes, no points)",
         f"v1.0-test/sample_data.json: record {clouds[1]['token']}: file {clouds[1]['filename']} is cut short or "
         f"changed: {full // 20 // 2} points ({full // 20 // 2 * 20} bytes), the generator wrote {full // 20} ({full} bytes)"]
+
+
+@pytest.mark.parametrize("origin", [["a", 0.0], [1.0], None, [float("nan"), 0.0]])
+def test_a_bad_map_mask_origin(copy, origin):
+    maps = _table(copy, "map")
+    assert maps[0]["simscenes_mask_origin_m"] == [-60.0, -60.0]  # the stub map has no surface: about the origin
+    maps[0]["simscenes_mask_origin_m"] = origin
+    _put(copy, "map", maps)
+    problems = validate_dataset(copy).problems
+    assert problems == [f"{TD / 'map.json'}: record {maps[0]['token']}: simscenes_mask_origin_m {origin!r} is not "
+                        "[x, y] in finite metres"]
