@@ -130,19 +130,20 @@ def static_sensors(scene: SceneView) -> set[str]:
     return out
 
 
+def _transform(t: np.ndarray) -> rr.Transform3D:
+    return rr.Transform3D(translation=t[:3, 3], mat3x3=t[:3, :3])
+
+
 def _log_calibration(rec, cam: CameraView, static: bool) -> None:
-    t = cam.T_ego_cam
-    rec.log(f"world/ego/{cam.name}", rr.Transform3D(translation=t[:3, 3], mat3x3=t[:3, :3]),
+    rec.log(f"world/ego/{cam.name}", _transform(cam.T_ego_cam),
             rr.Pinhole(image_from_camera=cam.K, resolution=[cam.width, cam.height],
                        camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=2.0), static=static)
 
 
 def _log_lidar(rec, frame: FrameView, static_calibration: bool) -> None:
-    lidar = frame.lidar
     if not static_calibration:
-        t = lidar.T_ego_lidar
-        rec.log("world/ego/LIDAR_TOP", rr.Transform3D(translation=t[:3, 3], mat3x3=t[:3, :3]))
-    xyz = lidar.points()
+        rec.log("world/ego/LIDAR_TOP", _transform(frame.lidar.T_ego_lidar))
+    xyz = frame.lidar.points()
     rec.log("world/ego/LIDAR_TOP/points", rr.Points3D(xyz, colors=colors.range_colors(np.linalg.norm(xyz, axis=1)),
                                                       radii=0.05))
 
@@ -276,15 +277,13 @@ def write_recording(
             if cam.name in static:
                 _log_calibration(rec, cam, static=True)
         if "LIDAR_TOP" in static and options.lidar:
-            t = scene.frames[0].lidar.T_ego_lidar
-            rec.log("world/ego/LIDAR_TOP", rr.Transform3D(translation=t[:3, 3], mat3x3=t[:3, :3]), static=True)
+            rec.log("world/ego/LIDAR_TOP", _transform(scene.frames[0].lidar.T_ego_lidar), static=True)
         if summary_markdown is not None:
             rec.log("summary", rr.TextDocument(summary_markdown, media_type=rr.MediaType.MARKDOWN), static=True)
         for frame in scene.frames:
             rec.set_time("keyframe", sequence=frame.index)
             rec.set_time("time", timestamp=np.datetime64(frame.timestamp_us, "us"))
-            T = frame.T_global_ego
-            rec.log("world/ego", rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]))
+            rec.log("world/ego", _transform(frame.T_global_ego))
             preds = [p for p in (predictions or {}).get(frame.sample_token, [])
                      if p.score >= options.score_threshold]
             _log_cameras(rec, frame, preds, options, static)
