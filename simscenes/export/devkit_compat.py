@@ -13,9 +13,10 @@
    town's name to that list for its one call and takes it out again. Nothing else is lifted.
 2. A nuScenes map mask has its bottom-left corner at the global origin; a SimScenes town is centred
    on it, so its mask's corner is elsewhere, written in the map record as `simscenes_mask_origin_m`
-   (see `simscenes.writer.map_mask`). Without `attach_map_masks` the devkit's plain masks put every
-   pose off the raster: `render_egoposes_on_map` draws the poses off the map, and the ego-centric
-   map underlay of `render_sample` / `render_sample_data(LIDAR_TOP)` crops the wrong pixels.
+   (see `simscenes.writer.map_mask`). Without `attach_map_masks` the devkit's plain masks place every
+   pose shifted by that corner (some 60-230 m; often off the raster): `render_egoposes_on_map` draws
+   the poses beside the roads, and the map underlay of `render_sample` / `render_sample_data(LIDAR_TOP)`
+   shows the wrong place (no error is raised).
 
 This module needs only the devkit and its numpy (it runs in the devkit's own environment, numpy<2,
 from a source checkout on PYTHONPATH: importing `simscenes` there skips the gymnasium registration).
