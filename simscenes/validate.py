@@ -360,6 +360,11 @@ class _Checker:
         from PIL import Image
 
         for rec in self.tables.get("map", []):
+            origin = rec.get("simscenes_mask_origin_m", [0.0, 0.0])
+            if not (isinstance(origin, list) and len(origin) == 2 and all(
+                    isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in origin)):
+                self.add(self.fname("map"), rec["token"],
+                         f"simscenes_mask_origin_m {reprlib.repr(origin)} is not [x, y] in finite metres")
             path = self.root / rec["filename"]
             if not path.is_file():
                 self.add(self.fname("map"), rec["token"], f"map mask {rec['filename']} is missing")
@@ -485,7 +490,7 @@ def find_table_dir(root: Path, version: str | None) -> tuple[Path | None, str | 
     if not found:
         return None, f"{root}: no v1.0-* table folder"
     if len(found) > 1:
-        return None, f"{root}: several table folders ({', '.join(p.name for p in found)}); pass --version"
+        return None, f"{root}: several table folders ({', '.join(p.name for p in found)}); pass --dataset-version NAME"
     return found[0], None
 
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from vip3d.errors import UserError as Vip3dUserError
-from vip3d.viz.outputs import VisualizeRequest, visualize
+from vip3d.viz.outputs import VisualizeRequest, require_output, visualize
 from vip3d.viz.recording import RecordingOptions
 from vip3d.viz.scene import DatasetView
 
@@ -17,18 +17,17 @@ from simscenes.errors import UserError
 
 def view_scene(root: Path, scene: str | None, output: Path | None, png_dir: Path | None = None,
                keyframes: str = "mid", images: bool = True, progress: bool = True,
-               version: str | None = None) -> list[Path]:
+               version: str | None = None, lidar: bool = True) -> list[Path]:
     """Write `output` (.rrd; None: no recording) and pictures under `png_dir` (None: none) for `scene`
     (None: the first). One of the two must be given: it writes nowhere unasked."""
-    if output is None and png_dir is None:
-        raise UserError("nothing to write: give -o FILE.rrd (a rerun recording) and/or --png-dir DIR (pictures)")
     try:
+        require_output(output, png_dir)
         data = DatasetView(root, version)
         name = scene if scene is not None else (data.scene_names() or [None])[0]
         if name is None:
             raise UserError(f"{root}: the dataset has no scenes")
         req = VisualizeRequest(scene=name, recording=output, png_dir=png_dir, keyframes=keyframes,
-                               options=RecordingOptions(images=images), progress=progress)
+                               options=RecordingOptions(images=images, lidar=lidar), progress=progress)
         _, written = visualize(data, None, req)
     except Vip3dUserError as err:  # the same one-line message, under simscenes' error type
         raise UserError(str(err)) from None

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from simscenes.commands import add_dataset_argument, dataset_root
+from vip3d.commands import add_dataset_version_argument
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -18,9 +19,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="write a six-camera mosaic and a bird's-eye PNG per picked keyframe here")
     parser.add_argument("--keyframes", default="mid",
                         help="keyframes that get pictures: mid (default), all, or indices like 0,10,-1")
-    parser.add_argument("--version", default=None, help="table folder v1.0-NAME (default: the only one)")
+    add_dataset_version_argument(parser, "table folder v1.0-NAME (default: the only one)")
     parser.add_argument("--no-images", action="store_true",
                         help="leave the camera images out of the recording (a much smaller file)")
+    parser.add_argument("--no-lidar", action="store_true", help="leave the LIDAR_TOP point clouds out of the recording")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -29,7 +31,8 @@ def run(args: argparse.Namespace) -> int:
     from simscenes.view import view_scene
 
     written = view_scene(dataset_root(args), args.scene, args.output, args.png_dir, args.keyframes,
-                         images=not args.no_images, progress=not args.no_progress, version=args.version)
+                         images=not args.no_images, progress=not args.no_progress, version=args.version,
+                         lidar=not args.no_lidar)
     for path in written:
         print(path)
     rrd = next((p for p in written if p.suffix == ".rrd"), None)
