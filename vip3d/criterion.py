@@ -42,6 +42,15 @@ from vip3d.data.batch import ClipBatch, FrameBatch
 from vip3d.data.cues import CUE_ATTRIBUTES, cue_logit_slices
 from vip3d.matcher import HungarianMatcher, build_matcher
 from vip3d.model.boxes import encode_boxes
+
+#: per box-code entry (x, y, z, log w, log l, log h, sin, cos, vx, vy): DETR3D's code weights
+BOX_CODE_WEIGHTS = (1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.2, 0.2)
+#: sigmoid focal loss parameters (RetinaNet's)
+FOCAL_ALPHA, FOCAL_GAMMA = 0.25, 2.0
+#: the Hungarian matcher's class and box cost weights
+MATCH_CLS, MATCH_BOX = 2.0, 0.25
+#: a matched query's quality target is exp(-d / this), d its centre's distance to its agent [m]
+QUALITY_SCALE_M = 1.0
 from vip3d.model.decoders import TrajectoryDecoder, TrajectoryTarget
 from vip3d.model.image_aux import heatmap_loss, heatmap_targets
 from vip3d.model.tracker import TrackAssignment, TrackState
@@ -72,7 +81,7 @@ class ViP3DCriterion:
         self.matcher = matcher
         self.decoder = decoder
         self.num_classes = num_classes
-        self.box_weights = torch.tensor(cfg.box_component_weights)
+        self.box_weights = torch.tensor(BOX_CODE_WEIGHTS)
         # per cue attribute, (classes,) weights of its cross-entropy (None: all 1)
         self.cue_class_weights = cue_class_weights or [torch.ones(len(c)) for c in CUE_ATTRIBUTES.values()]
 
@@ -140,8 +149,8 @@ class ViP3DCriterion:
         p = logits.sigmoid()
         ce = F.binary_cross_entropy_with_logits(logits, target, reduction="none")
         p_t = p * target + (1 - p) * (1 - target)
-        alpha_t = self.cfg.focal_alpha * target + (1 - self.cfg.focal_alpha) * (1 - target)
-        focal = alpha_t * (1 - p_t).pow(self.cfg.focal_gamma) * ce
+        alpha_t = FOCAL_ALPHA * target + (1 - FOCAL_ALPHA) * (1 - target)
+        focal = alpha_t * (1 - p_t).pow(FOCAL_GAMMA) * ce
         return batch_div((focal * out.valid.unsqueeze(-1)).sum(), a.matched.sum(), min_count=1)
 
     def loss_box(self, codes: torch.Tensor, frame: FrameBatch, a: TrackAssignment) -> torch.Tensor:
@@ -160,7 +169,7 @@ class ViP3DCriterion:
         if bi.numel() == 0 and not active():
             return quality.new_zeros(())
         gt_xy = frame.gt_boxes[bi, a.target_index[bi, qi], :2]
-        target = quality_target(codes[bi, qi, :2].detach(), gt_xy, self.cfg.quality_scale_m)
+        target = quality_target(codes[bi, qi, :2].detach(), gt_xy, QUALITY_SCALE_M)
         if active():
             return batch_mean(F.binary_cross_entropy_with_logits(quality[bi, qi], target, reduction="none"))
         return F.binary_cross_entropy_with_logits(quality[bi, qi], target)
@@ -232,17 +241,11 @@ class ViP3DCriterion:
             matched += int(a.matched.sum())
         return ClipLoss(total=total, terms=terms, num_matched=matched)
 
-    def __call__(self, model: ViP3D, clip: ClipBatch, history: int = 0, erase: float = 0.0,
-                 insert: float = 0.0, predict: bool = True) -> ClipLoss:
+    def __call__(self, model: ViP3D, clip: ClipBatch, erase: float = 0.0, predict: bool = True) -> ClipLoss:
         """Run ``model`` over ``clip`` with this criterion's assignment and return the loss of its
-        frames after the first ``history`` (those run without gradient and only carry tracks);
-        ``erase`` and ``insert`` are the track query erasing and false-positive insertion
-        probabilities (ViP3D.forward_clip); without ``predict`` no trajectory terms (a detector's)."""
-        if not 0 <= history < clip.num_frames:
-            raise ValueError(f"history {history} must leave at least one of the clip's {clip.num_frames} frames")
-        results = model.forward_clip(clip, self.assign, history=history, erase=erase, insert=insert,
-                                     predict=predict)
-        return self.clip_loss(results[history:], ClipBatch(clip.frames[history:]))
+        frames; ``erase`` is the track query erasing probability (ViP3D.forward_clip); without
+        ``predict`` no trajectory terms (a detector's)."""
+        return self.clip_loss(model.forward_clip(clip, self.assign, erase=erase, predict=predict), clip)
 
 
 def quality_target(pred_xy: torch.Tensor, gt_xy: torch.Tensor, scale_m: float) -> torch.Tensor:
@@ -253,5 +256,5 @@ def quality_target(pred_xy: torch.Tensor, gt_xy: torch.Tensor, scale_m: float) -
 def build_criterion(cfg: LossConfig, model: ViP3D, cue_class_weights: list[torch.Tensor] | None = None) -> ViP3DCriterion:
     """The criterion for ``model`` (its decoder supplies the trajectory terms; ``cue_class_weights``
     weigh the cue head's classes, ``vip3d.data.cues.cue_class_weights``)."""
-    matcher = build_matcher(cfg.match_cls, cfg.match_box, cfg.box_component_weights, cfg.focal_alpha, cfg.focal_gamma)
+    matcher = build_matcher(MATCH_CLS, MATCH_BOX, BOX_CODE_WEIGHTS, FOCAL_ALPHA, FOCAL_GAMMA)
     return ViP3DCriterion(cfg, matcher, model.decoder, model.cfg.head.num_classes, cue_class_weights)

@@ -5,13 +5,8 @@
     stream.reset()                      # at the start of every scene
     pred = stream.step(frame)           # FrameBatch with B = 1 -> FramePrediction
 
-A reported box's velocity is the decoder's or, with TrackerConfig.reported_velocity "motion", its
-track's displacement over its last frames (``QueryTracker.motion_velocity``).
-
-Tracks follow the TrackerConfig rules, on the score ``rule_score`` names: a newborn query scoring
->= birth_score starts a track with a new id, a track scoring < miss_score is missed (not reported)
-and killed after max_misses consecutive misses. With ``birth_pass`` "separate" the newborn
-candidates come from a second decoder pass of the detection queries alone (``with_newborns``).
+Which queries become, stay and are reported as tracks is decided by the track rules
+(vip3d/model/track_rules.py, ``cfg.model.track_rules``), applied here in their order.
 A frame whose scene name differs from the previous frame's starts a new scene (the state is
 reset), so forgetting ``reset`` cannot leak tracks across scenes.
 """
@@ -21,10 +16,11 @@ from dataclasses import dataclass
 
 import torch
 
-from vip3d.config import ViP3DConfig
+from vip3d.config import BirthPass, ViP3DConfig
 from vip3d.data.batch import FrameBatch
 from vip3d.model import ViP3D
 from vip3d.model.vip3d import with_newborns
+from vip3d.model import track_rules
 from vip3d.model.boxes import decode_boxes
 from vip3d.model.tracker import TrackState
 from vip3d.train import load_checkpoint
@@ -84,23 +80,22 @@ class StreamingInference:
             self.reset()
         self.scene = frame.scene_name[0]
         frame = frame.to(self.device)
-        state, tracker = self.state, self.model.tracker
+        state, tracker, rules = self.state, self.model.tracker, self.model.cfg.track_rules
         enc = self.model.encode(frame)
-        out = self.model.decode(frame, state, enc)
-        if tracker.cfg.birth_pass == "separate" and state.num_slots:
+        out = self.model.decode(frame, state, enc)  # the track queries snapped (track_rules.snap) inside
+        if rules.birth_pass is BirthPass.SEPARATE and state.num_slots:
             out = with_newborns(out, self.model.decode(frame, tracker.initial_state(1, self.device), enc))
-        scores = out.detection_scores if tracker.cfg.rule_score == "detection" else out.scores
         codes, labels = out.codes[-1], out.logits[-1].argmax(dim=-1)
-        keep, track_id, misses, reported, next_id = tracker.inference_keep(
-            state, scores, out.valid, centres=codes[..., :2], labels=labels, snapped=out.snapped)
+        keep, track_id, misses, reported, next_id = track_rules.keep(
+            rules, state, track_rules.rule_scores(rules, out), out.valid, centres=codes[..., :2], labels=labels,
+            snapped=out.snapped)
         no_gt = torch.zeros_like(track_id)
         self.state = tracker.carry(state, out.query, codes[..., :3], codes[..., 8:10], keep, track_id, misses,
                                    no_gt, torch.zeros_like(keep), frame.T_global_ego, frame.timestamp_s, next_id,
                                    labels=labels)
         boxes = decode_boxes(codes)
-        if tracker.cfg.reported_velocity == "motion":
-            boxes[..., 7:9] = tracker.motion_velocity(state, codes[..., :3], boxes[..., 7:9], frame.T_global_ego,
-                                                      frame.timestamp_s)
+        boxes[..., 7:9] = track_rules.reported_velocity(rules, state, codes[..., :3], boxes[..., 7:9],
+                                                        frame.T_global_ego, frame.timestamp_s)
         sel = torch.nonzero(reported[0]).squeeze(1)
         trajectories, mode_logits = self.model.trajectories(out, torch.zeros_like(sel), sel)
         return FramePrediction(

@@ -279,12 +279,12 @@ def last_logged_loss(path: Path) -> dict[str, float]:
 
 @torch.no_grad()
 def validation_loss(model: ViP3D, criterion: ViP3DCriterion, clips: list[ClipBatch], device: str,
-                    history: int = 0, predict: bool = True) -> dict[str, float]:
+                    predict: bool = True) -> dict[str, float]:
     """Mean loss terms over fixed validation clips (eval mode; no RNG is consumed)."""
     model.eval()
     sums: dict[str, float] = {}
     for clip in clips:
-        loss = criterion(model, clip.to(device), history, predict=predict)
+        loss = criterion(model, clip.to(device), predict=predict)
         for k, v in {"val_loss": float(loss.total.detach()), **{f"val_{n}": v for n, v in loss.terms.items()}}.items():
             sums[k] = sums.get(k, 0.0) + v
     model.train()
@@ -299,9 +299,8 @@ class _LossStep(torch.nn.Module):
         super().__init__()
         self.model = model
 
-    def forward(self, criterion: ViP3DCriterion, clip: ClipBatch, history: int, erase: float, insert: float,
-                predict: bool):
-        return criterion(self.model, clip, history, erase, insert, predict)
+    def forward(self, criterion: ViP3DCriterion, clip: ClipBatch, erase: float, predict: bool):
+        return criterion(self.model, clip, erase, predict)
 
 
 @contextlib.contextmanager
@@ -355,15 +354,8 @@ def _train(run: TrainRun, ranks: distributed.Ranks) -> dict:
     tc = cfg.train
 
     # --- data: training clips in a (seed, epoch)-determined order, a few fixed validation clips
-    # a clip is history_frames (run without gradient) + clip_len supervised keyframes
-    clip_data = replace(cfg.data, clip_len=cfg.data.clip_len + tc.history_frames)
-    try:
-        train_set = ClipDataset(run.data_dir, "train", clip_data, seed=seed)
-    except UserError as err:
-        if not tc.history_frames:
-            raise
-        raise UserError(f"{err} (a training clip: train.history_frames {tc.history_frames} + "
-                        f"data.clip_len {cfg.data.clip_len})") from None
+    clip_data = cfg.data
+    train_set = ClipDataset(run.data_dir, "train", clip_data, seed=seed)
     val_clips = []
     if tc.val_every > 0:
         try:
@@ -445,8 +437,7 @@ def _train(run: TrainRun, ranks: distributed.Ranks) -> dict:
 
                 try:
                     with distributed.global_batch(ranks):
-                        loss = step_module(criterion, clip, tc.history_frames, tc.track_erase, tc.track_insert,
-                                           predict)
+                        loss = step_module(criterion, clip, tc.track_erase, predict)
                 except NonFiniteError as err:  # the matcher's: the outputs went NaN before any loss term
                     raise NonFiniteError(f"{err} at step {step + 1} (samples {clip.frames[0].sample_token}): "
                                          f"training diverged, lower train.lr; last good checkpoint {ckpt_path} "
@@ -474,8 +465,7 @@ def _train(run: TrainRun, ranks: distributed.Ranks) -> dict:
                        "num_matched": num_matched, "grad_norm": float(grad_norm), "data_s": data_s, "step_s": step_s}
                 if val_clips and step % tc.val_every == 0:
                     try:
-                        row.update(validation_loss(model, criterion, val_clips, device, tc.history_frames,
-                                                   predict))
+                        row.update(validation_loss(model, criterion, val_clips, device, predict))
                     except NonFiniteError as err:
                         raise NonFiniteError(f"{err} in the validation loss after step {step}: training "
                                              f"diverged, lower train.lr; last good checkpoint {ckpt_path} kept") from None

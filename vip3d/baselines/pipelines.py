@@ -219,8 +219,8 @@ def build_baseline_pipeline(method: str, model, cfg, predictor_path, device: str
     predictor = load_predictor(predictor_path, device)
     if reader is None:
         raise UserError("baseline pipelines need the dataset reader")
-    birth, low = track_scores or (cfg.model.tracker.birth_score, cfg.model.tracker.miss_score)
-    tcfg = TrackerConfig(birth_score=birth, min_score=low, max_misses=cfg.model.tracker.max_misses,
+    birth, low = track_scores or (cfg.model.track_rules.birth_score, cfg.model.track_rules.miss_score)
+    tcfg = TrackerConfig(birth_score=birth, min_score=low, max_misses=cfg.model.track_rules.max_misses,
                          history_frames=predictor.cfg.past_steps)
     if method == "traditional-kf":
         return TraditionalPipeline(model, cfg, KalmanTracker(tcfg), predictor, reader, frame_heading, detections)

@@ -16,7 +16,7 @@ with its propagated reference point.
 
 With ``HeadConfig.keypoints`` a query samples K points instead of its centre r: the fixed
 ``BOX_KEYPOINTS`` of the previous layer's box (centre, the four lamp corners, the top) and
-``learned_keypoints`` offsets it predicts itself (Sparse4D's learnable keypoints), all in box units
+``LEARNED_KEYPOINTS`` offsets it predicts itself (Sparse4D's learnable keypoints), all in box units
 (x along the length, y along the width, z up) rotated by the box's yaw; the K sampled features are
 concatenated before W_o, so that which point saw what (the left or the right lamp) survives. The
 first layer has no box yet: its points all lie on r. Why: the lamps sit 1.5-2.5 m from a car's
@@ -36,6 +36,12 @@ from vip3d.model.boxes import CODE_DIM
 
 #: points closer than this to the camera plane are "behind" it [m].
 MIN_DEPTH_M = 0.1
+#: (x_min, y_min, z_min, x_max, y_max, z_max) of the reference points, ego frame [m]: ground at z = 0
+#: (nuScenes' ego origin), so z spans -1..3 m with mid height 1 m, about where box centres are
+#: (DETR3D's -5..3 is in the LiDAR frame, 1.8 m up: in the ego frame it would sample below the road)
+PC_RANGE = (-51.2, -51.2, -1.0, 51.2, 51.2, 3.0)
+#: points per query sampled at learned offsets from its box (box units, Sparse4D's), with keypoints
+LEARNED_KEYPOINTS = 2
 
 
 def inverse_sigmoid(x: torch.Tensor, eps: float = 1e-5) -> torch.Tensor:
@@ -121,10 +127,10 @@ class DecoderLayer(nn.Module):
     def __init__(self, cfg: HeadConfig, num_levels: int):
         super().__init__()
         c = cfg.hidden_dim
-        self.self_attn = nn.MultiheadAttention(c, cfg.num_heads, dropout=cfg.dropout, batch_first=True)
+        self.self_attn = nn.MultiheadAttention(c, cfg.num_heads, batch_first=True)
         self.norm1 = nn.LayerNorm(c)
         self.level_weights = nn.Linear(c, num_levels)
-        self.num_learned = cfg.learned_keypoints if cfg.keypoints else 0
+        self.num_learned = LEARNED_KEYPOINTS if cfg.keypoints else 0
         self.num_points = len(BOX_KEYPOINTS) + self.num_learned if cfg.keypoints else 1
         if cfg.keypoints:
             self.register_buffer("fixed_keypoints", torch.tensor(BOX_KEYPOINTS), persistent=False)
@@ -192,8 +198,8 @@ class DETR3DHead(nn.Module):
         super().__init__()
         self.cfg = cfg
         c = cfg.hidden_dim
-        self.register_buffer("pc_min", torch.tensor(cfg.pc_range[:3]), persistent=False)
-        self.register_buffer("pc_size", torch.tensor(cfg.pc_range[3:]) - torch.tensor(cfg.pc_range[:3]), persistent=False)
+        self.register_buffer("pc_min", torch.tensor(PC_RANGE[:3]), persistent=False)
+        self.register_buffer("pc_size", torch.tensor(PC_RANGE[3:]) - torch.tensor(PC_RANGE[:3]), persistent=False)
         self.layers = nn.ModuleList(DecoderLayer(cfg, num_levels) for _ in range(cfg.num_layers))
         self.query_pos = nn.Sequential(nn.Linear(3, c), nn.ReLU(), nn.Linear(c, c))
         self.cls_branches = nn.ModuleList(
@@ -213,7 +219,7 @@ class DETR3DHead(nn.Module):
             nn.init.zeros_(branch[-1].bias)
 
     def normalise(self, points_ego: torch.Tensor) -> torch.Tensor:
-        """(..., 3) ego [m] -> (..., 3) in [0, 1] over pc_range."""
+        """(..., 3) ego [m] -> (..., 3) in [0, 1] over PC_RANGE."""
         return ((points_ego - self.pc_min) / self.pc_size).clamp(0, 1)
 
     def denormalise(self, points_norm: torch.Tensor) -> torch.Tensor:

@@ -21,6 +21,8 @@ from vip3d.data.maps import MAP_FEATURES
 
 #: coordinates are divided by this before entering MLPs [m] (keeps activations O(1)).
 POSITION_SCALE_M = 50.0
+#: self-attention layers among the polylines (VectorNet's global graph)
+GLOBAL_LAYERS = 1
 #: vector features that are positions [m] and the grouping id (an index, not a magnitude: zeroed).
 _POSITION_FEATURES = [MAP_FEATURES.index(n) for n in ("x_start", "y_start", "x_end", "y_end")]
 _ID_FEATURE = MAP_FEATURES.index("polyline_id")
@@ -49,11 +51,11 @@ class VectorNetEncoder(nn.Module):
         super().__init__()
         self.cfg = cfg
         c = cfg.hidden_dim
-        dims = [cfg.vector_features] + [c] * cfg.subgraph_layers
+        dims = [len(MAP_FEATURES)] + [c] * cfg.subgraph_layers
         self.subgraph = nn.ModuleList(SubgraphLayer(dims[i], c) for i in range(cfg.subgraph_layers))
         self.global_graph = nn.ModuleList(
             nn.TransformerEncoderLayer(c, cfg.num_heads, dim_feedforward=2 * c, dropout=0.0, batch_first=True)
-            for _ in range(cfg.global_layers))
+            for _ in range(GLOBAL_LAYERS))
         self.no_map_token = nn.Parameter(torch.zeros(1, 1, c))
 
     def forward(self, polylines: torch.Tensor, valid: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -64,8 +66,8 @@ class VectorNetEncoder(nn.Module):
         learned no-map token.
         """
         b, p, s, f = polylines.shape
-        if f != self.cfg.vector_features:
-            raise ValueError(f"map vectors have {f} features but MapConfig.vector_features is {self.cfg.vector_features}")
+        if f != len(MAP_FEATURES):
+            raise ValueError(f"map vectors have {f} features, not len(MAP_FEATURES) = {len(MAP_FEATURES)}")
         x = polylines.clone()
         x[..., _POSITION_FEATURES] = x[..., _POSITION_FEATURES] / POSITION_SCALE_M
         x[..., _ID_FEATURE] = 0.0

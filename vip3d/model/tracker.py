@@ -7,12 +7,11 @@ its velocity v and is carried into the new ego frame:
     v_t = R_{t <- t-1} v
 
 A newborn's v is its regressed velocity; a track's v can come from its own displacement between
-frames (``track_velocity``), which one image cannot give. With ``snap_radius_m`` the propagated
-point then moves to the nearest same-class heatmap proposal within that radius (``snap``).
+frames (``track_velocity``), which one image cannot give.
 
-Each track also keeps its last ``motion_frames`` box centres in the global frame; its motion (``motion``)
-is the displacement from the oldest of them to its current centre, which can set its allocentric
-frame (PredictionConfig.frame_heading) and its reported velocity (TrackerConfig.reported_velocity).
+Each track also keeps its last MOTION_FRAMES box centres in the global frame; its motion (``motion``)
+is the displacement from the oldest of them to its current centre (``past_offsets`` feeds them to
+the prediction with PredictionConfig.motion_input_frames).
 
 Its content is updated by temporal attention over its own memory bank (the last S states,
 first in first out) and an FFN (the paper's "query memory bank"):
@@ -20,7 +19,7 @@ first in first out) and an FFN (the paper's "query memory bank"):
     q'  = LN(q + Attn(q, [bank, q], [bank, q]));   q'' = LN(q' + FFN(q'));   bank <- bank[1:] + q''
 
 Which queries are kept is decided outside (training: those holding a ground-truth agent, from the
-criterion's tracklet-aware assignment; inference: ``inference_keep``, the birth / miss / kill rules).
+criterion's tracklet-aware assignment; inference: vip3d/track_rules.py, the birth / miss / kill rules).
 """
 from __future__ import annotations
 
@@ -29,8 +28,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from vip3d.config import PredictionFrame, TrackerConfig
-from vip3d.model.boxes import circle_nms
+from vip3d.config import MOTION_FRAMES, PredictionFrame, TrackerConfig
 from vip3d.model.decoders.base import to_agent
 
 
@@ -46,7 +44,7 @@ class TrackState:
         memory: (B, Qt, S, C) memory bank, oldest first; memory_valid (B, Qt, S).
         valid: (B, Qt) bool.
         track_id: (B, Qt) int64, stable id of each track (inference).
-        misses: (B, Qt) int64, consecutive frames scored below miss_score (inference).
+        misses: (B, Qt) int64, consecutive frames missed (inference, track_rules.keep).
         instance: (B, Qt) int64, ground-truth instance the query holds (training; see ``assigned``).
         assigned: (B, Qt) bool, whether ``instance`` is meaningful.
         label: (B, Qt) int64 class of the query's last box (argmax of its class logits).
@@ -55,7 +53,7 @@ class TrackState:
         started: (B,) bool, False before the first frame (nothing to propagate).
         next_id: (B,) int64, the id the next newborn track receives.
         past_xyz: (B, Qt, H, 3) float64 the track's box centres [m, global frame] in its last H =
-            motion_frames frames, oldest first, NaN before it existed; past_time_s (B, Qt, H)
+            MOTION_FRAMES frames, oldest first, NaN before it existed; past_time_s (B, Qt, H)
             float64 their times [s] (NaN likewise).
     """
 
@@ -109,8 +107,8 @@ class QueryTracker(nn.Module):
             T_global_ego=torch.eye(4, dtype=torch.float64, device=device).expand(b, 4, 4).clone(),
             timestamp_s=torch.zeros(b, dtype=torch.float64, device=device),
             started=torch.zeros(b, dtype=torch.bool, device=device), next_id=torch.zeros(b, **long),
-            past_xyz=torch.zeros(b, 0, self.cfg.motion_frames, 3, dtype=torch.float64, device=device),
-            past_time_s=torch.zeros(b, 0, self.cfg.motion_frames, dtype=torch.float64, device=device),
+            past_xyz=torch.zeros(b, 0, MOTION_FRAMES, 3, dtype=torch.float64, device=device),
+            past_time_s=torch.zeros(b, 0, MOTION_FRAMES, dtype=torch.float64, device=device),
         )
 
     @staticmethod
@@ -122,23 +120,6 @@ class QueryTracker(nn.Module):
         T_new_old = QueryTracker.ego_motion(state, T_global_ego)
         out = torch.einsum("bij,bqj->bqi", T_new_old[:, :3, :3], moved) + T_new_old[:, None, :3, 3]
         return out.to(state.ref_ego.dtype)
-
-    def snap(self, ref: torch.Tensor, state: TrackState, points: torch.Tensor, labels: torch.Tensor,
-             peaks: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(B, Qt, 3) propagated reference points ``ref``, each moved to the nearest proposal
-        ``points`` (B, P, 3) [m] of its track's class (``labels`` (B, P)) within snap_radius_m in
-        the ground plane whose peak probability ``peaks`` (B, P) reaches snap_min_peak; unchanged
-        where there is none (and everywhere with snap_radius_m 0). Proposals may be shared.
-        Also returns (B, Qt) bool: which tracks snapped."""
-        if self.cfg.snap_radius_m <= 0 or ref.shape[1] == 0 or points.shape[1] == 0:
-            return ref, torch.zeros(ref.shape[:2], dtype=torch.bool, device=ref.device)
-        dist = torch.cdist(ref[..., :2].double(), points[..., :2].double())  # (B, Qt, P)
-        ok = (dist < self.cfg.snap_radius_m) & (state.label.unsqueeze(2) == labels.unsqueeze(1)) \
-            & (peaks >= self.cfg.snap_min_peak).unsqueeze(1)
-        nearest = torch.where(ok, dist, torch.full_like(dist, float("inf"))).argmin(dim=2)  # (B, Qt)
-        target = points.gather(1, nearest.unsqueeze(-1).expand(-1, -1, 3)).to(ref.dtype)
-        snapped = ok.any(dim=2) & state.valid
-        return torch.where(snapped.unsqueeze(-1), target.detach(), ref), snapped
 
     @staticmethod
     def ego_motion(state: TrackState, T_global_ego: torch.Tensor) -> torch.Tensor:
@@ -191,7 +172,7 @@ class QueryTracker(nn.Module):
             return torch.gather(x, 1, idx)
 
         # this frame's centre joins each query's past (newborns had none), the oldest leaves
-        h = self.cfg.motion_frames
+        h = MOTION_FRAMES
         nan = float("nan")
         centre_global = torch.einsum("bij,bqj->bqi", T_global_ego[:, :3, :3].double(), centre_ego.detach().double()) \
             + T_global_ego[:, None, :3, 3].double()
@@ -266,38 +247,6 @@ class QueryTracker(nn.Module):
         known[:, :qt] = known_t
         return offsets, known
 
-    def moved(self, state: TrackState, centre_ego: torch.Tensor, T_global_ego: torch.Tensor,
-              timestamp_s: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """``motion`` of the track slots and (B, Qt) bool which of them moved: a displacement above
-        ``motion_min_speed_mps`` times the time it took."""
-        disp, elapsed, has_past = self.motion(state, centre_ego, T_global_ego, timestamp_s)
-        moving = has_past & (elapsed > 0) & (disp.norm(dim=-1) > self.cfg.motion_min_speed_mps * elapsed)
-        return disp, elapsed, moving
-
-    def motion_yaw(self, state: TrackState, centre_ego: torch.Tensor, box_yaw: torch.Tensor,
-                   T_global_ego: torch.Tensor, timestamp_s: torch.Tensor) -> torch.Tensor:
-        """(B, Q) ``box_yaw`` [rad, ego frame] with each track slot that moved (``moved``) turned to
-        its direction of motion; without gradient there."""
-        qt = state.num_slots
-        if qt == 0:
-            return box_yaw
-        disp, _, moving = self.moved(state, centre_ego, T_global_ego, timestamp_s)
-        heading = torch.atan2(disp[..., 1], disp[..., 0]).to(box_yaw.dtype)
-        tracks = torch.where(moving, heading, box_yaw[:, :qt])
-        return torch.cat([tracks, box_yaw[:, qt:]], dim=1)
-
-    def motion_velocity(self, state: TrackState, centre_ego: torch.Tensor, velocity: torch.Tensor,
-                        T_global_ego: torch.Tensor, timestamp_s: torch.Tensor) -> torch.Tensor:
-        """(B, Q, 2) ``velocity`` [m/s, ego frame] with each track slot that moved (``moved``) given
-        its displacement divided by the time it took."""
-        qt = state.num_slots
-        if qt == 0:
-            return velocity
-        disp, elapsed, moving = self.moved(state, centre_ego, T_global_ego, timestamp_s)
-        speed = (disp / elapsed.clamp_min(1e-6).unsqueeze(-1)).to(velocity.dtype)
-        tracks = torch.where(moving.unsqueeze(-1), speed, velocity[:, :qt])
-        return torch.cat([tracks, velocity[:, qt:]], dim=1)
-
     def track_velocity(self, state: TrackState, centre_ego: torch.Tensor, velocity: torch.Tensor,
                        T_global_ego: torch.Tensor, timestamp_s: torch.Tensor) -> torch.Tensor:
         """(B, Q, 2) velocities [m/s, this ego frame] to carry: the regressed ``velocity`` for newborns;
@@ -317,106 +266,6 @@ class QueryTracker(nn.Module):
         v = torch.where(first.unsqueeze(-1), moved, w * moved + (1 - w) * prev_v)
         v = torch.where(state.valid.unsqueeze(-1), v, velocity[:, :qt].double())
         return torch.cat([v.to(velocity.dtype), velocity[:, qt:]], dim=1)
-
-    def _suppress_births(self, newborn, live, scores, centres, labels):
-        """``newborn`` (B, Q) without the candidates within birth_suppress_m of a same-class track
-        of ``live`` or of a better-scoring candidate kept before them."""
-        out = torch.zeros_like(newborn)
-        for b in range(newborn.shape[0]):
-            taken = torch.nonzero(live[b]).flatten().tolist()  # live tracks, then the births kept so far
-            for q in sorted(torch.nonzero(newborn[b]).flatten().tolist(), key=lambda i: -float(scores[b, i])):
-                idx = torch.tensor(taken, dtype=torch.long)
-                near = ((centres[b, idx] - centres[b, q]).norm(dim=-1) < self.cfg.birth_suppress_m) \
-                    & (labels[b, idx] == labels[b, q])
-                if not bool(near.any()):
-                    out[b, q] = True
-                    taken.append(q)
-        return out
-
-    def _merge_duplicates(self, hit: torch.Tensor, centres: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
-        """(B, Q) the tracks among ``hit`` within merge_radius_m of an older same-class track of
-        ``hit`` that is not itself merged: circle NMS ranked by age (track slots are in birth
-        order, oldest first)."""
-        merged = torch.zeros_like(hit)
-        for b in range(hit.shape[0]):
-            idx = torch.nonzero(hit[b]).flatten()
-            age_rank = -idx.to(centres.dtype)  # older slots rank higher
-            kept = circle_nms(centres[b, idx], age_rank, labels[b, idx], self.cfg.merge_radius_m)
-            merged[b, idx[~kept]] = True
-        return merged
-
-    def _reidentify(self, newborn, lost, scores, centres, labels) -> tuple[torch.Tensor, torch.Tensor]:
-        """For each newborn of ``newborn`` (B, Q), the nearest same-class track of ``lost`` within
-        reid_radius_m that no better-scoring newborn took: (B, Q) bool whether it found one and
-        (B, Q) int64 that track's slot (0 where it found none)."""
-        found = torch.zeros_like(newborn)
-        slot = torch.zeros(newborn.shape, dtype=torch.long, device=newborn.device)
-        for b in range(newborn.shape[0]):
-            free = torch.nonzero(lost[b]).flatten()
-            for q in sorted(torch.nonzero(newborn[b]).flatten().tolist(), key=lambda i: -float(scores[b, i])):
-                if not len(free):
-                    break
-                dist = (centres[b, free] - centres[b, q]).norm(dim=-1)
-                dist[labels[b, free] != labels[b, q]] = float("inf")
-                nearest = int(dist.argmin())
-                if float(dist[nearest]) < self.cfg.reid_radius_m:
-                    found[b, q], slot[b, q] = True, free[nearest]
-                    free = torch.cat([free[:nearest], free[nearest + 1:]])
-        return found, slot
-
-    def inference_keep(self, state: TrackState, scores: torch.Tensor, query_valid: torch.Tensor,
-                       centres: torch.Tensor | None = None, labels: torch.Tensor | None = None,
-                       snapped: torch.Tensor | None = None):
-        """Birth / miss / kill rules on this frame's scores (B, Q) (track slots first).
-
-        With ``centres`` (B, Q, 2) [m] and ``labels`` (B, Q), a newborn candidate is suppressed within
-        ``birth_suppress_m`` of a same-class track alive this frame (with birth_pass "separate", of
-        any live track, a missed one too) or of a higher-scoring newborn, and a track within
-        ``merge_radius_m`` of an older same-class track alive this frame is killed, and a newborn
-        within ``reid_radius_m`` of a same-class track missed this frame takes over its id (the
-        missed track is killed).
-        With ``snapped`` (B, Qt) (``snap``) and ``miss_unsnapped``, a track that did not snap is missed.
-
-        Returns keep (B, Q), track_id (B, Q), misses (B, Q), reported (B, Q) and next_id (B,):
-        a newborn query with score >= birth_score starts a track with a new id; a track scoring
-        below miss_score counts a miss and is killed after max_misses consecutive misses;
-        ``reported`` marks the tracks shown this frame (newborns and tracks not missed now).
-        """
-        b, q = scores.shape
-        qt = state.num_slots
-        is_track = torch.zeros(b, q, dtype=torch.bool, device=scores.device)
-        is_track[:, :qt] = state.valid
-        newborn = torch.zeros_like(is_track)
-        newborn[:, qt:] = scores[:, qt:] >= self.cfg.birth_score
-        newborn &= query_valid
-        hit = is_track & (scores >= self.cfg.miss_score)
-        if snapped is not None and self.cfg.miss_unsnapped and qt:
-            hit[:, :qt] &= snapped
-        located = centres is not None and labels is not None
-        merged = torch.zeros_like(hit)
-        if located and self.cfg.merge_radius_m > 0 and qt:
-            merged = self._merge_duplicates(hit, centres, labels)
-            hit &= ~merged
-        if located and self.cfg.birth_suppress_m > 0:
-            live = is_track & ~merged if self.cfg.birth_pass == "separate" else hit
-            newborn = self._suppress_births(newborn, live, scores, centres, labels)
-        misses = torch.zeros(b, q, dtype=torch.long, device=scores.device)
-        misses[:, :qt] = torch.where(hit[:, :qt], 0, state.misses + 1)
-        alive = is_track & (misses < self.cfg.max_misses) & ~merged
-        track_id = torch.zeros(b, q, dtype=torch.long, device=scores.device)
-        track_id[:, :qt] = state.track_id
-        reid = torch.zeros_like(newborn)
-        if located and self.cfg.reid_radius_m > 0 and qt:
-            reid, slot = self._reidentify(newborn, is_track & ~hit & ~merged, scores, centres, labels)
-            alive[torch.nonzero(reid)[:, 0], slot[reid]] = False  # the missed track handed its id on
-            track_id = torch.where(reid, torch.gather(track_id, 1, slot), track_id)
-        fresh = newborn & ~reid
-        # new ids in query order: next_id, next_id + 1, ...
-        rank = torch.cumsum(fresh.long(), dim=1) - 1
-        track_id = torch.where(fresh, state.next_id[:, None] + rank, track_id)
-        next_id = state.next_id + fresh.sum(dim=1)
-        return alive | newborn, track_id, misses, hit | newborn, next_id
-
 
 def build_tracker(cfg: TrackerConfig, hidden_dim: int, num_heads: int) -> QueryTracker:
     """The query tracker at the head's width."""

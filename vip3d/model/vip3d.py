@@ -2,7 +2,7 @@
 
 Per frame t:
     image features  = FPN(ResNet(6 images))
-    queries         = [track queries carried from t-1 (propagated; with tracker.snap_radius_m their
+    queries         = [track queries carried from t-1 (propagated; with track_rules.snap_radius_m their
                        reference points snapped to the image head's proposals), newborn detection queries]
     head            = DETR3D decoder over the queries -> class logits, boxes, agent queries
     prediction      = decoder(AgentMapAttention(Linear(agent queries), VectorNet(map)))
@@ -30,6 +30,7 @@ from vip3d.model.fpn import FPN, build_fpn
 from vip3d.model.image_aux import ImageAuxHead, ImageAuxOutput, camera_rays, heatmap_proposals
 from vip3d.model.map_encoder import AgentMapAttention, VectorNetEncoder, build_map_encoder
 from vip3d.model.precision import image_autocast
+from vip3d.model.track_rules import snap
 from vip3d.model.tracker import QueryTracker, TrackAssignment, TrackState, build_tracker
 
 
@@ -53,7 +54,7 @@ class FrameOutput:
         quality: (L, B, Q) localisation-quality logits per decoder layer (``HeadConfig.quality_branch``);
             None without the branch.
         snapped: (B, Qt) bool, the track queries whose reference point snapped to a proposal
-            (``TrackerConfig.snap_radius_m``); None without heatmap proposals.
+            (``TrackRulesConfig.snap_radius_m``); None without heatmap proposals.
         cues: (B, Q, NUM_CUE_LOGITS) cue-attribute logits (``HeadConfig.cue_head``), else None.
     """
 
@@ -116,7 +117,7 @@ class FrameEncoding:
 
 def with_newborns(out: FrameOutput, alone: FrameOutput) -> FrameOutput:
     """``out``'s track queries followed by the detection queries of ``alone``, the same frame
-    decoded without tracks (``TrackerConfig.birth_pass`` "separate"): what the tracker's rules
+    decoded without tracks (``TrackRulesConfig.birth_pass`` SEPARATE): what the tracker's rules
     then read. The image head's output and the snapping are ``out``'s."""
     if alone.num_track_slots:
         raise ValueError("with_newborns: the separate pass must be decoded without track queries")
@@ -152,11 +153,8 @@ class ViP3D(nn.Module):
         self.map_encoder, self.agent_map, self.decoder = map_encoder, agent_map, decoder
         c, cp = cfg.head.hidden_dim, cfg.prediction.hidden_dim
         self.det_query = nn.Parameter(torch.randn(cfg.head.num_queries, c))  # newborn query content (N(0, 1), like nn.Embedding)
-        if cfg.head.grid_init:
-            det_ref = grid_reference_points(cfg.head.num_queries, cfg.head)
-        else:
-            det_ref = torch.rand(cfg.head.num_queries, 3, generator=torch.Generator().manual_seed(0))
-        self.register_buffer("det_ref_norm", det_ref)  # (Qd, 3) in [0, 1] over pc_range
+        det_ref = grid_reference_points(cfg.head.num_queries, cfg.head)
+        self.register_buffer("det_ref_norm", det_ref)  # (Qd, 3) in [0, 1] over PC_RANGE
         self.agent_proj = nn.Sequential(nn.Linear(c, cp), nn.LayerNorm(cp), nn.ReLU())
         # a frame without map input still needs a valid key for the agents (see map_encoder.py)
         self.no_map = nn.Parameter(torch.zeros(1, 1, cp)) if map_encoder is None else None
@@ -217,7 +215,7 @@ class ViP3D(nn.Module):
         snapped = None
         if enc.proposals is not None:
             prop_ref, _, prop_peak, prop_label = enc.proposals
-            track_ref, snapped = self.tracker.snap(track_ref, state, prop_ref, prop_label, prop_peak)
+            track_ref, snapped = snap(self.cfg.track_rules, track_ref, state, prop_ref, prop_label, prop_peak)
         query = torch.cat([state.query, det_query], dim=1)
         ref = torch.cat([track_ref, det_ref], dim=1)
         valid = torch.cat([state.valid, state.valid.new_ones(b, det_ref.shape[1])], dim=1)
@@ -228,10 +226,7 @@ class ViP3D(nn.Module):
 
         last = head.codes[-1]
         centre, yaw = last[..., :2], code_yaw(last)
-        if self.cfg.prediction.detach_pose:
-            centre, yaw = centre.detach(), yaw.detach()
-        if self.cfg.prediction.frame_heading == "motion":
-            yaw = self.tracker.motion_yaw(state, centre, yaw, frame.T_global_ego, frame.timestamp_s)
+        centre, yaw = centre.detach(), yaw.detach()  # the trajectory loss trains the features, not the boxes
         agents = self.agent_proj(head.query)
         if self.motion_embed is not None:
             offsets, known = self.tracker.past_offsets(state, centre, yaw, frame.T_global_ego,
@@ -267,12 +262,9 @@ class ViP3D(nn.Module):
         return points, self.proposal_query + self.proposal_proj(peak_feat), peaks, labels
 
     def carry_training(self, state: TrackState, out: FrameOutput, frame: FrameBatch, assignment: TrackAssignment,
-                       erase: float = 0.0, insert: float = 0.0) -> TrackState:
+                       erase: float = 0.0) -> TrackState:
         """Next state in training: keep the queries that hold a ground-truth agent, each but with
-        probability ``erase`` (MOTR's track query erasing), plus, for each query that holds one,
-        with probability ``insert`` the nearest detection query that holds none, as a false-positive
-        track that the next frame supervises as empty (MOTR's false-positive track insertion).
-        Both draw from torch's global RNG."""
+        probability ``erase`` (MOTR's track query erasing, drawn from torch's global RNG)."""
         b, q = out.valid.shape
         zeros = torch.zeros(b, q, dtype=torch.long, device=out.valid.device)
         last = out.codes[-1]
@@ -280,51 +272,28 @@ class ViP3D(nn.Module):
         keep = holders
         if erase > 0:
             keep = keep & (torch.rand(b, q, device=keep.device) >= erase)
-        if insert > 0:
-            keep = keep | self.false_positive_tracks(out, holders, insert)
         return self.tracker.carry(
             state, out.query, last[..., :3], last[..., 8:10], keep=keep,
             track_id=zeros, misses=zeros, instance=assignment.instance, assigned=assignment.matched,
             T_global_ego=frame.T_global_ego, timestamp_s=frame.timestamp_s, next_id=state.next_id,
             labels=out.logits[-1].argmax(dim=-1))
 
-    @staticmethod
-    def false_positive_tracks(out: FrameOutput, holders: torch.Tensor, p: float) -> torch.Tensor:
-        """(B, Q) bool: for each query of ``holders`` (B, Q) picked with probability ``p``, the
-        detection query holding no agent whose box centre is nearest its own (each taken once)."""
-        b, q = holders.shape
-        pick = holders & (torch.rand(b, q, device=holders.device) < p)
-        free = ~holders & out.valid
-        free[:, :out.num_track_slots] = False  # detection queries only
-        centres = out.codes[-1][..., :2].detach()
-        fake = torch.zeros_like(holders)
-        for i, j in torch.nonzero(pick).tolist():
-            dist = (centres[i] - centres[i, j]).norm(dim=-1).masked_fill(~free[i] | fake[i], float("inf"))
-            k = int(dist.argmin())
-            if torch.isfinite(dist[k]):
-                fake[i, k] = True
-        return fake
-
-    def forward_clip(self, clip: ClipBatch, assigner: Assigner, history: int = 0, erase: float = 0.0,
-                     insert: float = 0.0, predict: bool = True) -> list[tuple[FrameOutput, TrackAssignment]]:
+    def forward_clip(self, clip: ClipBatch, assigner: Assigner, erase: float = 0.0,
+                     predict: bool = True) -> list[tuple[FrameOutput, TrackAssignment]]:
         """Run a training clip frame by frame; the criterion's ``assigner`` decides what is carried.
 
-        The first ``history`` frames run without gradient: they only carry track queries (assigned
-        as in any frame) into the frames after them. With ``erase`` > 0 each query that holds an
-        agent is dropped before the next frame with that probability, so that frame supervises a
-        detection query as the agent's newborn while other tracks are alive (TrainConfig.track_erase);
-        with ``insert`` > 0 false-positive tracks join them (TrainConfig.track_insert, ``carry_training``).
-        Without ``predict`` the frames are only detected (the perception stage).
+        With ``erase`` > 0 each query that holds an agent is dropped before the next frame with that
+        probability, so that frame supervises a detection query as the agent's newborn while other
+        tracks are alive (TrainConfig.track_erase). Without ``predict`` the frames are only detected
+        (the perception stage).
         """
         state = self.tracker.initial_state(clip.batch_size, clip.frames[0].images.device)
         results = []
-        grad = torch.is_grad_enabled()
         for t, frame in enumerate(clip.frames):
-            with torch.set_grad_enabled(grad and t >= history):
-                out = self.forward_frame(frame, state, predict)
+            out = self.forward_frame(frame, state, predict)
             assignment = assigner(out, frame, state)
             if t + 1 < len(clip.frames):
-                state = self.carry_training(state, out, frame, assignment, erase, insert)
+                state = self.carry_training(state, out, frame, assignment, erase)
             results.append((out, assignment))
         return results
 

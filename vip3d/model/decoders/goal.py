@@ -24,29 +24,14 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from vip3d.config import PredictionConfig, PredictionFrame
+from vip3d.config import GoalDecoderConfig, PredictionConfig, PredictionFrame
 from vip3d.distributed import active, batch_mean
 from vip3d.model.decoders.base import (AgentContext, TrajectoryDecoder, TrajectoryOutput, TrajectoryTarget, to_agent,
                                        to_ego)
 
 
-@dataclass(frozen=True)
-class GoalDecoderConfig:
-    """Candidate goals and selection.
-
-    Attributes:
-        num_random: fixed random candidates per agent.
-        radius_m: R, candidate disc radius [m] (6 s at 10 m/s is 60 m).
-        use_map: add the map vectors' start points within R as candidates.
-        nms_radius_m: goals closer than this to a chosen one are suppressed [m].
-        seed: seed of the random candidates (fixed: part of the model).
-    """
-
-    num_random: int = 256
-    radius_m: float = 60.0
-    use_map: bool = True
-    nms_radius_m: float = 2.0
-    seed: int = 0
+#: seed of the random goal candidates (fixed: part of the model)
+GOAL_SEED = 0
 
 
 class PairMLP(nn.Module):
@@ -153,12 +138,13 @@ def completion_loss(traj: torch.Tensor, gt: torch.Tensor, valid: torch.Tensor) -
 class GoalDecoder(TrajectoryDecoder):
     """TNT-style: score candidate goals, refine them, pick K by NMS, complete trajectories."""
 
-    def __init__(self, cfg: PredictionConfig, goal: GoalDecoderConfig = GoalDecoderConfig()):
+    def __init__(self, cfg: PredictionConfig, goal: GoalDecoderConfig | None = None):
         super().__init__()
+        goal = cfg.goal if goal is None else goal
         self.cfg, self.goal_cfg = cfg, goal
         self.num_modes, self.future_steps = cfg.num_modes, cfg.future_steps
         c = cfg.hidden_dim
-        gen = torch.Generator().manual_seed(goal.seed)
+        gen = torch.Generator().manual_seed(GOAL_SEED)
         r = goal.radius_m * torch.rand(goal.num_random, generator=gen) ** 2
         a = 2 * math.pi * torch.rand(goal.num_random, generator=gen)
         self.register_buffer("random_goals", torch.stack([r * a.cos(), r * a.sin()], dim=-1))  # (N, 2)

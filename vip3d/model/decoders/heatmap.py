@@ -13,38 +13,16 @@ Per agent query a, in the decoder's prediction frame:
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 
 import torch
 from torch import nn
 
-from vip3d.config import PredictionConfig
+from vip3d.config import HeatmapDecoderConfig, PredictionConfig
 from vip3d.distributed import active, batch_mean
 from vip3d.model.decoders.base import (AgentContext, TrajectoryDecoder, TrajectoryOutput, TrajectoryTarget, to_agent,
                                        to_ego)
 from vip3d.model.decoders.goal import (CompletionMLP, GoalOutput, PairMLP, completion_loss, greedy_nms,
                                        last_valid_point)
-
-
-@dataclass(frozen=True)
-class HeatmapDecoderConfig:
-    """The goal grid.
-
-    Attributes:
-        resolution_m: grid spacing [m] (1 m in the paper; coarser keeps CPU presets cheap).
-        half_size_m: the grid covers [-half_size_m, half_size_m] in x and y [m].
-        sigma_m: width of the Gaussian target [m].
-        nms_radius_m: suppression radius of the goal selection [m].
-    """
-
-    resolution_m: float = 2.0
-    half_size_m: float = 40.0
-    sigma_m: float = 2.0
-    nms_radius_m: float = 3.0
-
-    def __post_init__(self):
-        if self.resolution_m <= 0 or self.half_size_m < self.resolution_m:
-            raise ValueError(f"HeatmapDecoderConfig: need 0 < resolution_m <= half_size_m, got {self}")
 
 
 def goal_grid(cfg: HeatmapDecoderConfig) -> torch.Tensor:
@@ -58,8 +36,9 @@ def goal_grid(cfg: HeatmapDecoderConfig) -> torch.Tensor:
 class HeatmapDecoder(TrajectoryDecoder):
     """Score a dense grid of goals, pick K by NMS, complete trajectories."""
 
-    def __init__(self, cfg: PredictionConfig, heatmap: HeatmapDecoderConfig = HeatmapDecoderConfig()):
+    def __init__(self, cfg: PredictionConfig, heatmap: HeatmapDecoderConfig | None = None):
         super().__init__()
+        heatmap = cfg.heatmap if heatmap is None else heatmap
         self.cfg, self.heat_cfg = cfg, heatmap
         self.num_modes, self.future_steps = cfg.num_modes, cfg.future_steps
         c = cfg.hidden_dim
