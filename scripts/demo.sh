@@ -61,9 +61,8 @@ if ! done_already train; then
   # The presets' warm-up (200 steps for cpu-small) is sized for long runs; no validation passes.
   # A few minutes' model scores below cpu-small's birth score (0.45 on sqrt(class x quality); the
   # demo's model peaks near 0.3): lower birth / miss scores let its tracks into the recording.
-  echo "{\"train\": {\"warmup_steps\": $(( STEPS / 10 )), \"val_every\": 0}," \
-    "\"model\": {\"tracker\": {\"birth_score\": 0.25, \"miss_score\": 0.2}}}" > "$OUT/train_overrides.json"
-  vip3d train --data "$DATA" --preset "$PRESET" --config "$OUT/train_overrides.json" --out "$RUN" \
+  vip3d train --data "$DATA" --preset "$PRESET" --out "$RUN" --set train.warmup_steps=$(( STEPS / 10 )) \
+    --set train.val_every=0 --set model.track_rules.birth_score=0.25 --set model.track_rules.miss_score=0.2 \
     --seed "$SEED" --max-steps "$STEPS" --max-minutes "$MINUTES" --threads "$THREADS" "${start[@]}"
   finished train
 fi

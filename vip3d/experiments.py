@@ -44,7 +44,8 @@ import numpy as np
 
 from vip3d.baselines.predictor import PredictorConfig, PredictorTrainConfig
 from vip3d.cell_lock import claim, holder_of, release
-from vip3d.config import FRAME_HEADINGS, DecoderKind, PredictionFrame, changed_fields, get_preset, load_config
+from vip3d.config import (FRAME_HEADINGS, DecoderKind, PredictionFrame, apply_set, changed_fields, get_preset,
+                          load_config)
 from vip3d.data.nuscenes_reader import NuScenesReader
 from vip3d.data.splits import nonempty_split
 from vip3d.errors import UserError
@@ -109,13 +110,13 @@ class GridOptions:
         frame_heading: the heading of the traditional pipelines' (allocentric) predictor frames,
             ``PredictRun.frame_heading``: "box" (each box's yaw, as the first grid ran) or "motion"
             (each track's direction of motion where it moved; their predictors learned in GT frames,
-            whose yaw follows the motion). ViP3D's own frame is its model preset's
-            (``PredictionConfig.frame_heading``).
+            whose yaw follows the motion). ViP3D's own frame is its box's yaw.
         config: a JSON / TOML file of ViP3DConfig fields over the model preset, as `vip3d train
             --config` (e.g. ``{"model": {"prediction": {"motion_input_frames": 2}}}``) for every ViP3D
             model of the grid; the variants still set ``prediction.frame`` and ``prediction.decoder``.
             The changed fields are in each model cell's spec, so another config trains other cells
             (give it its own ``out``: the tables are the last invocation's).
+        set_items: ``--set KEY=VALUE`` items applied over ``config`` (``vip3d.config.apply_set``).
         init: perception weights every ViP3D model of the grid starts from (``TrainRun.init``; their
             sha256 is in each model cell's spec); None: from random weights (the spec without it, so
             the grids trained from scratch keep their cells).
@@ -147,6 +148,7 @@ class GridOptions:
     threads: int = 1
     frame_heading: str = "box"
     config: Path | None = None
+    set_items: tuple[str, ...] = ()
     dry_run: bool = False
     reproduce_lost: bool = False
     init: Path | None = None
@@ -439,7 +441,8 @@ class Grid:
     def _base_cfg(self):
         """The model preset with ``GridOptions.config`` over it (read once: a bad file fails here)."""
         cfg = get_preset(self.preset.model_preset)
-        return cfg if self.opts.config is None else load_config(self.opts.config, cfg)
+        cfg = cfg if self.opts.config is None else load_config(self.opts.config, cfg)
+        return apply_set(cfg, list(self.opts.set_items))
 
     def model_cfg(self, variant: str):
         """ViP3DConfig of a model variant: "<allocentric|egocentric>-<regression|goal|heatmap>"."""
@@ -659,8 +662,10 @@ class Grid:
                   "datasets": {t: str(r) for t, r in self.datasets.items()},
                   "max_steps": self.max_steps, "max_minutes": self.opts.max_minutes,
                   "eval_future_steps": self.opts.eval_future_steps, "frame_heading": self.opts.frame_heading,
-                  "config": None if self.opts.config is None else {"path": str(self.opts.config),
-                                                                   "changed": changed_fields(self.base_cfg)},
+                  "config": None if self.opts.config is None and not self.opts.set_items else {
+                      "path": None if self.opts.config is None else str(self.opts.config),
+                      **({"set": list(self.opts.set_items)} if self.opts.set_items else {}),
+                      "changed": changed_fields(self.base_cfg)},
                   "rows": summary, "outcomes": expected_outcomes(rows), "cells": self.cells}
         self.opts.out.mkdir(parents=True, exist_ok=True)
         write_json_atomic(self.opts.out / "experiments.json", _json_safe(report))

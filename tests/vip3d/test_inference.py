@@ -12,7 +12,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent / "model"))
 
 from vip3d_synthetic import make_frame  # noqa: E402
 
-from vip3d.config import CPU_TINY  # noqa: E402
+from vip3d.config import CPU_TINY, BirthPass, ReportedVelocity, RuleScore, override  # noqa: E402
+from vip3d.model import track_rules  # noqa: E402
 from vip3d.inference import StreamingInference  # noqa: E402
 from vip3d.model import build_model  # noqa: E402
 from vip3d.model.boxes import decode_boxes  # noqa: E402
@@ -24,7 +25,8 @@ def _stream(bias: float, birth_pass: str = "joint"):
     rule is off (every newborn of this model sits on its grid point, on top of the last frame's tracks)."""
     torch.manual_seed(0)
     cfg = CPU_TINY.model
-    model = build_model(replace(cfg, tracker=replace(cfg.tracker, birth_suppress_m=0.0, birth_pass=birth_pass)))
+    model = build_model(replace(cfg, track_rules=replace(cfg.track_rules, birth_suppress_m=0.0,
+                                                         birth_pass=BirthPass(birth_pass))))
     for branch in model.head.cls_branches:
         torch.nn.init.zeros_(branch[-1].weight)  # scores = sigmoid(bias) for every query
         torch.nn.init.constant_(branch[-1].bias, bias)
@@ -104,8 +106,8 @@ def test_separate_birth_pass_takes_newborns_from_the_frame_decoded_without_track
 
 
 def test_birth_pass_is_checked():
-    with pytest.raises(ValueError, match="birth_pass"):
-        replace(CPU_TINY.model.tracker, birth_pass="both")
+    with pytest.raises(ValueError, match="'both' is not one of \\['joint', 'separate'\\]"):
+        override(CPU_TINY, {"model": {"track_rules": {"birth_pass": "both"}}})
 
 
 def test_rules_read_the_detection_score_when_asked():
@@ -116,7 +118,7 @@ def test_rules_read_the_detection_score_when_asked():
         torch.manual_seed(0)
         cfg = CPU_TINY.model
         cfg = replace(cfg, head=replace(cfg.head, quality_branch=True),
-                      tracker=replace(cfg.tracker, birth_suppress_m=0.0, rule_score=rule))
+                      track_rules=replace(cfg.track_rules, birth_suppress_m=0.0, rule_score=RuleScore(rule)))
         model = build_model(cfg)
         _set_bias(model, 5.0)
         for branch in model.head.cls_branches:
@@ -130,11 +132,10 @@ def test_rules_read_the_detection_score_when_asked():
     assert born == {"class": CPU_TINY.model.head.num_newborn, "detection": 0}
 
 
-def _motion_stream(**tracker):
+def _motion_stream(**rules):
     torch.manual_seed(0)
     cfg = CPU_TINY.model
-    cfg = replace(cfg, tracker=replace(cfg.tracker, birth_suppress_m=0.0, motion_min_speed_mps=0.0, **tracker),
-                  prediction=replace(cfg.prediction, frame_heading="motion"))
+    cfg = replace(cfg, track_rules=replace(cfg.track_rules, birth_suppress_m=0.0, **rules))
     model = build_model(cfg)
     _set_bias(model, 5.0)  # every query is born and kept
     for branch in model.head.cls_branches:
@@ -142,11 +143,12 @@ def _motion_stream(**tracker):
     return model, StreamingInference(model, replace(CPU_TINY, model=cfg))
 
 
-def test_motion_sets_a_tracks_frame_and_reported_velocity():
-    """frame_heading / reported_velocity "motion": a track's allocentric frame and reported box
-    velocity follow its displacement since its last frame (make_frame's ego drives 1 m along +x per
-    frame, without turning), a newborn's stay its box's."""
-    model, stream = _motion_stream(reported_velocity="motion")
+def test_motion_sets_a_tracks_reported_velocity(monkeypatch):
+    """reported_velocity MOTION: a track's reported box velocity follows its displacement since its
+    last frame (make_frame's ego drives 1 m along +x per frame, without turning), a newborn's stays
+    the regressed one."""
+    monkeypatch.setattr(track_rules, "MOVING_MIN_SPEED_MPS", 0.0)  # every track has moved
+    model, stream = _motion_stream(reported_velocity=ReportedVelocity.MOTION)
     qd = CPU_TINY.model.head.num_newborn
     p0 = stream.step(make_frame(0))
     state, frame = stream.state, make_frame(1)
@@ -158,12 +160,7 @@ def test_motion_sets_a_tracks_frame_and_reported_velocity():
     assert torch.allclose(p1.boxes[:qd, 7:9], moved / 0.5, atol=1e-4)
     regressed = decode_boxes(out.codes[-1][0])
     assert torch.equal(p1.boxes[qd:, 7:9], regressed[qd:, 7:9])  # newborns: the regressed velocity
-    # every track moved (the slow ones keep their box yaw: test_model_tracker), none along its box
-    heading = torch.atan2(moved[:, 1], moved[:, 0])
-    wrapped = torch.remainder(out.agent_yaw[0, :qd] - heading + torch.pi, 2 * torch.pi) - torch.pi
-    assert torch.allclose(wrapped, torch.zeros(qd), atol=1e-3)
-    assert not torch.allclose(out.agent_yaw[0, :qd], regressed[:qd, 6], atol=1e-2)
-    assert torch.allclose(out.agent_yaw[0, qd:], regressed[qd:, 6])  # newborns: their box yaw
+    assert torch.allclose(out.agent_yaw[0], regressed[:, 6])  # the prediction frame is the box's
 
 
 def test_reported_velocity_is_the_regressed_one_by_default():

@@ -37,6 +37,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="JSON or TOML file of ViP3D config fields over the model preset for every model of the grid "
                         "(as `vip3d train --config`; the variants still set the decoder and frame); its cells are "
                         "other cells: give it its own --out")
+    add_set_argument(p)
     p.add_argument("--init", default="shipped",
                    help="perception weights every ViP3D model starts from: 'shipped' (default: the preset's, "
                         "weights/perception-cpu-small-cues.pt for cpu-small; other presets have none and train from "
@@ -79,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
                                          only=("predictor/gt-",) if args.predictors_only
                                          else None if args.only is None else tuple(args.only),
                                          progress=not args.no_progress, threads=args.threads,
-                                         frame_heading=args.frame_heading, config=args.config,
+                                         frame_heading=args.frame_heading, config=args.config, set_items=tuple(args.set_items),
                                          dry_run=args.dry_run, reproduce_lost=args.reproduce_lost,
                                          executor=args.executor, address=args.address))
     if args.dry_run:

@@ -7,7 +7,8 @@ import os
 import time
 from pathlib import Path
 
-from vip3d.config import PRESETS, Stage, get_preset, load_config, perception_stage
+from vip3d.commands import add_set_argument
+from vip3d.config import PRESETS, Stage, apply_set, get_preset, load_config, perception_stage
 from vip3d.errors import UserError
 
 
@@ -16,6 +17,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data", required=True, type=Path, help="dataset root (nuScenes layout)")
     parser.add_argument("--preset", default="cpu-small", choices=sorted(PRESETS), help="model/data/train preset")
     parser.add_argument("--config", type=Path, help="JSON or TOML file overriding preset fields")
+    add_set_argument(parser)
     parser.add_argument("--out", required=True, type=Path, help="run directory (checkpoint.pt, metrics.jsonl)")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out exactly")
     parser.add_argument("--stage", default="full", choices=[s.value for s in Stage],
@@ -51,6 +53,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = get_preset(args.preset)
     if args.config is not None:
         cfg = load_config(args.config, cfg)
+    cfg = apply_set(cfg, args.set_items)
     if Stage(args.stage) is Stage.PERCEPTION:
         try:
             cfg = perception_stage(cfg)

@@ -1,12 +1,21 @@
-"""Tracker: velocity + ego-motion propagation, birth / miss / kill rules, carrying queries."""
+"""Tracker: velocity + ego-motion propagation, carrying queries; the track rules (model/track_rules.py)."""
+from dataclasses import replace
+
 import torch
 
-from vip3d.config import TrackerConfig
+from vip3d.config import BirthPass, ReportedVelocity, TrackerConfig, TrackRulesConfig
+from vip3d.model import track_rules
 from vip3d.model.tracker import QueryTracker
+
+RULES = TrackRulesConfig(birth_score=0.4, miss_score=0.35, max_misses=5)
 
 
 def _tracker():
-    return QueryTracker(TrackerConfig(birth_score=0.4, miss_score=0.35, max_misses=5, max_tracks=8), 8, 2)
+    return QueryTracker(TrackerConfig(max_tracks=8), 8, 2)
+
+
+def _keep(cfg, *args, **kw):
+    return track_rules.keep(cfg, *args, **kw)
 
 
 def test_propagation_by_velocity_and_ego_motion():
@@ -34,7 +43,7 @@ def test_birth_miss_kill():
     s = tr.initial_state(1, torch.device("cpu"))
     q = 3  # newborn detection queries, no tracks yet
     scores = torch.tensor([[0.5, 0.39, 0.9]])
-    keep, ids, misses, reported, next_id = tr.inference_keep(s, scores, torch.ones(1, q, dtype=torch.bool))
+    keep, ids, misses, reported, next_id = _keep(RULES, s, scores, torch.ones(1, q, dtype=torch.bool))
     assert keep.tolist() == [[True, False, True]] and ids[0, [0, 2]].tolist() == [0, 1] and next_id.item() == 2
     s = tr.carry(s, torch.randn(1, q, 8), torch.zeros(1, q, 3), torch.zeros(1, q, 2), keep, ids, misses,
                  torch.zeros_like(ids), torch.zeros_like(keep), torch.eye(4)[None], torch.zeros(1), next_id)
@@ -45,7 +54,7 @@ def test_birth_miss_kill():
     for frame in range(5):
         qt = s.num_slots
         scores = torch.tensor([[score_of[int(i)] for i in s.track_id[0]] + [0.1]])
-        keep, ids, misses, reported, next_id = tr.inference_keep(s, scores, torch.ones(1, qt + 1, dtype=torch.bool))
+        keep, ids, misses, reported, next_id = _keep(RULES, s, scores, torch.ones(1, qt + 1, dtype=torch.bool))
         assert ids[0, reported[0]].tolist() == [1]  # a missed track is not reported
         s = tr.carry(s, torch.randn(1, qt + 1, 8), torch.zeros(1, qt + 1, 3), torch.zeros(1, qt + 1, 2), keep, ids,
                      misses, torch.zeros_like(ids), torch.zeros_like(keep), torch.eye(4)[None], torch.zeros(1), next_id)
@@ -69,11 +78,11 @@ def test_births_are_suppressed_near_live_tracks_and_better_newborns():
     centres = torch.tensor([[[0.0, 0.0], [0.5, 0.0], [10.0, 0.0], [10.8, 0.0], [0.3, 0.3], [30.0, 0.0]]])
     labels = torch.tensor([[0, 0, 0, 0, 1, 0]])
     valid = torch.ones(1, 6, dtype=torch.bool)
-    keep, ids, _, reported, next_id = tr.inference_keep(s, scores, valid, centres=centres, labels=labels)
+    keep, ids, _, reported, next_id = _keep(RULES, s, scores, valid, centres=centres, labels=labels)
     assert keep.tolist() == [[True, False, False, True, True, True]]
     assert reported.tolist() == keep.tolist() and next_id.item() == 4
     # without positions (or with the rule off) every newborn above the birth score is born
-    keep, *_ = tr.inference_keep(s, scores, valid)
+    keep, *_ = _keep(RULES, s, scores, valid)
     assert keep.all()
 
 
@@ -88,47 +97,43 @@ def _four_tracks(tr):
 
 
 def test_duplicate_tracks_merge_into_the_oldest():
-    from dataclasses import replace
-    tr = QueryTracker(replace(_tracker().cfg, merge_radius_m=2.0), 8, 2)
+    tr, rules = _tracker(), replace(RULES, merge_radius_m=2.0)
     s = _four_tracks(tr)
     # tracks 3 and 5 on one vehicle (1 m apart), 8 a pedestrian on top of them (other class), 9 is
     # 1.5 m from 5 but 2.5 m from 3: 5 is merged into 3, so 9 has no surviving track within 2 m
     scores = torch.tensor([[0.9, 0.95, 0.9, 0.9]])
     centres = torch.tensor([[[0.0, 0.0], [1.0, 0.0], [0.5, 0.0], [2.5, 0.0]]])
     labels = torch.tensor([[0, 0, 1, 0]])
-    keep, ids, _, reported, _ = tr.inference_keep(s, scores, torch.ones(1, 4, dtype=torch.bool),
+    keep, ids, _, reported, _ = _keep(rules, s, scores, torch.ones(1, 4, dtype=torch.bool),
                                                   centres=centres, labels=labels)
     assert keep.tolist() == [[True, False, True, True]] and reported.tolist() == keep.tolist()
     # a missed older track merges nothing: 5 stays (missed tracks are not reported, not merged into)
     scores = torch.tensor([[0.1, 0.95, 0.9, 0.9]])
-    keep, _, misses, reported, _ = tr.inference_keep(s, scores, torch.ones(1, 4, dtype=torch.bool),
+    keep, _, misses, reported, _ = _keep(rules, s, scores, torch.ones(1, 4, dtype=torch.bool),
                                                      centres=centres, labels=labels)
     assert keep.tolist() == [[True, True, True, False]]  # 9 within 2 m of 5 now
     assert reported.tolist() == [[False, True, True, False]] and misses[0, 0].item() == 1
     # off by default
-    keep, *_ = _tracker().inference_keep(s, torch.full((1, 4), 0.9), torch.ones(1, 4, dtype=torch.bool),
+    keep, *_ = _keep(RULES, s, torch.full((1, 4), 0.9), torch.ones(1, 4, dtype=torch.bool),
                                          centres=centres, labels=labels)
     assert keep.all()
 
 
 def test_separate_births_are_suppressed_near_missed_tracks_too():
-    from dataclasses import replace
-    base = replace(_tracker().cfg, birth_suppress_m=1.5)
-    s = _four_tracks(QueryTracker(base, 8, 2))
+    base = replace(RULES, birth_suppress_m=1.5)
+    s = _four_tracks(_tracker())
     # track 3 is missed (0.1); a newborn (slot 4) sits on it
     scores = torch.tensor([[0.1, 0.9, 0.9, 0.9, 0.8]])
     centres = torch.tensor([[[0.0, 0.0], [10.0, 0.0], [20.0, 0.0], [30.0, 0.0], [0.5, 0.0]]])
     labels = torch.zeros(1, 5, dtype=torch.long)
     valid = torch.ones(1, 5, dtype=torch.bool)
-    joint, *_ = QueryTracker(base, 8, 2).inference_keep(s, scores, valid, centres=centres, labels=labels)
-    separate, *_ = QueryTracker(replace(base, birth_pass="separate"), 8, 2).inference_keep(
-        s, scores, valid, centres=centres, labels=labels)
+    joint, *_ = _keep(base, s, scores, valid, centres=centres, labels=labels)
+    separate, *_ = _keep(replace(base, birth_pass=BirthPass.SEPARATE), s, scores, valid, centres=centres, labels=labels)
     assert joint[0, 4] and not separate[0, 4]
     assert joint[0, :4].all() and separate[0, :4].all()  # the missed track lives on in both
 
 
 def test_track_velocity_from_its_displacement_then_blended():
-    from dataclasses import replace
     tr = QueryTracker(TrackerConfig(displacement_weight=0.5), 8, 2)
     s = tr.initial_state(1, torch.device("cpu"))
     # two track slots and their last boxes (old ego frame); slot 1 is older than slot 0
@@ -162,10 +167,7 @@ def test_track_velocity_from_its_displacement_then_blended():
 
 
 def test_snap_moves_tracks_to_the_nearest_proposal_of_their_class_within_the_radius():
-    from dataclasses import replace
-    from vip3d.config import TrackerConfig
-    from vip3d.model.tracker import QueryTracker
-    tr = QueryTracker(TrackerConfig(snap_radius_m=3.0, snap_min_peak=0.2), 8, 2)
+    tr, rules = _tracker(), TrackRulesConfig(snap_radius_m=3.0)
     s = tr.initial_state(1, torch.device("cpu"))
     s = replace(s, valid=torch.tensor([[True, True, True, False]]), label=torch.tensor([[0, 1, 0, 0]]))
     ref = torch.tensor([[[10.0, 0.0, 1.0], [0.0, 5.0, 1.0], [-20.0, 0.0, 1.0], [30.0, 0.0, 1.0]]])
@@ -175,17 +177,16 @@ def test_snap_moves_tracks_to_the_nearest_proposal_of_their_class_within_the_rad
                             [-20.5, 0.0, 0.8],   # a pedestrian 0.5 m from track 2, a vehicle: not taken
                             [30.0, 0.5, 0.8]]])  # near the padded slot 3: ignored
     labels = torch.tensor([[0, 0, 1, 1, 0]])
-    peaks = torch.tensor([[0.5, 0.1, 0.3, 0.9, 0.9]])
-    out, snapped = tr.snap(ref, s, points, labels, peaks)
+    peaks = torch.tensor([[0.5, 0.05, 0.3, 0.9, 0.9]])  # below SNAP_MIN_PEAK (0.1): the weak one
+    out, snapped = track_rules.snap(rules, ref, s, points, labels, peaks)
     assert snapped.tolist() == [[True, True, False, False]]
     assert torch.equal(out[0, 0], points[0, 0]) and torch.equal(out[0, 1], points[0, 2])
     assert torch.equal(out[0, 2], ref[0, 2]) and torch.equal(out[0, 3], ref[0, 3])
     # out of the radius: stays; radius 0 (the default): nothing moves
-    far, snapped = tr.snap(ref + torch.tensor([0.0, 10.0, 0.0]), s, points, labels, peaks)
+    far, snapped = track_rules.snap(rules, ref + torch.tensor([0.0, 10.0, 0.0]), s, points, labels, peaks)
     assert not snapped.any()
     assert torch.equal(far, ref + torch.tensor([0.0, 10.0, 0.0]))
-    off = QueryTracker(TrackerConfig(), 8, 2)
-    assert torch.equal(off.snap(ref, s, points, labels, peaks)[0], ref)
+    assert torch.equal(track_rules.snap(TrackRulesConfig(), ref, s, points, labels, peaks)[0], ref)
 
 
 def test_carry_keeps_each_tracks_class():
@@ -199,18 +200,17 @@ def test_carry_keeps_each_tracks_class():
     assert s.label.tolist() == [[1, 0]]
 
 
-def test_snapping_puts_a_tracks_decoder_reference_on_a_proposal_of_its_class():
-    """With tracker.snap_radius_m the reference point the decoder gets for a track is the nearest
+def test_snapping_puts_a_tracks_decoder_reference_on_a_proposal_of_its_class(monkeypatch):
+    """With track_rules.snap_radius_m the reference point the decoder gets for a track is the nearest
     heatmap proposal of the track's class (the class the track was carried with)."""
-    from dataclasses import replace
-
     from vip3d_synthetic import make_clip
 
     from vip3d.config import CPU_TINY
     from vip3d.model import build_model
     from vip3d.model.image_aux import camera_rays
     cfg = CPU_TINY.model
-    cfg = replace(cfg, tracker=replace(cfg.tracker, snap_radius_m=1000.0, snap_min_peak=0.0))
+    cfg = replace(cfg, track_rules=replace(cfg.track_rules, snap_radius_m=1000.0))
+    monkeypatch.setattr(track_rules, "SNAP_MIN_PEAK", 0.0)  # an untrained image head peaks below 0.1
     torch.manual_seed(0)
     model = build_model(cfg).eval()
     clip = make_clip(0, length=2)
@@ -233,11 +233,11 @@ def test_snapping_puts_a_tracks_decoder_reference_on_a_proposal_of_its_class():
         features = model.image_features(frame.images)
         image = model.image_aux(features[0], camera_rays(frame.ego_to_image, tuple(frame.images.shape[-2:]),
                                                          tuple(features[0].shape[-2:])))
-        points, _, _, prop_labels = model.proposals(features[0], image, frame.ego_to_image,
+        points, _, peaks, prop_labels = model.proposals(features[0], image, frame.ego_to_image,
                                                     tuple(frame.images.shape[-2:]))
     track_ref = seen[-1][0, :state.num_slots]
     for slot in range(state.num_slots):
-        same = prop_labels[0] == state.label[0, slot]
+        same = (prop_labels[0] == state.label[0, slot]) & (peaks[0] >= track_rules.SNAP_MIN_PEAK)
         if not same.any():
             assert torch.allclose(track_ref[slot], propagated[0, slot])
             continue
@@ -249,31 +249,29 @@ def test_snapping_puts_a_tracks_decoder_reference_on_a_proposal_of_its_class():
 def test_a_track_that_did_not_snap_is_missed_with_miss_unsnapped():
     """miss_unsnapped: a track scoring above miss_score but without a proposal to snap to counts a miss
     (not reported, killed after max_misses); without the option, or without snap results, the score rules."""
-    from dataclasses import replace
     for on in (True, False):
-        tr = QueryTracker(TrackerConfig(max_misses=2, snap_radius_m=5.0, miss_unsnapped=on), 8, 2)
+        tr, RULES_ON = _tracker(), TrackRulesConfig(max_misses=2, snap_radius_m=5.0, miss_unsnapped=on)
         s = tr.initial_state(1, torch.device("cpu"))
         s = replace(s, query=torch.zeros(1, 2, 8), valid=torch.ones(1, 2, dtype=torch.bool), track_id=torch.tensor([[4, 5]]),
                     misses=torch.zeros(1, 2, dtype=torch.long), next_id=torch.tensor([6]))
         scores = torch.tensor([[0.9, 0.9, 0.1]])  # two tracks well above miss_score, one weak newborn
         snapped = torch.tensor([[True, False]])
-        keep, ids, misses, reported, _ = tr.inference_keep(s, scores, torch.ones(1, 3, dtype=torch.bool),
+        keep, ids, misses, reported, _ = _keep(RULES_ON, s, scores, torch.ones(1, 3, dtype=torch.bool),
                                                            snapped=snapped)
         assert reported.tolist() == ([[True, False, False]] if on else [[True, True, False]])
         assert misses[0, :2].tolist() == ([0, 1] if on else [0, 0]) and keep[0, :2].all()
         # a second frame without a proposal kills it (max_misses 2)
         s2 = replace(s, misses=misses[:, :2])
-        keep2, *_ = tr.inference_keep(s2, scores, torch.ones(1, 3, dtype=torch.bool), snapped=snapped)
+        keep2, *_ = _keep(RULES_ON, s2, scores, torch.ones(1, 3, dtype=torch.bool), snapped=snapped)
         assert keep2[0, :2].tolist() == ([True, False] if on else [True, True])
         # no snap results (a model without proposals): only the scores decide
-        _, _, _, reported, _ = tr.inference_keep(s, scores, torch.ones(1, 3, dtype=torch.bool))
+        _, _, _, reported, _ = _keep(RULES_ON, s, scores, torch.ones(1, 3, dtype=torch.bool))
         assert reported[0, :2].all()
 
 
 def test_a_newborn_near_a_missed_track_takes_over_its_id():
-    from dataclasses import replace
-    cfg = replace(_tracker().cfg, birth_suppress_m=1.5, birth_pass="separate", reid_radius_m=4.0)
-    tr = QueryTracker(cfg, 8, 2)
+    cfg = replace(RULES, birth_suppress_m=1.5, birth_pass=BirthPass.SEPARATE, reid_radius_m=4.0)
+    tr = _tracker()
     s = _four_tracks(tr)  # ids 3, 5, 8, 9 at slots 0-3
     # tracks 3, 5 and 8 (a pedestrian) missed (0.1), 9 hit. Newborns (slots 4-7): 4 (0.8) 2 m from 3
     # -> takes 3; 5 (0.7) 2.5 m from 3 (taken) and 6.0 m from 5 -> new id; 6 (0.9) a vehicle 3 m
@@ -283,7 +281,7 @@ def test_a_newborn_near_a_missed_track_takes_over_its_id():
                              [2.0, 0.0], [0.0, 2.5], [23.0, 0.0], [46.0, 0.0]]])
     labels = torch.tensor([[0, 0, 1, 0, 0, 0, 0, 0]])
     valid = torch.ones(1, 8, dtype=torch.bool)
-    keep, ids, misses, reported, next_id = tr.inference_keep(s, scores, valid, centres=centres, labels=labels)
+    keep, ids, misses, reported, next_id = _keep(cfg, s, scores, valid, centres=centres, labels=labels)
     assert ids[0, 4].item() == 3 and ids[0, 5:].tolist() == [10, 11, 12] and next_id.item() == 13
     # track 3 handed its id on and is killed; 5 and 8 (missed, not taken) live on; 9 is hit
     assert keep.tolist() == [[False, True, True, True, True, True, True, True]]
@@ -291,12 +289,11 @@ def test_a_newborn_near_a_missed_track_takes_over_its_id():
     assert misses[0, :4].tolist() == [1, 1, 1, 0]
     # newborn 5 moved to 3.5 m from 3 and 2.0 m from 5: 4 still takes 3 (better score, 2 m), 5 takes 5
     centres[0, 5] = torch.tensor([3.5, 0.0])
-    keep, ids, _, _, next_id = tr.inference_keep(s, scores, valid, centres=centres, labels=labels)
+    keep, ids, _, _, next_id = _keep(cfg, s, scores, valid, centres=centres, labels=labels)
     assert ids[0, 4:].tolist() == [3, 5, 10, 11] and next_id.item() == 12
     assert keep[0, :4].tolist() == [False, False, True, True]
     # off (0): every newborn gets a new id and the missed tracks live on
-    off = QueryTracker(replace(cfg, reid_radius_m=0.0), 8, 2)
-    keep, ids, *_ = off.inference_keep(s, scores, valid, centres=centres, labels=labels)
+    keep, ids, *_ = _keep(replace(cfg, reid_radius_m=0.0), s, scores, valid, centres=centres, labels=labels)
     assert keep.all() and ids[0, 4:].tolist() == [10, 11, 12, 13]
 
 
@@ -325,11 +322,11 @@ def _carry_all(tr, s, centre, T, t):
 
 
 def test_motion_runs_from_the_oldest_kept_centre_across_ego_motion():
-    """A track's motion (the frame heading and reported velocity of PredictionConfig.frame_heading /
-    TrackerConfig.reported_velocity "motion") is the displacement from the oldest of its last
-    motion_frames centres (kept in the global frame) to its current one, seen in the current ego frame."""
+    """A track's motion (the reported velocity with track_rules.reported_velocity MOTION) is the
+    displacement from the oldest of its last MOTION_FRAMES (4) centres (kept in the global frame) to
+    its current one, seen in the current ego frame."""
     import math
-    tr = QueryTracker(TrackerConfig(motion_frames=2), 8, 2)
+    tr = _tracker()
     s = tr.initial_state(1, torch.device("cpu"))
     # global: A drives +4 m per frame along x from (10, 0); B stands at (0, 5) (drifting 0.1 m per frame)
     poses = [_pose(5000.0, 3000.0, 0.0), _pose(5001.0, 3000.0, math.pi / 2), _pose(5002.0, 3001.0, math.pi)]
@@ -338,38 +335,31 @@ def test_motion_runs_from_the_oldest_kept_centre_across_ego_motion():
     s = _carry_all(tr, s, _in_ego(poses[0], [a(0), b(0)]), poses[0], 100.0)
     # frame 1: A, B and a newborn C at (5003, 3003)
     s = _carry_all(tr, s, _in_ego(poses[1], [a(1), b(1), [5003.0, 3003.0]]), poses[1], 100.5)
-    assert s.num_slots == 3 and s.past_xyz.shape == (1, 3, 2, 3)
-    assert torch.isnan(s.past_time_s[0, 2, 0]) and float(s.past_time_s[0, 2, 1]) == 100.5  # C: one centre
-    assert torch.allclose(s.past_xyz[0, 0, :, :2], torch.tensor([a(0), a(1)], dtype=torch.float64), atol=1e-6)
+    assert s.num_slots == 3 and s.past_xyz.shape == (1, 3, 4, 3)
+    assert torch.isnan(s.past_time_s[0, 2, -2]) and float(s.past_time_s[0, 2, -1]) == 100.5  # C: one centre
+    assert torch.allclose(s.past_xyz[0, 0, -2:, :2], torch.tensor([a(0), a(1)], dtype=torch.float64), atol=1e-6)
     # frame 2 (ego at (5002, 3001) facing global -x): A at a(2), B at b(2), C moved to (5003, 3005), newborn D
     centre = _in_ego(poses[2], [a(2), b(2), [5003.0, 3005.0], [4990.0, 3000.0]])
-    box_yaw = torch.tensor([[0.3, 0.3, 0.3, 0.3]])
-    disp, elapsed, has_past = tr.motion(s, centre, poses[2], torch.tensor([101.0], dtype=torch.float64))
+    t2 = torch.tensor([101.0], dtype=torch.float64)
+    disp, elapsed, has_past = tr.motion(s, centre, poses[2], t2)
     # A: 8 m along global +x = the ego's -x, in 1 s; C: 2 m along global +y = the ego's -y, in 0.5 s
     assert torch.allclose(disp[0, 0], torch.tensor([-8.0, 0.0], dtype=torch.float64), atol=1e-5)
     assert torch.allclose(disp[0, 2], torch.tensor([0.0, -2.0], dtype=torch.float64), atol=1e-5)
     assert elapsed[0].tolist() == [1.0, 1.0, 0.5] and has_past.all()
-    yaw = tr.motion_yaw(s, centre, box_yaw, poses[2], torch.tensor([101.0], dtype=torch.float64))
-    assert math.isclose(abs(float(yaw[0, 0])), math.pi, abs_tol=1e-5)  # A: along the ego's -x
-    assert yaw[0, 1] == box_yaw[0, 1]  # B: 0.2 m in 1 s is slower than motion_min_speed_mps: its box yaw
-    assert math.isclose(float(yaw[0, 2]), -math.pi / 2, abs_tol=1e-5)
-    assert yaw[0, 3] == box_yaw[0, 3]  # D is a newborn: no past
-    v = tr.motion_velocity(s, centre, torch.full((1, 4, 2), 9.0), poses[2], torch.tensor([101.0], dtype=torch.float64))
+    motion = TrackRulesConfig(reported_velocity=ReportedVelocity.MOTION)
+    v = track_rules.reported_velocity(motion, s, centre, torch.full((1, 4, 2), 9.0), poses[2], t2)
     assert torch.allclose(v[0, [0, 2]], torch.tensor([[-8.0, 0.0], [0.0, -4.0]]), atol=1e-4)
-    # B did not move faster than motion_min_speed_mps (0.5 m/s): the given (regressed) velocity, as the newborn D
+    # B did not move faster than MOVING_MIN_SPEED_MPS (0.5 m/s): the given (regressed) velocity, as the newborn D
     assert v[0, 1].tolist() == v[0, 3].tolist() == [9.0, 9.0]
-    fine = QueryTracker(TrackerConfig(motion_frames=2, motion_min_speed_mps=0.1), 8, 2)
-    v = fine.motion_velocity(s, centre, torch.full((1, 4, 2), 9.0), poses[2], torch.tensor([101.0], dtype=torch.float64))
-    assert torch.allclose(v[0, 1], torch.tensor([0.0, -0.2]), atol=1e-4)
-    assert math.isclose(float(fine.motion_yaw(s, centre, box_yaw, poses[2], torch.tensor([101.0], dtype=torch.float64))[0, 1]),
-                        -math.pi / 2, abs_tol=1e-5)
-    # one frame more: with motion_frames 2 frame 0's centre has left A's past, frame 1's is its oldest
+    regressed = track_rules.reported_velocity(TrackRulesConfig(), s, centre, torch.full((1, 4, 2), 9.0), poses[2], t2)
+    assert (regressed == 9.0).all()  # REGRESSED (the default): the decoder's everywhere
+    # one frame more: 4 centres kept, frame 0's is still A's oldest: 12 m in 1.5 s
     s = _carry_all(tr, s, centre, poses[2], 101.0)
     poses.append(_pose(5002.0, 3001.0, math.pi))
     centre = _in_ego(poses[3], [a(3), b(3), [5003.0, 3007.0], [4990.0, 3000.0]])
     disp, elapsed, _ = tr.motion(s, centre, poses[3], torch.tensor([101.5], dtype=torch.float64))
-    assert torch.allclose(disp[0, 0], torch.tensor([-8.0, 0.0], dtype=torch.float64), atol=1e-5)
-    assert elapsed[0, 0] == 1.0 and elapsed[0, 3] == 0.5
+    assert torch.allclose(disp[0, 0], torch.tensor([-12.0, 0.0], dtype=torch.float64), atol=1e-5)
+    assert elapsed[0, 0] == 1.5 and elapsed[0, 3] == 0.5
 
 
 def test_a_padded_slot_has_no_motion():
@@ -386,7 +376,7 @@ def test_past_offsets_are_seen_from_the_agent_now():
     """PredictionConfig.motion_input_frames' input: the track's last centres minus its current one, in the
     agent's frame (x along its yaw), oldest first, unknown ones 0; newborn (detection) slots have none."""
     import math
-    tr = QueryTracker(TrackerConfig(motion_frames=3), 8, 2)
+    tr = _tracker()
     s = tr.initial_state(1, torch.device("cpu"))
     poses = [_pose(100.0, 50.0, 0.0), _pose(101.0, 50.0, math.pi / 2), _pose(103.0, 51.0, math.pi)]
     a = lambda k: [110.0 + 4 * k, 50.0]  # A drives +4 m per frame along global x
