@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
-from dataclasses import replace
 
 
 def _median_s(fn, repeats: int) -> float:
@@ -46,7 +45,7 @@ def main() -> int:
     torch.set_num_threads(args.threads)
     cfg = get_preset(args.preset)
     tc = cfg.train
-    data = ClipDataset(args.data, "train", replace(cfg.data, clip_len=cfg.data.clip_len + tc.history_frames), seed=0)
+    data = ClipDataset(args.data, "train", cfg.data, seed=0)
     torch.manual_seed(0)
     model = build_model(cfg.model).train()
     criterion = build_criterion(tc.loss, model)
@@ -56,7 +55,7 @@ def main() -> int:
     it = iter(clips)
 
     def step():
-        loss = criterion(model, next(it), tc.history_frames, tc.track_erase, tc.track_insert)
+        loss = criterion(model, next(it), tc.track_erase)
         optimizer.zero_grad(set_to_none=True)
         loss.total.backward()
         optimizer.step()
@@ -66,7 +65,7 @@ def main() -> int:
 
     frame = clips[0].frames[0]
     b, n = frame.images.shape[:2]
-    frames = cfg.data.clip_len + tc.history_frames  # frames per step, each of b clips x n cameras
+    frames = cfg.data.clip_len  # frames per step, each of b clips x n cameras
     cpu = torch.device("cpu")
     images = torch.randn(b * n, *frame.images.shape[2:])
     with torch.no_grad(), image_autocast(cfg.model.image_precision, cpu):

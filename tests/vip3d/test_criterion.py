@@ -13,7 +13,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent / "model"))
 from vip3d_synthetic import make_clip, make_frame  # noqa: E402
 
 from vip3d.config import CPU_TINY, LossConfig  # noqa: E402
-from vip3d.criterion import build_criterion  # noqa: E402
+import vip3d.criterion as criterion_module  # noqa: E402
+from vip3d.criterion import BOX_CODE_WEIGHTS, build_criterion  # noqa: E402
 from vip3d.model import FrameOutput, ViP3D, build_model  # noqa: E402
 from vip3d.model.boxes import encode_boxes  # noqa: E402
 from vip3d.model.decoders.base import AgentContext  # noqa: E402
@@ -68,7 +69,7 @@ def test_keep_free_and_newborn_assignment_with_hand_losses():
     # velocity terms; newborn vs agent 7: |20 - 19| + ...; computed from the codes directly
     gt = encode_boxes(frame.gt_boxes[0, [1, 0]])
     pred = out.codes[0, 0, [0, 3]]
-    w = torch.tensor(LossConfig().box_component_weights)
+    w = torch.tensor(BOX_CODE_WEIGHTS)
     assert abs(crit.loss_box(out.codes[-1], frame, a).item() - float(((pred - gt).abs() * w).sum() / 2)) < 1e-4
 
 
@@ -109,7 +110,7 @@ def test_tracks_keep_their_agent_across_frames_and_disappeared_are_freed():
     assert a2.newborn.sum() == 0
 
 
-def test_auxiliary_layers_match_newborns_with_their_own_outputs():
+def test_auxiliary_layers_match_newborns_with_their_own_outputs(monkeypatch):
     """Layer 0 and layer 1 disagree on which detection query sits on the new agent: each layer is
     supervised with its own Hungarian matching, while the track query keeps its agent in both."""
     crit, model = _criterion()
@@ -126,44 +127,9 @@ def test_auxiliary_layers_match_newborns_with_their_own_outputs():
     assert a0.newborn.tolist() == [[False, False, True]] and a0.instance[0, 2].item() == 7
     assert crit.layer_assignment(out, frame, a, 1) is a
     # with auxiliary layers both layers' boxes are exact under their own matching: zero box loss
-    exact = build_criterion(LossConfig(aux_layers=True, box_component_weights=(1, 1, 0, 0, 0, 0, 0, 0, 0, 0)), model)
+    monkeypatch.setattr(criterion_module, "BOX_CODE_WEIGHTS", (1, 1, 0, 0, 0, 0, 0, 0, 0, 0))  # centres only
+    exact = build_criterion(LossConfig(aux_layers=True), model)
     assert exact.frame_terms(out, frame, a)["box"].item() < 1e-5
-
-
-def test_history_frames_carry_tracks_without_gradient_and_supervise_older_tracks():
-    """``history`` frames run without gradient and give no loss, but the tracks they start are
-    supervised in the later frames: at frame 4 the queries of instances 3 and 7 are 4 frames old."""
-    torch.manual_seed(0)
-    crit, model = _criterion()
-    clip = make_clip(0, 5)
-    for f in clip.frames:
-        f.images.requires_grad_(True)
-    log = []
-
-    def recording_assigner(out, frame, state):
-        a = crit.assign(out, frame, state)
-        log.append((out, a))
-        return a
-
-    results = model.forward_clip(clip, recording_assigner, history=3)
-    assert all(not out.logits.requires_grad for out, _ in log[:3]) and log[3][0].logits.requires_grad
-    # the queries born at frame 0 keep instances 3 and 7 through frames 1 .. 4 (not newborn again)
-    held0 = {int(i): q for q, i in enumerate(log[0][1].instance[0]) if log[0][1].matched[0, q] and i in (3, 7)}
-    assert sorted(held0) == [3, 7]
-    for out, a in log[1:]:
-        kept = a.matched[0] & ~a.newborn[0]
-        assert sorted(int(i) for i in a.instance[0][kept] if i in (3, 7)) == [3, 7]
-    # the loss: only frames 3 and 4, and its gradient reaches their pixels, not the history's
-    model.zero_grad()
-    loss = crit(model, clip, history=3)
-    direct = crit.clip_loss(results[3:], type(clip)(clip.frames[3:]))
-    assert math.isclose(float(loss.total.detach()), float(direct.total.detach()), rel_tol=1e-5)
-    assert loss.num_matched == int(log[3][1].matched.sum() + log[4][1].matched.sum())
-    loss.total.backward()
-    assert all(f.images.grad is None for f in clip.frames[:3])
-    assert all(f.images.grad.abs().sum() > 0 for f in clip.frames[3:])
-    with pytest.raises(ValueError, match="at least one of the clip's 5 frames"):
-        crit(model, clip, history=5)
 
 
 def test_track_erasing_makes_the_next_frame_supervise_the_agent_as_a_newborn():
@@ -216,56 +182,6 @@ def test_track_erasing_makes_the_next_frame_supervise_the_agent_as_a_newborn():
             assert all(q >= state.num_slots for q in new.values())  # ... of a detection query
             erased, carried = erased + len(had - kept), carried + len(kept)
     assert erased > 0 and carried > 0
-
-
-def test_false_positive_tracks_are_carried_unassigned_supervised_empty_and_dropped():
-    """With ``insert`` = p, for each query holding an agent the nearest detection query holding none
-    is carried too with probability p (MOTR's false-positive track insertion): the next frame has
-    it as a track slot holding no agent, supervises it as empty (not matched), and does not carry it."""
-    torch.manual_seed(0)
-    crit, model = _criterion()
-    clip = make_clip(0, 4)
-    log = []
-
-    def recording_assigner(out, frame, state):
-        a = crit.assign(out, frame, state)
-        log.append((out, state, a))
-        return a
-
-    with torch.no_grad():
-        model.forward_clip(clip, recording_assigner, insert=1.0)
-    for t in range(1, 4):
-        prev_out, _, prev_a = log[t - 1]
-        out, state, a = log[t]
-        holders = prev_a.matched[0] & prev_out.valid[0]
-        real = state.valid[0] & state.assigned[0]
-        fake = state.valid[0] & ~state.assigned[0]
-        assert int(real.sum()) == int(holders.sum()) and int(fake.sum()) == int(holders.sum())  # one per holder
-        assert not a.matched[0, :state.num_slots][fake].any()  # supervised as empty
-        present = {int(i) for i in clip.frames[t].gt_instance[0][clip.frames[t].gt_valid[0]]}
-        for k in torch.nonzero(real).flatten().tolist():  # real tracks keep their agent while it is present
-            assert bool(a.matched[0, k]) == (int(state.instance[0, k]) in present)
-        assert state.num_slots == 2 * int(holders.sum())  # last frame's fakes were not carried again
-    # each fake is the free detection query nearest its holder (each taken once)
-    out, _, a = log[0]
-    holders = torch.nonzero(a.matched[0]).flatten().tolist()
-    fake = ViP3D.false_positive_tracks(out, a.matched & out.valid, 1.0)[0]
-    centres = out.codes[-1][0, :, :2]
-    taken = set()
-    for j in holders:
-        d = (centres - centres[j]).norm(dim=-1)
-        free = [k for k in range(out.num_track_slots, d.shape[0]) if k not in holders and k not in taken]
-        k = min(free, key=lambda k: float(d[k]))
-        assert fake[k]
-        taken.add(k)
-    assert int(fake.sum()) == len(holders) and not fake[holders].any()
-    # p = 0 inserts nothing and draws no random number
-    rng = torch.get_rng_state()
-    log.clear()
-    with torch.no_grad():
-        model.forward_clip(clip, recording_assigner)
-    assert torch.equal(rng, torch.get_rng_state())
-    assert all(not (s.valid[0] & ~s.assigned[0]).any() for _, s, _ in log)
 
 
 def test_quality_term_by_hand_on_the_matched_queries_only():

@@ -25,8 +25,7 @@ from vip3d.train import TrainRun, load_checkpoint, train  # noqa: E402
 REPO = Path(__file__).resolve().parents[2]
 FAST = {"data": {"image_hw": [56, 100], "max_agents": 8, "max_polylines": 8},
         # track erasing draws from torch's RNG in every step: the resume test checks it is restored
-        "train": {"checkpoint_every": 2, "warmup_steps": 2, "val_every": 3, "val_clips": 1, "track_erase": 0.3,
-                  "track_insert": 0.3}}
+        "train": {"checkpoint_every": 2, "warmup_steps": 2, "val_every": 3, "val_clips": 1, "track_erase": 0.3}}
 
 
 @pytest.fixture(scope="module")
@@ -289,29 +288,6 @@ def test_read_only_out_is_one_line(data, tmp_path, capsys):
         assert line.startswith(f"vip3d train: error: --out {locked / 'run'}: cannot create the folder")
     finally:
         locked.chmod(0o755)
-
-
-def test_history_frames_lengthen_the_clips_and_leave_the_loss_to_the_last_ones(data, tmp_path, capsys):
-    ds, cfg_file = data
-    with_history = tmp_path / "history.json"
-    with_history.write_text(json.dumps({**FAST, "train": {**FAST["train"], "history_frames": 2}}))
-    args = ["train", "--data", str(ds), "--preset", "cpu-tiny", "--config", str(with_history), "--max-steps", "3"]
-    assert main(args + ["--out", str(tmp_path / "run")]) == 0
-    rows = _rows(tmp_path / "run")
-    # 6 keyframes -> 2 clips of 2 + 3 frames per epoch (4 clips of 3 without history): step 3 opens epoch 1
-    assert [r["epoch"] for r in rows] == [0, 0, 1]
-    assert all(r["loss"] > 0 and r["num_matched"] > 0 for r in rows)
-    # a history no scene is long enough for: the dataset's clear error
-    too_long = tmp_path / "too_long.json"
-    too_long.write_text(json.dumps({"train": {"history_frames": 4}}))
-    capsys.readouterr()
-    assert main(["train", "--data", str(ds), "--preset", "cpu-tiny", "--config", str(too_long),
-                 "--out", str(tmp_path / "run2")]) == 2
-    assert "7 or more keyframes (a training clip: train.history_frames 4 + data.clip_len 3)" in capsys.readouterr().err
-    bad = tmp_path / "bad.json"
-    bad.write_text(json.dumps({"train": {"history_frames": -1}}))
-    with pytest.raises(UserError, match="history_frames"):
-        load_config(bad, CPU_TINY)
 
 
 @pytest.mark.parametrize("flag, bar", [([], True), (["--no-progress"], False)])

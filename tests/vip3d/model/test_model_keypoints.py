@@ -6,6 +6,7 @@ import torch
 
 from vip3d.config import CPU_TINY
 from vip3d.model.boxes import encode_boxes
+from vip3d.model import detr3d_head
 from vip3d.model.detr3d_head import BOX_KEYPOINTS, DecoderLayer, box_keypoints
 
 torch.set_num_threads(1)
@@ -25,10 +26,11 @@ def test_box_keypoints_of_a_turned_box_by_hand():
     assert torch.allclose(box_keypoints(codes[..., :3], None, units)[0, 0], codes[0, 0, :3].expand(6, 3))
 
 
-def test_each_keypoint_reads_its_own_pixels():
+def test_each_keypoint_reads_its_own_pixels(monkeypatch):
     """A feature map that is 1 only around one lamp corner's projection changes the query's sampled
     features only through that point's channel block."""
-    cfg = replace(CPU_TINY.model.head, keypoints=True, learned_keypoints=0)
+    monkeypatch.setattr(detr3d_head, "LEARNED_KEYPOINTS", 0)  # the fixed points only
+    cfg = replace(CPU_TINY.model.head, keypoints=True)
     layer = DecoderLayer(cfg, num_levels=1)
     c = cfg.hidden_dim
     # one camera looking along ego +x, 100 x 100 px, f = 50
