@@ -41,7 +41,7 @@ def tiny_run(tmp_path_factory):
 
     tmp = tmp_path_factory.mktemp("predict")
     root = make_fake_nuscenes(tmp / "ds")
-    cfg = replace(CPU_TINY, model=replace(CPU_TINY.model, tracker=replace(CPU_TINY.model.tracker, birth_score=0.0,
+    cfg = replace(CPU_TINY, model=replace(CPU_TINY.model, track_rules=replace(CPU_TINY.model.track_rules, birth_score=0.0,
                                                                            miss_score=0.0)))
     torch.manual_seed(0)
     model = build_model(cfg.model)

@@ -21,7 +21,7 @@ def run(tmp_path_factory):
 
     tmp = tmp_path_factory.mktemp("shards")
     root = make_fake_nuscenes(tmp / "ds", num_scenes=3)
-    cfg = replace(CPU_TINY, model=replace(CPU_TINY.model, tracker=replace(CPU_TINY.model.tracker, birth_score=0.0,
+    cfg = replace(CPU_TINY, model=replace(CPU_TINY.model, track_rules=replace(CPU_TINY.model.track_rules, birth_score=0.0,
                                                                            miss_score=0.0)))
     torch.manual_seed(0)
     torch.save({"model": build_model(cfg.model).state_dict(), "config": to_dict(cfg)}, tmp / "ckpt.pt")
