@@ -17,7 +17,7 @@ from pathlib import Path
 from vip3d.errors import UserError
 
 
-def load_config(path: str | Path, base: ViP3DConfig) -> ViP3DConfig:
+def load_config(path: str | Path, base):
     """``base`` overridden by the JSON (.json) or TOML (.toml) file at ``path``."""
     path = Path(path)
     try:
@@ -61,7 +61,7 @@ def parse_set(items: list[str]) -> dict:
     return out
 
 
-def apply_set(cfg: ViP3DConfig, items: list[str] | None) -> ViP3DConfig:
+def apply_set(cfg, items: list[str] | None):
     """``cfg`` with the ``--set`` items applied (typed and checked as a config file's keys are)."""
     if not items:
         return cfg

@@ -3,7 +3,6 @@ import math
 import sys
 from pathlib import Path
 
-import pytest
 import torch
 
 torch.set_num_threads(1)  # shared 2-core machine: one thread is faster than two spinning
@@ -15,7 +14,7 @@ from vip3d_synthetic import make_clip, make_frame  # noqa: E402
 from vip3d.config import CPU_TINY, LossConfig  # noqa: E402
 import vip3d.criterion as criterion_module  # noqa: E402
 from vip3d.criterion import BOX_CODE_WEIGHTS, build_criterion  # noqa: E402
-from vip3d.model import FrameOutput, ViP3D, build_model  # noqa: E402
+from vip3d.model import FrameOutput, build_model  # noqa: E402
 from vip3d.model.boxes import encode_boxes  # noqa: E402
 from vip3d.model.decoders.base import AgentContext  # noqa: E402
 

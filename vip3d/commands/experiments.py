@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from vip3d.commands import add_set_argument
 from vip3d.config import FRAME_HEADINGS
 from vip3d.errors import UserError
 from vip3d.experiments import PRESETS, GridOptions, format_plan, run_experiments
