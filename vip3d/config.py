@@ -1,104 +1,25 @@
-"""ViP3D configuration: frozen dataclasses, named presets, a JSON/TOML file and ``--set`` overrides.
+"""ViP3D configuration: one frozen ``ViP3DConfig`` (model + data + train) per run, and its presets
+``CPU_TINY`` (tests), ``CPU_SMALL`` (the testbed model for 2 CPU cores), ``PAPER`` (the paper's sizes).
 
-A run is one ``ViP3DConfig`` (model + data + train). Presets are module constants: ``CPU_TINY``
-(tests), ``CPU_SMALL`` (the testbed model for 2 CPU cores), ``PAPER`` (the paper's sizes, for a GPU).
-A config file overrides a preset field by field, and ``--set a.b=value`` one field:
-
-    {"model": {"head": {"num_layers": 2}}, "train": {"lr": 2e-4}}      --set train.lr=2e-4
-
-Unknown keys are an error naming the key path. Each field's doc is one line (what, unit); why a
-preset holds the value it does, with the measurements, is in results/settings.md.
+A config file (``{"model": {"head": {"num_layers": 2}}}``) or ``--set model.head.num_layers=2``
+overrides a preset field by field; an unknown key is an error naming its path. Each field's doc is
+one line (what, unit); why a preset holds its value, with the measurements: results/settings.md.
 """
 from __future__ import annotations
 
-import enum
 from dataclasses import dataclass, field, replace
 
-# the file / --set / dict functions live in config_io; callers read them from here too
-from vip3d.config_io import apply_set, load_config, override, parse_set, to_dict  # noqa: F401
+from vip3d.config_enums import (BirthPass, BlockType, DecoderKind, FrameHeading, ImagePrecision,  # noqa: F401
+                                NormType, PredictionFrame, ReportedVelocity, RuleScore, Stage)
+# the file / --set / dict functions live in config_io; callers read them (and the enums) from here too
+from vip3d.config_io import apply_set, changed, load_config, override, parse_set, to_dict  # noqa: F401
 from vip3d.config_legacy import to_old_paths, upgrade
 from vip3d.data.config import CPU_SMALL_DATA, CPU_TINY_DATA, PAPER_DATA, DataConfig
 from vip3d.errors import UserError
 
 
-class BlockType(enum.Enum):
-    """Residual block of the backbone."""
-
-    BASIC = "basic"  # two 3x3 convs (ResNet-18/34)
-    BOTTLENECK = "bottleneck"  # 1x1-3x3-1x1, 4x expansion (ResNet-50)
-
-
-class NormType(enum.Enum):
-    """Normalisation in the backbone."""
-
-    BATCH = "batch"
-    GROUP = "group"  # batch-size independent: same in training and streaming inference
-
-
-class DecoderKind(enum.Enum):
-    """Trajectory decoder (vip3d/model/decoders/)."""
-
-    REGRESSION = "regression"  # min-of-K regression (decoders/regression.py)
-    GOAL = "goal"  # goal-based, TNT-style (decoders/goal.py)
-    HEATMAP = "heatmap"  # heatmap, HOME-style (decoders/heatmap.py)
-
-
-class ImagePrecision(enum.Enum):
-    """Number format of the image convolutions (backbone, FPN, image-head trunk; model/precision.py)."""
-
-    AUTO = "auto"  # bfloat16 on a CPU with bfloat16 matrix units (AMX / AVX512-BF16), else float32
-    FLOAT32 = "float32"
-    BFLOAT16 = "bfloat16"  # weights, optimiser and all geometry stay float32
-
-
-class PredictionFrame(enum.Enum):
-    """Coordinates the decoder predicts in (the paper's Table: allocentric is better)."""
-
-    ALLOCENTRIC = "allocentric"  # agent's own frame (origin at its centre, x along its yaw)
-    EGOCENTRIC = "egocentric"  # ego frame, offsets from the agent's centre
-
-
-class Stage(enum.Enum):
-    """What `vip3d train` trains."""
-
-    FULL = "full"  # ViP3D end to end: detection, tracking and trajectories over clips
-    PERCEPTION = "perception"  # a single-frame detector: backbone, FPN, image head, DETR3D head (perception_stage)
-
-
-class BirthPass(enum.Enum):
-    """Where a frame's newborn tracks come from at inference (vip3d/track_rules.py)."""
-
-    JOINT = "joint"  # the paper's: detection queries decoded together with the track queries
-    SEPARATE = "separate"  # the detection queries decoded a second time without track queries
-
-
-class RuleScore(enum.Enum):
-    """The score the birth / miss rules read at inference."""
-
-    CLASS = "class"  # the highest class probability
-    DETECTION = "detection"  # the reported box's score (FrameOutput.detection_scores)
-
-
-class ReportedVelocity(enum.Enum):
-    """The velocity of a reported track's box at inference."""
-
-    REGRESSED = "regressed"  # the decoder's
-    MOTION = "motion"  # a moved track's displacement over its kept centres / time; else the decoder's
-
-
-class FrameHeading(enum.Enum):
-    """The x axis of a traditional pipeline's allocentric predictor frame (``vip3d predict --frame-heading``)."""
-
-    BOX = "box"  # the box's yaw
-    MOTION = "motion"  # the track's direction of motion over its past (box yaw where it did not move)
-
-
-#: the FrameHeading values, as the predict / experiments options spell them
-FRAME_HEADINGS = tuple(h.value for h in FrameHeading)
-#: vip3d's classes, in label order (DataConfig.classes)
-NUM_CLASSES = 2
-#: box centres each track keeps, one per frame (4 at 2 Hz = 2 s): its motion (model/tracker.py)
-MOTION_FRAMES = 4
+NUM_CLASSES = 2  #: vip3d's classes: vehicle, pedestrian (DataConfig.classes)
+MOTION_FRAMES = 4  #: box centres each track keeps, one per frame (2 s at 2 Hz; model/tracker.py)
 
 
 @dataclass(frozen=True)
@@ -138,10 +59,8 @@ class HeadConfig:
     def __post_init__(self):
         if self.hidden_dim % self.num_heads:
             raise ValueError(f"HeadConfig: hidden_dim {self.hidden_dim} not divisible by num_heads {self.num_heads}")
-        if self.num_layers < 1 or self.num_queries < 1:
-            raise ValueError("HeadConfig: num_layers and num_queries must be >= 1")
-        if self.nms_radius_m < 0:
-            raise ValueError(f"HeadConfig.nms_radius_m must be >= 0 m, got {self.nms_radius_m}")
+        if self.num_layers < 1 or self.num_queries < 1 or self.nms_radius_m < 0:
+            raise ValueError("HeadConfig: num_layers and num_queries must be >= 1, nms_radius_m >= 0")
         if self.num_proposals < 0 or (self.num_proposals and not self.image_aux):
             raise ValueError("HeadConfig: num_proposals must be >= 0 and needs image_aux")
 
@@ -165,15 +84,13 @@ class TrackerConfig:
     displacement_weight: float = 0.0  # weight of a track's own displacement in its carried velocity (0: regressed only)
 
     def __post_init__(self):
-        if not 0.0 <= self.displacement_weight <= 1.0:
-            raise ValueError(f"TrackerConfig.displacement_weight must be in [0, 1], got {self.displacement_weight}")
-        if self.memory_bank_size < 1 or self.max_tracks < 1:
-            raise ValueError("TrackerConfig: memory_bank_size and max_tracks must be >= 1")
+        if not 0.0 <= self.displacement_weight <= 1.0 or self.memory_bank_size < 1 or self.max_tracks < 1:
+            raise ValueError("TrackerConfig: need displacement_weight in [0, 1], memory_bank_size and max_tracks >= 1")
 
 
 @dataclass(frozen=True)
 class TrackRulesConfig:
-    """The inference-time track rules (vip3d/track_rules.py, in the order it applies them)."""
+    """The inference-time track rules (vip3d/model/track_rules.py, in the order it applies them)."""
 
     birth_pass: BirthPass = BirthPass.JOINT  # where newborn candidates come from; see results/settings.md#birth-pass
     rule_score: RuleScore = RuleScore.CLASS  # the score birth / miss read; see results/settings.md#rule-score
@@ -193,11 +110,9 @@ class TrackRulesConfig:
         for name in ("snap_radius_m", "birth_suppress_m", "merge_radius_m", "reid_radius_m"):
             if getattr(self, name) < 0:
                 raise ValueError(f"TrackRulesConfig.{name} must be >= 0, got {getattr(self, name)}")
-        if not 0.0 <= self.miss_score <= self.birth_score <= 1.0:
-            raise ValueError(f"TrackRulesConfig: need 0 <= miss_score <= birth_score <= 1, "
-                             f"got {self.miss_score}, {self.birth_score}")
-        if self.max_misses < 1:
-            raise ValueError("TrackRulesConfig.max_misses must be >= 1")
+        if not 0.0 <= self.miss_score <= self.birth_score <= 1.0 or self.max_misses < 1:
+            raise ValueError(f"TrackRulesConfig: need 0 <= miss_score <= birth_score <= 1 and max_misses >= 1, "
+                             f"got {self.miss_score}, {self.birth_score}, {self.max_misses}")
 
 
 @dataclass(frozen=True)
@@ -259,8 +174,7 @@ class PredictionConfig:
         if self.num_modes < 1 or self.future_steps < 1:
             raise ValueError("PredictionConfig: num_modes and future_steps must be >= 1")
         if not 0 <= self.motion_input_frames <= MOTION_FRAMES:
-            raise ValueError(f"PredictionConfig.motion_input_frames must be in 0..4 (the centres a track keeps), "
-                             f"got {self.motion_input_frames}")
+            raise ValueError(f"PredictionConfig.motion_input_frames must be in 0..4, got {self.motion_input_frames}")
 
 
 @dataclass(frozen=True)
@@ -319,10 +233,9 @@ class TrainConfig:
     stage: Stage = Stage.FULL  # what is trained (perception_stage makes a config a single-frame detector's)
 
     def __post_init__(self):
-        if self.stage is Stage.PERCEPTION and self.track_erase:
-            raise ValueError("TrainConfig: the perception stage trains a single-frame detector: track_erase must be 0")
-        if not 0 <= self.track_erase < 1:
-            raise ValueError(f"TrainConfig.track_erase must be in [0, 1), got {self.track_erase}")
+        if not 0 <= self.track_erase < 1 or (self.stage is Stage.PERCEPTION and self.track_erase):
+            raise ValueError(f"TrainConfig.track_erase must be in [0, 1), and 0 in the perception stage, "
+                             f"got {self.track_erase}")
         if self.batch_size < 1 or self.max_steps < 1 or self.checkpoint_every < 1:
             raise ValueError("TrainConfig: batch_size, max_steps and checkpoint_every must be >= 1")
         if self.lr <= 0 or self.warmup_steps < 0 or not 0 <= self.min_lr_ratio <= 1:
@@ -341,8 +254,6 @@ class ViP3DConfig:
     def __post_init__(self):
         if self.model.prediction.future_steps != self.data.future_steps:
             raise ValueError(f"prediction.future_steps {self.model.prediction.future_steps} != data.future_steps {self.data.future_steps}")
-        if self.model.head.num_classes != len(self.data.classes):
-            raise ValueError(f"head.num_classes {self.model.head.num_classes} != len(data.classes) {len(self.data.classes)}")
         if self.train.stage is Stage.PERCEPTION and self.data.clip_len != 1:
             raise ValueError(f"the perception stage trains on single frames: data.clip_len must be 1, "
                              f"got {self.data.clip_len}")
@@ -391,7 +302,6 @@ PAPER = ViP3DConfig(
         backbone=BackboneConfig(block=BlockType.BOTTLENECK, layers=(3, 4, 6, 3), widths=(64, 128, 256, 512),
                                 stem_channels=64, norm=NormType.BATCH, out_stages=(1, 2, 3)),
         head=HeadConfig(hidden_dim=256, num_layers=6, num_heads=8, ffn_dim=512, num_queries=300),
-        tracker=TrackerConfig(max_tracks=300),
         map=MapConfig(hidden_dim=128, subgraph_layers=3, num_heads=8),
         prediction=PredictionConfig(hidden_dim=128, num_modes=6),
     ),
@@ -403,9 +313,8 @@ PRESETS: dict[str, ViP3DConfig] = {c.name: c for c in (CPU_TINY, CPU_SMALL, PAPE
 
 
 def perception_stage(cfg: ViP3DConfig) -> ViP3DConfig:
-    """``cfg`` as a single-frame detector's run (``vip3d train --stage perception``): clips of one
-    keyframe, as many frames per step as a clip of ``cfg`` holds, no track erasing; the model is
-    ``cfg``'s (its tracker, map encoder and decoder stay untrained)."""
+    """``cfg`` as a single-frame detector's run (``vip3d train --stage perception``): clips of one keyframe,
+    as many frames per step as a clip of ``cfg`` holds, no track erasing; the model is ``cfg``'s."""
     if cfg.train.stage is Stage.PERCEPTION:
         return cfg
     frames = cfg.train.batch_size * cfg.data.clip_len
@@ -421,37 +330,20 @@ def get_preset(name: str) -> ViP3DConfig:
 
 
 def _defaults(name: str) -> ViP3DConfig:
-    """Every field at its dataclass default (what ``from_dict`` applies a dict on)."""
+    """Every field at its dataclass default."""
     return ViP3DConfig(name=name, model=ModelConfig(), data=DataConfig(), train=TrainConfig())
 
 
 def changed_fields(cfg: ViP3DConfig) -> dict:
-    """The nested dict of ``cfg``'s fields that differ from their dataclass defaults (and the name):
-    ``from_dict(changed_fields(cfg)) == cfg``. It does not change when a field is added at its
-    default, and moved fields keep their old paths (``legacy.MOVED``), so it identifies a
-    configuration across versions (the experiment grid hashes it)."""
-    def diff(full: dict, base: dict) -> dict:
-        out = {}
-        for key, value in full.items():
-            if isinstance(value, dict):
-                sub = diff(value, base[key])
-                if sub:
-                    out[key] = sub
-            elif value != base[key]:
-                out[key] = value
-        return out
-    return to_old_paths({"name": cfg.name, **diff(to_dict(cfg), to_dict(_defaults(cfg.name)))})
+    """``cfg``'s fields off their dataclass defaults (and the name), moved ones at their old paths
+    (``config_legacy``): the same across versions, so the experiment grid hashes it."""
+    return to_old_paths({"name": cfg.name, **changed(to_dict(cfg), to_dict(_defaults(cfg.name)))})
 
 
 def from_dict(values: dict) -> ViP3DConfig:
-    """The ViP3DConfig ``to_dict`` wrote (a checkpoint's), applied on the dataclass defaults.
-
-    A field the dict lacks takes its dataclass default, which by this project's rule is the
-    behaviour from before the field existed (new features default off), so an old checkpoint runs
-    as it was trained; not the preset's value, which may turn a feature on. Keys of older versions
-    are mapped by ``vip3d.config_legacy`` (moved ones to their new place; deleted ones dropped at
-    the value the code now always uses, refused otherwise).
-    """
+    """The ViP3DConfig ``to_dict`` wrote (a checkpoint's) on the dataclass defaults, older versions'
+    keys mapped by ``config_legacy``. A field the dict lacks takes its default, the behaviour from
+    before it existed (new features default off), not the preset's: an old checkpoint runs as trained."""
     try:
         return override(_defaults(str(values.get("name", ""))), upgrade(values))
     except (KeyError, TypeError, ValueError) as err:

@@ -132,3 +132,16 @@ def to_dict(cfg) -> dict:
         else:
             out[f.name] = v
     return out
+
+
+def changed(full: dict, base: dict) -> dict:
+    """The entries of nested dict ``full`` that differ from ``base`` (same keys), nested alike."""
+    out = {}
+    for key, value in full.items():
+        if isinstance(value, dict):
+            sub = changed(value, base[key])
+            if sub:
+                out[key] = sub
+        elif value != base[key]:
+            out[key] = value
+    return out
