@@ -9,8 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
-from vip3d.config_enums import (BirthPass, BlockType, DecoderKind, FrameHeading, ImagePrecision,  # noqa: F401
-                                NormType, PredictionFrame, ReportedVelocity, RuleScore, Stage)
+from vip3d.config_enums import (FRAME_HEADINGS, BirthPass, BlockType, DecoderKind, FrameHeading,  # noqa: F401
+                                ImagePrecision, NormType, PredictionFrame, ReportedVelocity, RuleScore, Stage)
 # the file / --set / dict functions live in config_io; callers read them (and the enums) from here too
 from vip3d.config_io import apply_set, changed, load_config, override, parse_set, to_dict  # noqa: F401
 from vip3d.config_legacy import to_old_paths, upgrade
