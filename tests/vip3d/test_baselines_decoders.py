@@ -155,3 +155,18 @@ def test_decoding_only_the_selected_queries_gives_their_outputs_losses_and_gradi
     assert empty.trajectories.shape == (0, 1, 3, 4, 2)
     zero = dec.loss(empty, TrajectoryTarget(none, none, future[:0], valid[:0], pose[0][:0], pose[1][:0]))
     assert zero.keys() == terms_full.keys() and all(float(v) == 0.0 for v in zero.values())
+
+
+def test_decoder_configs_come_from_the_config_file(tmp_path):
+    """model.prediction.goal / .heatmap reach the decoders build_model wires in."""
+    from vip3d.config import CPU_TINY, load_config
+    from vip3d.model import build_model
+
+    path = tmp_path / "goal.toml"
+    path.write_text('[model.prediction]\ndecoder = "goal"\n[model.prediction.goal]\nnum_random = 40\nradius_m = 30.0\n')
+    goal = build_model(load_config(path, CPU_TINY).model).decoder
+    assert goal.random_goals.shape == (40, 2) and float(goal.random_goals.norm(dim=-1).max()) <= 30.0
+    path.write_text('[model.prediction]\ndecoder = "heatmap"\n[model.prediction.heatmap]\nresolution_m = 5.0\n'
+                    'half_size_m = 10.0\n')
+    heat = build_model(load_config(path, CPU_TINY).model).decoder
+    assert heat.grid.shape == (25, 2)  # (2 * 10 / 5 + 1) ** 2 points
