@@ -1,7 +1,7 @@
 """Box trackers of the traditional pipeline: a constant-velocity Kalman filter and CenterPoint's greedy tracker.
 
 Both take one frame of detections at a time (global frame) and return the tracks reported in that
-frame, with the same life-cycle rules as ViP3D's query tracker (vip3d/config.py TrackerConfig):
+frame, with the same life-cycle rules as ViP3D's track rules (vip3d/model/track_rules.py):
 a detection with score >= ``birth_score`` that matches no track starts one; a track without a match
 this frame is not reported and is killed after ``max_misses`` consecutive misses; detections below
 ``min_score`` are ignored. Association is per class, on centre distance, gated by ``gate_m``.

@@ -7,7 +7,7 @@ Per frame t:
     head            = DETR3D decoder over the queries -> class logits, boxes, agent queries
     prediction      = decoder(AgentMapAttention(Linear(agent queries), VectorNet(map)))
     carry           = the tracker keeps the queries that hold an agent (training: the criterion's
-                      assignment; inference: birth / miss / kill rules) with a memory-bank update
+                      assignment; inference: the track rules of model/track_rules.py) with a memory-bank update
 
 The tracker state is the only thing carried between frames: there is no other memory.
 """
