@@ -33,6 +33,7 @@ from simscenes.generate import _jsonable
 from simscenes.writer.config import WriterConfig
 from simscenes.writer.scene_writer import encode_jpeg
 from vip3d.data.batch import FrameBatch
+from vip3d.data.config import MEAN_RGB, STD_RGB
 from vip3d.data.images import ego_to_image, load_image, normalise, scale_intrinsics, to_channels_first
 from vip3d.data.maps import map_pieces, polylines_near
 from vip3d.errors import UserError
@@ -63,7 +64,7 @@ def frame_from_observation(obs: dict, env, data_cfg, pieces, index: int, scene: 
     T, Tp = data_cfg.future_steps, data_cfg.past_steps
     zeros = lambda *shape, dtype=torch.float32: torch.zeros((1, *shape), dtype=dtype)  # noqa: E731
     return FrameBatch(
-        images=normalise(to_channels_first(np.stack(images)), data_cfg.mean_rgb, data_cfg.std_rgb)[None],
+        images=normalise(to_channels_first(np.stack(images)), MEAN_RGB, STD_RGB)[None],
         intrinsics=f32(np.stack(Ks)), T_ego_cam=f32(np.stack(Ts)),
         ego_to_image=f32(np.stack([ego_to_image(k, t) for k, t in zip(Ks, Ts)])),
         T_global_ego=f32(T_global_ego), timestamp_s=torch.tensor([u.t_s], dtype=torch.float64),

@@ -7,6 +7,11 @@ from dataclasses import dataclass
 CAMERA_NAMES: tuple[str, ...] = (
     "CAM_FRONT", "CAM_FRONT_RIGHT", "CAM_FRONT_LEFT", "CAM_BACK", "CAM_BACK_LEFT", "CAM_BACK_RIGHT",
 )
+#: vip3d class names in label order; a category maps to the class it starts with
+#: ("vehicle" <- vehicle.*, "pedestrian" <- human.pedestrian.*)
+CLASSES: tuple[str, ...] = ("vehicle", "pedestrian")
+#: per-channel normalisation of images scaled to [0, 1] (ImageNet's statistics)
+MEAN_RGB, STD_RGB = (0.485, 0.456, 0.406), (0.229, 0.224, 0.225)
 
 
 @dataclass(frozen=True)
@@ -32,9 +37,6 @@ class DataConfig:
         max_agents: M, ground-truth agents per frame after padding (nearest first when cut).
         gt_range_m: agents with |x| or |y| beyond this in the ego frame are not ground truth [m]
             (ViP3D's point-cloud range is +-51.2 m).
-        classes: vip3d class names in label order; a category maps to the class it starts with
-            ("vehicle" <- vehicle.*, "pedestrian" <- human.pedestrian.*).
-        mean_rgb / std_rgb: per-channel normalisation of images scaled to [0, 1].
         augment: random horizontal flip of whole clips (mirror world: left/right cameras swapped,
             y -> -y); training only.
         cameras: camera channels, in batch order.
@@ -53,16 +55,13 @@ class DataConfig:
     map_resolution_m: float = 1.0
     max_agents: int = 64
     gt_range_m: float = 51.2
-    classes: tuple[str, ...] = ("vehicle", "pedestrian")
-    mean_rgb: tuple[float, float, float] = (0.485, 0.456, 0.406)
-    std_rgb: tuple[float, float, float] = (0.229, 0.224, 0.225)
     augment: bool = False
     cameras: tuple[str, ...] = CAMERA_NAMES
     frame_cache_mb: int = 512
 
     def __post_init__(self) -> None:
         # A config file gives lists where the fields are tuples: store tuples (hashable, comparable).
-        for name in ("image_hw", "crop_rows", "classes", "mean_rgb", "std_rgb", "cameras"):
+        for name in ("image_hw", "crop_rows", "cameras"):
             object.__setattr__(self, name, tuple(getattr(self, name)))
         h, w = self.image_hw
         if h <= 0 or w <= 0:
@@ -75,10 +74,6 @@ class DataConfig:
             raise ValueError("DataConfig: max_polylines, vectors_per_polyline, max_agents must be >= 1")
         if self.map_resolution_m <= 0 or self.map_radius_m <= 0:
             raise ValueError("DataConfig: map_resolution_m and map_radius_m must be > 0")
-        if self.classes != ("vehicle", "pedestrian"):
-            raise ValueError(f"DataConfig.classes must be ('vehicle', 'pedestrian'), got {self.classes}")
-        if len(self.mean_rgb) != 3 or len(self.std_rgb) != 3 or min(self.std_rgb) <= 0:
-            raise ValueError("DataConfig: mean_rgb/std_rgb need 3 values, std > 0")
         if self.frame_cache_mb < 0:
             raise ValueError("DataConfig.frame_cache_mb must be >= 0")
         if len(set(self.cameras)) != len(self.cameras) or not self.cameras:

@@ -24,7 +24,7 @@ import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
 
 from vip3d.data.batch import ClipBatch, FrameBatch
-from vip3d.data.config import DataConfig
+from vip3d.data.config import MEAN_RGB, STD_RGB, DataConfig
 from vip3d.data.cues import cue_classes, mirror_cues
 from vip3d.data.geometry import apply, apply_xy, invert
 from vip3d.data.images import (MIRROR_CAMERA, MIRROR_Y, ego_to_image, flip_camera, load_image,
@@ -110,7 +110,7 @@ class FrameBuilder:
         f32 = lambda x: torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))[None]  # noqa: E731
         ok = lambda x: torch.from_numpy(np.ascontiguousarray(x, dtype=bool))[None]  # noqa: E731
         return FrameBatch(
-            images=normalise(images, self.cfg.mean_rgb, self.cfg.std_rgb)[None],
+            images=normalise(images, MEAN_RGB, STD_RGB)[None],
             intrinsics=f32(K), T_ego_cam=f32(T),
             ego_to_image=f32(np.stack([ego_to_image(k, t) for k, t in zip(K, T)])),
             T_global_ego=f32(T_global_ego),

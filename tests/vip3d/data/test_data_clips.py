@@ -7,7 +7,7 @@ import torch
 from fake_nuscenes import cut_velocity_neighbours
 from PIL import Image
 
-from vip3d.data.config import DataConfig
+from vip3d.data.config import MEAN_RGB, STD_RGB, DataConfig
 from vip3d.data.dataset import ClipDataset, collate_clips, make_loader, scene_frames
 from vip3d.data.nuscenes_reader import NuScenesReader
 
@@ -80,7 +80,7 @@ def test_gt_range_and_max_agents(fake_root_400):
 def test_images_intrinsics_and_map(val, fake_root_400):
     frame = val[0].frames[0]
     assert frame.images.shape == (1, 6, 3, 112, 200) and frame.images.dtype == torch.float32
-    mean, std = torch.tensor(CFG.mean_rgb).view(3, 1, 1), torch.tensor(CFG.std_rgb).view(3, 1, 1)
+    mean, std = torch.tensor(MEAN_RGB).view(3, 1, 1), torch.tensor(STD_RGB).view(3, 1, 1)
     rgb = ((frame.images[0, 3] * std + mean) * 255).permute(1, 2, 0).numpy()
     info = NuScenesReader(fake_root_400).sample("sample_1_0")
     ref = np.asarray(Image.open(info.cameras["CAM_BACK"].path).convert("RGB").resize((200, 112), Image.BILINEAR))
