@@ -16,48 +16,22 @@ MEAN_RGB, STD_RGB = (0.485, 0.456, 0.406), (0.229, 0.224, 0.225)
 
 @dataclass(frozen=True)
 class DataConfig:
-    """How clips are built.
+    """How clips are built (why cpu-small crops and resizes as it does: results/settings.md#image-size)."""
 
-    Attributes:
-        image_hw: (H, W) of the images the model sees [pixels]; images are resized to it and the
-            intrinsics scaled with it.
-        crop_rows: (top, bottom) band of each camera image kept, as fractions of its height, before
-            the resize (BEVDet-style cropping): (0.3, 0.8) keeps the rows around the horizon
-            (nuScenes' level cameras have it at 0.55), where distant agents are, and drops sky and
-            bonnet, so the same pixels buy twice the vertical resolution. (cpu-small uses it at
-            400x112: in float32 it learnt no better in its hour than 200x112, as its steps cost twice
-            as much; with bfloat16 convolutions it did, vehicle AP at 2 m 0.343 against 0.294.)
-        clip_len: keyframes per training clip (the paper's 3).
-        future_steps: future positions per agent at 2 Hz (12 = 6 s).
-        past_steps: past positions per agent at 2 Hz (4 = 2 s).
-        map_radius_m: map polylines with any point within this distance of the ego are kept [m].
-        max_polylines: P, map polylines per frame after padding (nearest first when cut).
-        vectors_per_polyline: S, vectors per polyline; lanes are cut into pieces of S vectors.
-        map_resolution_m: spacing of the points sampled along lanes and crosswalk edges [m].
-        max_agents: M, ground-truth agents per frame after padding (nearest first when cut).
-        gt_range_m: agents with |x| or |y| beyond this in the ego frame are not ground truth [m]
-            (ViP3D's point-cloud range is +-51.2 m).
-        augment: random horizontal flip of whole clips (mirror world: left/right cameras swapped,
-            y -> -y); training only.
-        cameras: camera channels, in batch order.
-        frame_cache_mb: per-process LRU cache of decoded, resized frames [MiB] (0 = off); at
-            200x112 one keyframe takes ~0.45 MiB, so 512 MiB holds ~1100 keyframes.
-    """
-
-    image_hw: tuple[int, int] = (112, 200)
-    crop_rows: tuple[float, float] = (0.0, 1.0)
-    clip_len: int = 3
-    future_steps: int = 12
-    past_steps: int = 4
-    map_radius_m: float = 50.0
-    max_polylines: int = 64
-    vectors_per_polyline: int = 10
-    map_resolution_m: float = 1.0
-    max_agents: int = 64
-    gt_range_m: float = 51.2
-    augment: bool = False
-    cameras: tuple[str, ...] = CAMERA_NAMES
-    frame_cache_mb: int = 512
+    image_hw: tuple[int, int] = (112, 200)  # (H, W) the images are resized to [px], intrinsics scaled with them
+    crop_rows: tuple[float, float] = (0.0, 1.0)  # (top, bottom) band of each image kept before the resize [fraction]
+    clip_len: int = 3  # keyframes per training clip (the paper's 3)
+    future_steps: int = 12  # future positions per agent at 2 Hz (12 = 6 s)
+    past_steps: int = 4  # past positions per agent at 2 Hz (4 = 2 s)
+    map_radius_m: float = 50.0  # map polylines with a point within this distance of the ego are kept [m]
+    max_polylines: int = 64  # P, map polylines per frame after padding (nearest first when cut)
+    vectors_per_polyline: int = 10  # S, vectors per polyline; lanes are cut into pieces of S vectors
+    map_resolution_m: float = 1.0  # spacing of the points sampled along lanes and crosswalk edges [m]
+    max_agents: int = 64  # M, ground-truth agents per frame after padding (nearest first when cut)
+    gt_range_m: float = 51.2  # agents with |x| or |y| beyond this in the ego frame are not ground truth [m]
+    augment: bool = False  # random horizontal flip of whole training clips (left/right cameras swapped, y -> -y)
+    cameras: tuple[str, ...] = CAMERA_NAMES  # camera channels, in batch order
+    frame_cache_mb: int = 512  # per-process LRU cache of decoded, resized frames [MiB] (0: off; ~0.45 MiB a keyframe at 200x112)
 
     def __post_init__(self) -> None:
         # A config file gives lists where the fields are tuples: store tuples (hashable, comparable).
