@@ -14,6 +14,7 @@ import typing
 from dataclasses import fields, is_dataclass, replace
 from pathlib import Path
 
+from vip3d.config_legacy import MOVED, RETIRED
 from vip3d.errors import UserError
 
 
@@ -79,7 +80,7 @@ def override(cfg, values: dict, prefix: str = ""):
     for key, value in values.items():
         path = f"{prefix}{key}"
         if key not in names:
-            raise KeyError(f"unknown config key '{path}'")
+            raise KeyError(f"unknown config key '{path}'{_legacy_hint(path)}")
         current = getattr(cfg, key)
         if is_dataclass(current):
             if not isinstance(value, dict):
@@ -145,3 +146,12 @@ def changed(full: dict, base: dict) -> dict:
         elif value != base[key]:
             out[key] = value
     return out
+
+
+def _legacy_hint(path: str) -> str:
+    """Where a key of an older version went, for the unknown-key message."""
+    if path in MOVED:
+        return f" (it moved to '{MOVED[path]}')"
+    if path in RETIRED:
+        return f" (removed: this version always uses {RETIRED[path]!r}; results/settings.md)"
+    return ""

@@ -337,7 +337,7 @@ def test_both_table2_predictors_learn_from_one_run_over_the_train_split(tmp_path
                         lambda *a, **k: runs.append((a[5].query_dim, a[6])) or real(*a, **k))
     data = make_fake_nuscenes(tmp_path / "cues")
     cfg = tmp_path / "born.json"  # every query born, so the 1-step model reports tracks
-    cfg.write_text(json.dumps({"model": {"tracker": {"birth_score": 0.0, "miss_score": 0.0}}}))
+    cfg.write_text(json.dumps({"model": {"track_rules": {"birth_score": 0.0, "miss_score": 0.0}}}))
     out = tmp_path / "r"
     assert main(["experiments", "--preset", "cpu-tiny", "--data", str(data), "--out", str(out), "--seeds", "0",
                  "--max-steps", "1", "--no-progress", "--config", str(cfg),

@@ -217,7 +217,7 @@ def generated(tmp_path_factory):
     subprocess.run([str(exe) if exe.exists() else "simscenes", "generate", "--out", str(root), "--scenes", "4",
                     "--preset", "mini", "--seed", "5", "--keyframes", "12", "--no-progress"],
                    check=True, capture_output=True, timeout=300)
-    (tmp / "all.json").write_text(json.dumps({"model": {"tracker": {"birth_score": 0.0, "miss_score": 0.0,
+    (tmp / "all.json").write_text(json.dumps({"model": {"track_rules": {"birth_score": 0.0, "miss_score": 0.0,
                                                                     "miss_unsnapped": False}}}))
     assert main(["train", "--data", str(root), "--preset", "cpu-tiny", "--config", str(tmp / "all.json"),
                  "--out", str(tmp / "run"), "--max-steps", "2"]) == 0
