@@ -1,4 +1,4 @@
-"""One module per `vip3d` subcommand, and the dataset-version option both CLIs share."""
+"""One module per `vip3d` subcommand, the dataset-version option both CLIs share, and --set."""
 from __future__ import annotations
 
 import argparse
@@ -27,3 +27,12 @@ def add_dataset_version_argument(parser: argparse.ArgumentParser, help_text: str
                         help=help_text)
     parser.add_argument("--version", dest="version", nargs="?", default=None, metavar="NAME",
                         action=_DatasetVersion, help=argparse.SUPPRESS)
+
+
+SET_HELP = ("set one config field over the preset and --config, e.g. --set train.lr=2e-4 --set "
+            "model.track_rules.birth_pass=separate (repeatable; the value is read as in a TOML file)")
+
+
+def add_set_argument(parser) -> None:
+    """The ``--set KEY=VALUE`` flag of every command that takes ``--config``."""
+    parser.add_argument("--set", dest="set_items", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP)
