@@ -6,7 +6,7 @@ from pathlib import Path
 
 from vip3d.config import FRAME_HEADINGS
 from vip3d.errors import UserError
-from vip3d.experiments import PRESETS, GridOptions, format_plan, run_experiments
+from vip3d.experiments.grid import PRESETS, GridOptions, format_plan, run_experiments
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -65,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
     if args.address is not None and args.executor != "ray":
         raise UserError("--address is the Ray cluster to join: give it with --executor ray")
     if args.executor == "ray":
-        from vip3d.experiments_ray import check_ray_installed
+        from vip3d.experiments.ray_executor import check_ray_installed
         check_ray_installed()
     from vip3d.weights import SHIPPED_PERCEPTION
     init = None if args.init == "none" else SHIPPED_PERCEPTION.get(args.preset) if args.init == "shipped" \

@@ -1,4 +1,4 @@
-"""The tables of `vip3d experiments` (vip3d.experiments): each row's metrics over seeds, the
+"""The tables of `vip3d experiments` (vip3d.experiments.grid): each row's metrics over seeds, the
 issue's expected outcomes paired within a seed, and the Markdown of Tables 1-4 and the cue ablation."""
 from __future__ import annotations
 

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # fake_nuscenes
 from fake_nuscenes import make_fake_nuscenes  # noqa: E402
 
 from vip3d.cli import main  # noqa: E402

@@ -1,7 +1,7 @@
 """`vip3d experiments --executor ray`: the grid's cells as Ray tasks, each as soon as what it reads is done.
 
-The grid (vip3d.experiments.Grid) is walked in its usual dependency order; a cell whose inputs are
-finished is claimed (its lock, vip3d.cell_lock, held by this process), its cell.json written, and
+The grid (vip3d.experiments.grid.Grid) is walked in its usual dependency order; a cell whose inputs are
+finished is claimed (its lock, vip3d.experiments.cell_lock, held by this process), its cell.json written, and
 its function sent to Ray, where it runs (``run_cell``) on files every node sees (``--out`` and the
 datasets on shared storage); a cell that reads a cell still running is left pending. Each time a
 task ends, this process writes its record exactly as a sequential run does (``Grid.finish``:
@@ -31,7 +31,7 @@ def _cell_task(fn, cell_dir: str, threads: int):
     """One cell in a Ray worker, with the grid's torch threads."""
     import torch
 
-    from vip3d.experiments import run_cell
+    from vip3d.experiments.grid import run_cell
 
     torch.set_num_threads(threads)
     return run_cell(fn, Path(cell_dir))
@@ -63,7 +63,7 @@ class RayCells:
         return self
 
     def __exit__(self, *exc) -> None:
-        from vip3d.cell_lock import release
+        from vip3d.experiments.cell_lock import release
 
         for cell_dir, (ref, _) in self.running.items():  # an error or Ctrl-C: stop them, free their locks
             self.ray.cancel(ref, force=True)

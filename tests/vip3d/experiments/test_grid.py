@@ -7,10 +7,10 @@ from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # fake_nuscenes
 from fake_nuscenes import make_fake_nuscenes  # noqa: E402
 
-from vip3d.experiment_tables import _outcomes_table, epa_decomposition, expected_outcomes, summarise  # noqa: E402
+from vip3d.experiments.tables import _outcomes_table, epa_decomposition, expected_outcomes, summarise  # noqa: E402
 
 
 def test_summarise_mean_and_std_over_seeds():
@@ -371,9 +371,9 @@ def test_reproduce_lost_retrains_a_lost_checkpoint_and_keeps_its_readers_only_if
     unless no finished cell read the lost file: then the retrain replaces the cell."""
     import shutil
 
-    from vip3d.cell_lock import LOCK
+    from vip3d.experiments.cell_lock import LOCK
     from vip3d.cli import main
-    from vip3d.experiments import weights_sha256
+    from vip3d.experiments.grid import weights_sha256
 
     out = tmp_path / "r"
     args = ["experiments", "--preset", "cpu-tiny", "--data", str(make_fake_nuscenes(tmp_path / "cues")),
@@ -459,7 +459,7 @@ def test_a_cell_another_live_process_computes_is_left_to_it_and_a_dead_ones_lock
     process is left to it (not run, saying who), a lock whose process is gone is taken over."""
     import signal
 
-    from vip3d.cell_lock import LOCK
+    from vip3d.experiments.cell_lock import LOCK
     from vip3d.cli import main
 
     out = tmp_path / "r"
@@ -541,7 +541,7 @@ def test_a_dataset_without_a_val_split_is_refused_before_any_cell(tmp_path, caps
 def test_tables_name_how_many_agents_each_figure_averages():
     """minADE counts every matched agent with a future step, minADE_full / minFDE / MR only those with a
     full future, EPA the GT agents with a full future: classes summed, mean over seeds."""
-    from vip3d.experiment_tables import _cell
+    from vip3d.experiments.tables import _cell
 
     def cell(ade_count, fde_count):
         rest = {"num_gt_all": 9, "num_hit": 1, "num_fp": 0}

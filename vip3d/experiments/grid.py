@@ -18,7 +18,7 @@ traditional pipelines on its detector for Tables 1, 3 and 4, Table 2 on its trac
 model with its own evaluation. Cell records travel in git, checkpoints stay on the machine that
 trained them, so a model's readers must run beside it.
 
-Tables (vip3d.experiment_tables; numbered in the order of the seed's source, vip3d.tex), each metric
+Tables (vip3d.experiments.tables; numbered in the order of the seed's source, vip3d.tex), each metric
 averaged over vehicle and pedestrian, "mean ± std over seeds (n)":
   Table 1  traditional (Kalman filter / CenterPoint trackers) vs ViP3D
   Table 2  prediction inputs: agent trajectories / trajectories + agent queries / ViP3D (queries)
@@ -43,13 +43,13 @@ from pathlib import Path
 import numpy as np
 
 from vip3d.baselines.predictor import PredictorConfig, PredictorTrainConfig
-from vip3d.cell_lock import claim, holder_of, release
+from vip3d.experiments.cell_lock import claim, holder_of, release
 from vip3d.config import FRAME_HEADINGS, DecoderKind, PredictionFrame, changed_fields, get_preset, load_config
 from vip3d.data.nuscenes_reader import NuScenesReader
 from vip3d.data.splits import nonempty_split
 from vip3d.errors import UserError
 from vip3d.evaluate import SUBSETS
-from vip3d.experiment_tables import expected_outcomes, format_tables, summarise
+from vip3d.experiments.tables import expected_outcomes, format_tables, summarise
 from vip3d.metrics.results_file import write_json_atomic
 
 # the ViP3D models beside the default (allocentric regression) and their rows' names (Tables 3 and 4)
@@ -130,7 +130,7 @@ class GridOptions:
             which readers of the old draw to remove (the retrain is kept), unless no finished cell read
             the lost file: then the retrain replaces that cell.
         executor: "local" (every cell in this process, in order) or "ray" (cells as Ray tasks as soon
-            as what they read is done, vip3d.experiments_ray; the same records).
+            as what they read is done, vip3d.experiments.ray_executor; the same records).
         address: the Ray cluster to join (None: a local Ray instance on this machine).
     """
 
@@ -221,7 +221,7 @@ class Grid:
         self.recipes: dict[str, tuple[str, object, tuple]] = {}
         self.reproduced: dict[str, str | None] = {}  # lost cell dir -> None (its files are back) or why not
         self.redrawn: set[str] = set()  # lost cell dirs whose retrain finished and differs (kept in reproduce/)
-        # None: cells run in this process; else vip3d.experiments_ray.RayCells, which runs them as Ray tasks
+        # None: cells run in this process; else vip3d.experiments.ray_executor.RayCells, which runs them as Ray tasks
         self.executor = None
 
     def __getstate__(self):
@@ -671,7 +671,7 @@ class Grid:
 
 def run_cell(fn, cell_dir: Path) -> tuple[str, object, float]:
     """``fn(cell_dir)`` as (status, value, seconds): ("done", outputs), ("user-error", message) or
-    ("error", (reason, traceback)); in this process or in a Ray worker (vip3d.experiments_ray)."""
+    ("error", (reason, traceback)); in this process or in a Ray worker (vip3d.experiments.ray_executor)."""
     t0 = time.perf_counter()
     try:
         return "done", fn(cell_dir), time.perf_counter() - t0
@@ -736,7 +736,7 @@ def run_experiments(opts: GridOptions) -> dict:
     grid = Grid(opts)
     if opts.executor != "ray" or opts.dry_run:
         return grid.run()
-    from vip3d.experiments_ray import RayCells
+    from vip3d.experiments.ray_executor import RayCells
     with RayCells(opts.address, opts.threads) as cells:
         grid.executor = cells
         return grid.run()
