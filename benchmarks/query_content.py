@@ -73,7 +73,7 @@ def main() -> int:
     from vip3d.baselines.predictor import train_predictor
     from vip3d.data.ground_truth import GroundTruth
     from vip3d.experiments.grid import PRESETS
-    from vip3d.train import load_checkpoint
+    from vip3d.checkpoint import load_checkpoint
 
     torch.set_num_threads(args.threads)
     preset = PRESETS["cpu-small"]

@@ -48,7 +48,7 @@ def main() -> int:
     from vip3d.data.ground_truth import GroundTruth
     from vip3d.metrics.epa import match_agents
     from vip3d.metrics.prediction import min_fde_k
-    from vip3d.train import load_checkpoint
+    from vip3d.checkpoint import load_checkpoint
 
     torch.set_num_threads(args.threads)
     model, cfg = load_checkpoint(args.checkpoint)

@@ -12,11 +12,12 @@ from __future__ import annotations
 import os
 import shutil
 import sys
-import tempfile
 from pathlib import Path
 
 import nbformat
 from nbclient import NotebookClient
+
+from vip3d.files import write_text_atomic
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -31,16 +32,7 @@ def main(argv: list[str]) -> int:
     # No per-cell timestamps: a rerun changes only what the cells print and draw.
     NotebookClient(nb, timeout=1800, kernel_name="python3", record_timing=False,
                    resources={"metadata": {"path": str(notebook.parent)}}).execute()
-    mode = notebook.stat().st_mode & 0o777
-    fd, tmp = tempfile.mkstemp(prefix=f".{notebook.name}.", dir=notebook.parent)
-    try:
-        os.chmod(tmp, mode)  # mkstemp's file is private; the notebook keeps its own mode
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            nbformat.write(nb, f)
-        os.replace(tmp, notebook)
-    except BaseException:
-        os.unlink(tmp)
-        raise
+    write_text_atomic(notebook, nbformat.writes(nb) + "\n")
     print(f"{notebook}: {sum(c.cell_type == 'code' for c in nb.cells)} code cells run, outputs saved")
     return 0
 

@@ -14,7 +14,6 @@ existing folder is an error.
 from __future__ import annotations
 
 import dataclasses
-import enum
 import hashlib
 import json
 import math
@@ -33,8 +32,10 @@ from simscenes import run_safety
 from simscenes.errors import UserError, naming
 from simscenes.writer.config import WriterConfig
 from simscenes.writer.dataset import assemble_dataset, split_scenes
-from simscenes.writer.jsonio import atomic_write_bytes, atomic_write_json, round_floats
+from simscenes.writer.jsonio import atomic_write_json, round_floats
 from simscenes.writer.scene_writer import SceneWriter
+from vip3d.files import write_bytes_atomic
+from vip3d.jsonable import jsonable
 
 GENERATOR_VERSION = "simscenes 0.1.0"
 STATE_DIR = ".simscenes"
@@ -128,25 +129,6 @@ def scene_name(index: int) -> str:
     return f"scene-{index:04d}"
 
 
-def _jsonable(obj):
-    """Plain JSON structure of a config (dataclasses, enums, numpy, tuples, paths)."""
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return {f.name: _jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
-    if isinstance(obj, enum.Enum):
-        return _jsonable(obj.value)
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, Path):
-        return str(obj)
-    return obj
-
-
 # ---- the world and the renderer (simscenes.config / simscenes.scene / renderers.renderer) ----
 
 def world_config(cfg: GenerateConfig):
@@ -176,7 +158,7 @@ def config_record(cfg: GenerateConfig) -> dict:
     """Everything that determines the dataset's bytes except the number of scenes."""
     record = {"generator_version": GENERATOR_VERSION, "preset": cfg.preset, "seed": cfg.seed,
               "hide_cues": cfg.hide_cues, "version": cfg.version_dir, "rig_scale": cfg.rig_scale,
-              "world": _jsonable(world_config(cfg)), "writer": _jsonable(cfg.writer)}
+              "world": jsonable(world_config(cfg)), "writer": jsonable(cfg.writer)}
     # Recorded only when not realistic (absent = 1.0): datasets made before the option existed keep
     # their config hash, so they still resume and their bytes stay the same.
     if cfg.cue_scale != 1.0:
@@ -305,7 +287,7 @@ def render_and_stage(cfg: GenerateConfig, record, town, name: str, description: 
     t_written = time.perf_counter()
     parts = writer.finish(record.intents)
     parts["config_hash"] = config_hash(config_record(cfg))
-    map_bytes = (json.dumps(_jsonable(town.hd_map()), sort_keys=True, allow_nan=False) + "\n").encode()
+    map_bytes = (json.dumps(jsonable(town.hd_map()), sort_keys=True, allow_nan=False) + "\n").encode()
     with naming(staging / "maps" / "expansion" / f"{town.name}.json"):
         (staging / "maps" / "expansion").mkdir(parents=True, exist_ok=True)
         (staging / "maps" / "expansion" / f"{town.name}.json").write_bytes(map_bytes)
@@ -325,7 +307,7 @@ def _commit(staging: Path, out: Path, name: str, parts_bytes: bytes) -> None:
         target = out / path.relative_to(staging)
         target.parent.mkdir(parents=True, exist_ok=True)
         os.replace(path, target)
-    atomic_write_bytes(out / STATE_DIR / "scenes" / f"{name}.json", parts_bytes)
+    write_bytes_atomic(out / STATE_DIR / "scenes" / f"{name}.json", parts_bytes)
     shutil.rmtree(staging, ignore_errors=True)
 
 

@@ -11,7 +11,6 @@ interrupted is finished by running it again.
 from __future__ import annotations
 
 import json
-import os
 import shutil
 from pathlib import Path
 
@@ -19,6 +18,7 @@ from simscenes import run_safety
 from simscenes.errors import UserError
 from simscenes.generate import STATE_DIR, config_hash, scene_name, write_tables
 from simscenes.writer.jsonio import atomic_write_json
+from vip3d.files import atomic_path
 
 
 def _read_part(part: Path) -> dict:
@@ -78,10 +78,8 @@ def _part_files(part: Path) -> list[Path]:
 
 def _copy(src: Path, dst: Path) -> None:
     """Copy a file so that a reader (or a crash) sees the old file or the whole new one."""
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    tmp = dst.with_name(f".{dst.name}.tmp{os.getpid()}")
-    shutil.copyfile(src, tmp)
-    os.replace(tmp, dst)
+    with atomic_path(dst) as tmp:
+        shutil.copyfile(src, tmp)
 
 
 def merge_shards(out: Path, parts: list[Path]) -> dict[str, int]:

@@ -40,3 +40,9 @@ def naming(path):
         if err.filename is None:
             err.filename = str(path)
         raise
+
+
+def first_line(err: Exception) -> str:
+    """The first sentence of an exception's message (torch's run on for lines), else its type's name."""
+    text = str(err).strip()
+    return text.splitlines()[0].split(". ")[0].strip() if text else type(err).__name__

@@ -27,7 +27,7 @@ from vip3d.model import ViP3D
 from vip3d.model.vip3d import with_newborns
 from vip3d.model.boxes import decode_boxes
 from vip3d.model.tracker import TrackState
-from vip3d.train import load_checkpoint
+from vip3d.checkpoint import load_checkpoint
 
 __all__ = ["FramePrediction", "StreamingInference", "load_checkpoint"]
 

@@ -224,7 +224,7 @@ def predict(run: PredictRun) -> dict:
     from vip3d.data.dataset import scene_frames
     from vip3d.data.nuscenes_reader import NuScenesReader
     from vip3d.data.splits import nonempty_split
-    from vip3d.train import load_checkpoint
+    from vip3d.checkpoint import load_checkpoint
 
     t_start = time.perf_counter()
     check_output_file(run.out)  # before the run, not after it

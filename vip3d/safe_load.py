@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from vip3d.errors import UserError
+from vip3d.errors import UserError, first_line
 
 try:  # numpy 2
     from numpy._core.multiarray import _reconstruct
@@ -55,11 +55,6 @@ def _reason(text: str) -> str:
     return (rest or lines or ["unreadable"])[0]
 
 
-def _first_line(err: Exception) -> str:
-    text = str(err).strip()
-    return text.splitlines()[0].split(". ")[0].strip() if text else type(err).__name__
-
-
 def safe_torch_load(path: str | Path, map_location="cpu", what: str = "vip3d checkpoint"):
     """The object in a torch file, read with the weights-only unpickler (numpy arrays allowed).
 
@@ -77,6 +72,6 @@ def safe_torch_load(path: str | Path, map_location="cpu", what: str = "vip3d che
         if weights_only and _refused_global(text):
             raise UnsafeFileError(f"{path}: refused, not loaded: a {what} holds only tensors and plain data, "
                                   f"this file asks for {_refused_global(text)}; nothing in it was run") from None
-        reason = _reason(text) if weights_only else _first_line(err)
+        reason = _reason(text) if weights_only else first_line(err)
         raise DamagedFileError(f"{path}: not a {what}: torch cannot read it ({reason}); "
                                "the file is damaged or not a checkpoint") from None

@@ -1,13 +1,13 @@
 """Training ViP3D end to end: a loop you can read top to bottom, checkpoints you can resume exactly.
 
     summary = train(TrainRun(data_dir, cfg, out_dir, seed=0, resume=False))
-    model, cfg = load_checkpoint(out_dir / "checkpoint.pt")
+    model, cfg = load_checkpoint(out_dir / "checkpoint.pt")   # vip3d.checkpoint
 
 Determinism (what makes ``--resume`` give the losses of an uninterrupted run): the clip order of
 epoch e is ``permutation(default_rng([seed, e]))``, flips are drawn from (seed, epoch, index) by
 the dataset, the model has no dropout, and a checkpoint holds model, optimiser, scheduler, every RNG
-state and the position (epoch, batch) in the data order. Checkpoints are written to a temporary
-file and renamed over the old one, so a crash never leaves half a checkpoint.
+state and the position (epoch, batch) in the data order (vip3d.checkpoint, which writes it
+atomically: a crash never leaves half a checkpoint).
 
 The run directory holds ``checkpoint.pt`` and ``metrics.jsonl`` (one JSON object per step, plus
 ``{"step", "val_loss", ...}`` rows for the validation loss).
@@ -24,8 +24,6 @@ from __future__ import annotations
 import contextlib
 import json
 import math
-import os
-import random
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -36,7 +34,9 @@ from torch.utils.data import DataLoader
 from tqdm import tqdm
 
 from vip3d import distributed
-from vip3d.config import Stage, ViP3DConfig, from_dict, to_dict
+from vip3d.checkpoint import (CHECKPOINT, RESUME_KEYS, checkpoint_config, load_model_state, read_checkpoint,
+                              rng_state, save_checkpoint, set_rng_state)
+from vip3d.config import Stage, ViP3DConfig
 from vip3d.criterion import ViP3DCriterion, build_criterion
 from vip3d.data.batch import ClipBatch
 from vip3d.data.cues import balanced_weights, cue_class_counts
@@ -44,14 +44,11 @@ from vip3d.data.dataset import ClipDataset, collate_clips
 from vip3d.errors import NonFiniteError, UserError, naming
 from vip3d.model import ViP3D, build_model
 from vip3d.output_paths import check_output_dir
-from vip3d.safe_load import safe_torch_load
-from vip3d.weights import WEIGHTS_FORMAT, init_from_perception, read_weights
+from vip3d.files import write_text_atomic
+from vip3d.weights import init_from_perception, read_weights
 
-CHECKPOINT = "checkpoint.pt"
 METRICS = "metrics.jsonl"
 INIT = "init.json"  # what a run started from (``TrainRun.init``): path, sha256, tensors loaded
-#: what ``save_checkpoint`` writes and ``--resume`` needs
-RESUME_KEYS = ("model", "optimizer", "scheduler", "rng", "step", "epoch", "batch", "seed", "config")
 
 
 @dataclass(frozen=True)
@@ -128,113 +125,6 @@ def check_finite_inputs(clip: ClipBatch) -> None:
                                      f"(scene {frame.scene_name[bad]})")
 
 
-def rng_state() -> dict:
-    """Every RNG state a step could touch."""
-    state = {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}
-    if torch.cuda.is_available():
-        state["cuda"] = torch.cuda.get_rng_state_all()
-    return state
-
-
-def set_rng_state(state: dict) -> None:
-    """Restore what ``rng_state`` saved."""
-    torch.set_rng_state(state["torch"])
-    np.random.set_state(state["numpy"])
-    random.setstate(state["python"])
-    if "cuda" in state and torch.cuda.is_available():
-        torch.cuda.set_rng_state_all(state["cuda"])
-
-
-def save_checkpoint(path: Path, model, optimizer, scheduler, cfg: ViP3DConfig, step: int, epoch: int,
-                    batch: int, seed: int, elapsed_s: float = 0.0, rank_rng: list[dict] | None = None) -> None:
-    """Write the checkpoint atomically (temporary file + os.replace); ``elapsed_s``: the run's wall-clock
-    time so far, across resumes (what ``TrainRun.max_minutes`` limits); ``rank_rng``: every rank's
-    ``rng_state()`` of a run under torchrun (rank 0's is also ``rng``)."""
-    payload = {"format": 1, "model": model.state_dict(), "optimizer": optimizer.state_dict(),
-               "scheduler": scheduler.state_dict(), "rng": rng_state(), "step": step, "epoch": epoch,
-               "batch": batch, "seed": seed, "config": to_dict(cfg), "elapsed_s": elapsed_s}
-    if rank_rng is not None and len(rank_rng) > 1:
-        payload["rank_rng"] = rank_rng
-    tmp = path.with_name(path.name + ".tmp")
-    try:
-        with naming(tmp):
-            torch.save(payload, tmp)
-            os.replace(tmp, path)
-    except BaseException as err:
-        tmp.unlink(missing_ok=True)  # a full disk: the old checkpoint stays, no half a new one beside it
-        if isinstance(err, RuntimeError):  # torch's stream writer reports a failed write so, without errno
-            raise UserError(f"cannot write the checkpoint {tmp} ({_first_line(err)}: is the disk full?); "
-                            f"{path} is kept as it was: free some space and rerun with --resume") from None
-        raise
-
-
-def check_device(device: str) -> None:
-    """Raise UserError unless ``device`` names a torch device that works here (before a checkpoint is
-    read onto it, so that a wrong name is not blamed on the checkpoint)."""
-    try:
-        torch.device(device)
-    except RuntimeError:
-        raise UserError(f"unknown torch device '{device}'; use cpu or cuda (cuda:N for the N-th GPU)") from None
-    try:
-        torch.empty(0, device=device)
-    except Exception as err:  # AssertionError without CUDA, RuntimeError for a missing GPU, ...
-        raise UserError(f"device '{device}' is not available here ({_first_line(err)}); use cpu") from None
-
-
-def _first_line(err: Exception) -> str:
-    """The first sentence of an exception's message (torch's run on for lines)."""
-    text = str(err).strip()
-    return text.splitlines()[0].split(". ")[0].strip() if text else type(err).__name__
-
-
-def read_checkpoint(path: Path, device: str = "cpu", required: tuple[str, ...] = ("config",)) -> dict:
-    """The payload of a checkpoint or weights file, read onto ``device``; a file torch cannot read (cut
-    short, random bytes) or one without the ``required`` entries raises UserError naming it, and
-    one that asks to run code is refused unread (vip3d.safe_load)."""
-    payload = safe_torch_load(path, map_location=device)
-    if not isinstance(payload, dict):
-        raise UserError(f"{path}: not a vip3d checkpoint: it holds a {type(payload).__name__}, not a checkpoint's dict")
-    missing = [k for k in required if k not in payload]
-    if missing:
-        raise UserError(f"{path}: not a vip3d checkpoint: it lacks {', '.join(repr(k) for k in missing)}")
-    return payload
-
-
-def load_checkpoint(path: str | Path, device: str = "cpu") -> tuple[ViP3D, ViP3DConfig]:
-    """The trained model (eval mode, on ``device``) and its configuration; a perception weights
-    file (vip3d/weights.py) gives a model whose tracker, map encoder and decoder are untrained."""
-    path = Path(path)
-    if not path.is_file():
-        raise UserError(f"{path}: checkpoint not found")
-    check_device(device)
-    payload = read_checkpoint(path, device)
-    try:
-        cfg = from_dict(payload["config"])
-    except (KeyError, TypeError, ValueError, AttributeError) as err:
-        raise UserError(f"{path}: not a vip3d checkpoint: its config does not load ({err})") from None
-    if payload.get("format") == WEIGHTS_FORMAT:  # perception weights: the rest of the model stays untrained
-        torch.manual_seed(0)
-        model = build_model(cfg.model).to(device)
-        init_from_perception(model, path)
-        return model.eval(), cfg
-    if "model" not in payload:
-        raise UserError(f"{path}: not a vip3d checkpoint: it lacks 'model'")
-    model = build_model(cfg.model).to(device)
-    load_model_state(model, payload["model"], path)
-    return model.eval(), cfg
-
-
-def load_model_state(model: ViP3D, state: dict, path: Path) -> None:
-    """``model.load_state_dict(state)``; weights that do not fit (missing, unexpected, reshaped) raise
-    UserError naming the checkpoint ``path`` and the first mismatch."""
-    try:
-        model.load_state_dict(state)
-    except (RuntimeError, TypeError, AttributeError) as err:
-        first = str(err).splitlines()[1:2]
-        raise UserError(f"{path}: its weights do not fit this version's model (the checkpoint is from an "
-                        f"older or changed vip3d; train it again): {first[0].strip() if first else err}") from None
-
-
 def metric_rows(path: Path) -> list[tuple[str, dict]]:
     """(line, row) of every row of a metrics file ([] when there is none). A half-written last line
     (a run killed while logging a step past its checkpoint) is dropped; a broken line before it is
@@ -263,9 +153,7 @@ def truncate_metrics(path: Path, last_step: int) -> None:
     if not path.exists():
         return
     rows = [line for line, row in metric_rows(path) if row["step"] <= last_step]
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text("".join(r + "\n" for r in rows))
-    os.replace(tmp, path)
+    write_text_atomic(path, "".join(r + "\n" for r in rows))
 
 
 def last_logged_loss(path: Path) -> dict[str, float]:
@@ -339,10 +227,11 @@ def _train(run: TrainRun, ranks: distributed.Ranks) -> dict:
         if not ckpt_path.is_file():
             raise UserError(f"{ckpt_path}: nothing to resume (no checkpoint); drop --resume to start a new run")
         resume_payload = read_checkpoint(ckpt_path, "cpu", RESUME_KEYS)
+        cfg = checkpoint_config(resume_payload, ckpt_path)
         try:
-            cfg, seed = from_dict(resume_payload["config"]), int(resume_payload["seed"])
-        except (KeyError, TypeError, ValueError, AttributeError) as err:
-            raise UserError(f"{ckpt_path}: not a vip3d checkpoint: its config does not load ({err})") from None
+            seed = int(resume_payload["seed"])
+        except (TypeError, ValueError) as err:
+            raise UserError(f"{ckpt_path}: not a vip3d checkpoint: its seed does not load ({err})") from None
         started -= resume_payload.get("elapsed_s", 0.0)  # a checkpoint from before the field: no time counted
     elif ckpt_path.exists():
         raise UserError(f"{out} already holds a checkpoint; pass --resume to continue it or choose another --out")

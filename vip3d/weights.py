@@ -12,13 +12,13 @@ before it is loaded, so a truncated download or a Git LFS pointer is one clear e
 from __future__ import annotations
 
 import hashlib
-import os
 from pathlib import Path
 
 import torch
 
 from vip3d.config import ViP3DConfig, from_dict, to_dict
 from vip3d.errors import UserError
+from vip3d.files import atomic_path, write_text_atomic
 from vip3d.safe_load import safe_torch_load
 
 WEIGHTS_FORMAT = "vip3d-perception-weights/1"
@@ -86,19 +86,15 @@ def export_weights(checkpoint: str | Path, out: str | Path, update_manifest: boo
     in ``out``'s folder's SHA256SUMS (replacing an older line for the same name); returns the sha256."""
     state, cfg, _ = read_weights(checkpoint)
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".tmp")
-    torch.save({"format": WEIGHTS_FORMAT, "config": to_dict(cfg), "model": dict(sorted(state.items()))}, tmp)
-    os.replace(tmp, out)
+    with atomic_path(out) as tmp:
+        torch.save({"format": WEIGHTS_FORMAT, "config": to_dict(cfg), "model": dict(sorted(state.items()))}, tmp)
     sha = file_sha256(out)
     if update_manifest:
         manifest = out.parent / MANIFEST
         lines = [line for line in (manifest.read_text().splitlines() if manifest.is_file() else [])
                  if line.split()[-1:] != [out.name]]
         lines = sorted(lines + [f"{sha}  {out.name}"], key=lambda line: line.split()[-1])
-        tmp = manifest.with_name(MANIFEST + ".tmp")
-        tmp.write_text("".join(line + "\n" for line in lines))
-        os.replace(tmp, manifest)
+        write_text_atomic(manifest, "".join(line + "\n" for line in lines))
     return sha
 
 

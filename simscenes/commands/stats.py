@@ -19,7 +19,7 @@ def run(args: argparse.Namespace) -> int:
     root = dataset_root(args)
     from simscenes.errors import UserError
     from simscenes.stats import format_table, intent_readability, tracks_from_dataset
-    from simscenes.writer.jsonio import atomic_write_bytes
+    from vip3d.files import write_bytes_atomic
 
     tracks, splits = tracks_from_dataset(root)
     if not isinstance(splits, dict):
@@ -35,5 +35,5 @@ def run(args: argparse.Namespace) -> int:
                         "generate more or longer scenes")
     print(format_table(results))
     if args.json is not None:
-        atomic_write_bytes(args.json, json.dumps({"dataset": str(root), "groups": results}, indent=2).encode())
+        write_bytes_atomic(args.json, json.dumps({"dataset": str(root), "groups": results}, indent=2).encode())
     return 0

@@ -12,10 +12,11 @@ from pathlib import Path
 from PIL import Image
 
 from simscenes.writer.config import WriterConfig
-from simscenes.writer.jsonio import atomic_write_many, dumps_table, round_floats
+from simscenes.writer.jsonio import dumps_table, round_floats
 from simscenes.writer.scene_writer import SCENE_TABLES
 from simscenes.writer.static_tables import attribute_table, category_table, sensor_table, visibility_table
 from simscenes.writer.tokens import make_token
+from vip3d.files import write_many_atomic
 
 NUSCENES_TABLES = ("category", "attribute", "visibility", "instance", "sensor", "calibrated_sensor",
                    "ego_pose", "log", "scene", "sample", "sample_data", "sample_annotation", "map")
@@ -80,5 +81,5 @@ def assemble_dataset(root: Path, version: str, scene_parts: list[dict], generato
     table_dir = root / version
     for name, records in tables.items():
         files[table_dir / f"{name}.json"] = dumps_table(round_floats(records, cfg.float_decimals))
-    atomic_write_many(files)
+    write_many_atomic(files)
     return {name: len(records) for name, records in tables.items() if isinstance(records, list)}

@@ -190,7 +190,7 @@ def test_tracks_without_queries_are_the_tracks_with_queries_less_the_queries(bas
     """`vip3d experiments` trains both Table 2 predictors on one run over the train split."""
     from vip3d.baselines.pipelines import tracked_training_batch
     from vip3d.data.ground_truth import GroundTruth
-    from vip3d.train import load_checkpoint
+    from vip3d.checkpoint import load_checkpoint
 
     root, ckpt, _, _, qdata = baseline_setup
     model, cfg = load_checkpoint(ckpt)

@@ -321,8 +321,8 @@ def test_an_empty_split_is_one_line_not_a_table_of_zeros(tmp_path, capsys):
 
 
 def test_cli_full_disk_is_one_line_and_keeps_the_old_metrics(gt, tmp_path, capsys, monkeypatch):
-    """ENOSPC while writing --out (simulated: a write on the temp file fails, no file name in the error):
-    one line naming the file, no table printed, the old metrics.json and .md as they were, no temp file."""
+    """ENOSPC while writing --out (simulated: syncing the temp file to disk fails, no file name in the
+    error): one line naming the file, no table printed, the old metrics.json and .md as they were, no temp file."""
     import errno
 
     res = tmp_path / "results.json"
@@ -331,22 +331,11 @@ def test_cli_full_disk_is_one_line_and_keeps_the_old_metrics(gt, tmp_path, capsy
     out.parent.mkdir()
     out.write_text("old json")
     out.with_suffix(".md").write_text("old md")
-    real_fdopen = os.fdopen
 
-    class FullDisk:
-        def __init__(self, f):
-            self.f = f
+    def full_disk(fd):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
 
-        def __enter__(self):
-            return self
-
-        def __exit__(self, *exc):
-            self.f.close()
-
-        def write(self, text):
-            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
-
-    monkeypatch.setattr(os, "fdopen", lambda fd, *a, **k: FullDisk(real_fdopen(fd, *a, **k)))
+    monkeypatch.setattr(os, "fsync", full_disk)
     assert main(["eval", "--results", str(res), "--data", str(gt.reader.root), "--future-steps", str(T),
                  "--no-progress", "--out", str(out)]) == 2
     captured = capsys.readouterr()

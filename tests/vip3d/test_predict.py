@@ -55,7 +55,7 @@ def test_predict_writes_every_sample_in_the_global_frame(tiny_run):
     from vip3d.data.dataset import scene_frames
     from vip3d.data.nuscenes_reader import NuScenesReader
     from vip3d.inference import StreamingInference
-    from vip3d.train import load_checkpoint
+    from vip3d.checkpoint import load_checkpoint
 
     root, ckpt, tmp = tiny_run
     out = tmp / "results.json"
@@ -173,7 +173,7 @@ def test_detections_method_reports_every_query_above_the_floor_frame_by_frame(ti
     from vip3d.data.nuscenes_reader import NuScenesReader
     from vip3d.metrics.results_file import load_results
     from vip3d.predict import DETECTION_MIN_SCORE, DetectionPipeline, PredictRun, predict
-    from vip3d.train import load_checkpoint
+    from vip3d.checkpoint import load_checkpoint
 
     root, ckpt, tmp = tiny_run
     out = tmp / "detections.json"

@@ -244,7 +244,7 @@ def test_probe_command_on_tracks(generated, capsys):
     from vip3d.data.ground_truth import GroundTruth
     from vip3d.inference import StreamingInference
     from vip3d.metrics.epa import match_agents
-    from vip3d.train import load_checkpoint
+    from vip3d.checkpoint import load_checkpoint
 
     root, ckpt, tmp = generated
     out = tmp / "probe.json"

@@ -20,7 +20,8 @@ from fake_nuscenes import make_fake_nuscenes  # noqa: E402
 from vip3d.cli import main  # noqa: E402
 from vip3d.config import CPU_TINY, load_config  # noqa: E402
 from vip3d.errors import UserError  # noqa: E402
-from vip3d.train import TrainRun, load_checkpoint, train  # noqa: E402
+from vip3d.checkpoint import load_checkpoint  # noqa: E402
+from vip3d.train import TrainRun, train  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 FAST = {"data": {"image_hw": [56, 100], "max_agents": 8, "max_polylines": 8},
@@ -235,9 +236,9 @@ def test_a_full_disk_while_checkpointing_keeps_the_last_checkpoint(data, two_ste
             "--resume", "--max-steps", "4"]
     assert main(args) == 2
     assert capsys.readouterr().err.splitlines()[-1:] == [
-        f"vip3d train: error: cannot write the checkpoint {ckpt}.tmp ([enforce fail at inline_container.cc:672]: "
-        f"is the disk full?); {ckpt} is kept as it was: free some space and rerun with --resume"]
-    assert ckpt.read_bytes() == before and not (run / "checkpoint.pt.tmp").exists()
+        f"vip3d train: error: cannot write the checkpoint {run}/.checkpoint.pt.tmp{os.getpid()} ([enforce fail at "
+        f"inline_container.cc:672]: is the disk full?); {ckpt} is kept as it was: free some space and rerun with --resume"]
+    assert ckpt.read_bytes() == before and not list(run.glob(".checkpoint.pt.tmp*"))
     monkeypatch.setattr(torch, "save", real_save)
     assert main(args) == 0
     assert torch.load(ckpt, weights_only=False)["step"] == 4 and [r["step"] for r in _rows(run)] == [1, 2, 3, 4]

@@ -25,6 +25,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from vip3d.errors import UserError
+from vip3d.files import atomic_path
 from vip3d.safe_load import safe_torch_load
 
 
@@ -222,14 +223,9 @@ def train_predictor(data: AgentBatch, cfg: PredictorConfig, train: PredictorTrai
 
 def save_predictor(path, model: TrajectoryPredictor, info: dict | None = None) -> None:
     """Write the predictor (weights + config) atomically."""
-    import os
-    from pathlib import Path
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save({"kind": "vip3d-trajectory-predictor", "config": asdict(model.cfg), "model": model.state_dict(),
-                "info": info or {}}, tmp)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        torch.save({"kind": "vip3d-trajectory-predictor", "config": asdict(model.cfg), "model": model.state_dict(),
+                    "info": info or {}}, tmp)
 
 
 def load_predictor(path, device: str = "cpu") -> TrajectoryPredictor:

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from vip3d.config import Stage
 from vip3d.errors import UserError
-from vip3d.metrics.results_file import write_text_atomic
+from vip3d.files import write_text_atomic
 from vip3d.predict import DETECTION_MIN_SCORE
 from vip3d.probe import (BANDS, BOX_FEATURES, CLASS_NAMES, COUNTS, MATCH_THRESHOLD_M, MAX_RANGE_M, SOURCES, FrameBoxes,
                          format_table, frame_samples, probe_report, watch_traffic_rad)
@@ -92,7 +92,7 @@ def run_probe(run: ProbeRun) -> dict:
     from vip3d.data.ground_truth import GroundTruth
     from vip3d.data.nuscenes_reader import NuScenesReader
     from vip3d.data.splits import split_scene_names
-    from vip3d.train import load_checkpoint
+    from vip3d.checkpoint import load_checkpoint
 
     t_start = time.perf_counter()
     if not Path(run.checkpoint).is_file():

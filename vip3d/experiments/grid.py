@@ -40,8 +40,6 @@ import traceback
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
-import numpy as np
-
 from vip3d.baselines.predictor import PredictorConfig, PredictorTrainConfig
 from vip3d.experiments.cell_lock import claim, holder_of, release
 from vip3d.config import FRAME_HEADINGS, DecoderKind, PredictionFrame, changed_fields, get_preset, load_config
@@ -50,7 +48,8 @@ from vip3d.data.splits import nonempty_split
 from vip3d.errors import UserError
 from vip3d.evaluate import SUBSETS
 from vip3d.experiments.tables import expected_outcomes, format_tables, summarise
-from vip3d.metrics.results_file import write_json_atomic
+from vip3d.files import write_json_atomic
+from vip3d.jsonable import jsonable
 
 # the ViP3D models beside the default (allocentric regression) and their rows' names (Tables 3 and 4)
 OTHER_MODELS = (("allocentric-goal", "goal"), ("allocentric-heatmap", "heatmap"), ("egocentric-regression", "egocentric"))
@@ -470,7 +469,8 @@ class Grid:
             spec["init"] = file_sha256(opts.init)
 
         def run(cell_dir: Path) -> dict:
-            from vip3d.train import CHECKPOINT, TrainRun, train
+            from vip3d.checkpoint import CHECKPOINT
+            from vip3d.train import TrainRun, train
             resume = (cell_dir / CHECKPOINT).is_file()
             summary = train(TrainRun(self.datasets[data], cfg, cell_dir, seed=seed, resume=resume,
                                      max_steps=max_steps, max_minutes=opts.max_minutes,
@@ -510,7 +510,7 @@ class Grid:
                 batch = gt_training_batch(gt, "train", pcfg)
             else:
                 from vip3d.baselines.pipelines import tracked_training_batch
-                from vip3d.train import load_checkpoint
+                from vip3d.checkpoint import load_checkpoint
                 vip, vcfg = load_checkpoint(model["checkpoint"])
                 use_q = kind == "tracks+queries"
                 cfg_used = replace(pcfg, query_dim=vcfg.model.head.hidden_dim if use_q else 0)
@@ -558,7 +558,7 @@ class Grid:
             summary = predict(PredictRun(Path(model["checkpoint"]), self.datasets[data], results, "val", method,
                                          None if predictor is None else Path(predictor["predictor"]),
                                          progress=self.opts.progress, frame_heading=heading, detections=memo))
-            out = _json_safe({"predict": summary, **self.subset_metrics(results, data, subsets)})
+            out = jsonable({"predict": summary, **self.subset_metrics(results, data, subsets)}, nan=None)
             write_json_atomic(cell_dir / "metrics.json", out)
             return out
 
@@ -568,7 +568,7 @@ class Grid:
         results = Path(result.get("dir", "")) / "results.json"
         if result.get("status") == "done" and missing and results.is_file() and not self.opts.dry_run:
             # finished before these subsets existed: scoring its results file again takes a second
-            result = {**result, **_json_safe(self.subset_metrics(results, data, missing))}
+            result = {**result, **jsonable(self.subset_metrics(results, data, missing), nan=None)}
             write_json_atomic(results.parent / "done.json", result)
             write_json_atomic(results.parent / "metrics.json", {k: result[k] for k in ("predict", *subsets)})
             self.cells[f"eval/{name}"] = result
@@ -663,7 +663,7 @@ class Grid:
                                                                    "changed": changed_fields(self.base_cfg)},
                   "rows": summary, "outcomes": expected_outcomes(rows), "cells": self.cells}
         self.opts.out.mkdir(parents=True, exist_ok=True)
-        write_json_atomic(self.opts.out / "experiments.json", _json_safe(report))
+        write_json_atomic(self.opts.out / "experiments.json", jsonable(report, nan=None))
         tables = format_tables(summary, report)
         (self.opts.out / "tables.md").write_text(tables)
         return report
@@ -714,19 +714,6 @@ def users_of(cells_root: Path, cell_dir: str) -> list[Path]:
                 used.add(d)
                 frontier.append(str(d))
     return sorted(used)
-
-
-def _json_safe(obj):
-    """NaN -> None, numpy scalars -> Python, recursively."""
-    if isinstance(obj, dict):
-        return {k: _json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_json_safe(v) for v in obj]
-    if isinstance(obj, (np.floating, float)):
-        return None if np.isnan(obj) else float(obj)
-    if isinstance(obj, np.integer):
-        return int(obj)
-    return obj
 
 
 def run_experiments(opts: GridOptions) -> dict:

@@ -19,14 +19,13 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from vip3d.errors import UserError, naming
+from vip3d.errors import UserError
+from vip3d.files import write_json_atomic
 
 CLASS_NAMES: tuple[str, ...] = ("vehicle", "pedestrian")
 #: the nuScenes detection name each class is written as
@@ -241,29 +240,6 @@ def sample_records(token: str, p: SamplePredictions) -> list[dict]:
             "trajectory_scores": [float(x) for x in p.trajectory_scores[i]],
         })
     return out
-
-
-def write_json_atomic(path: Path | str, obj) -> None:
-    """Write JSON through a temporary file in the same folder, so a crash leaves no half file."""
-    write_text_atomic(path, json.dumps(obj))
-
-
-def write_text_atomic(path: Path | str, text: str) -> None:
-    """Write text through a temporary file in the same folder: a crash or a full disk leaves the old
-    file (an OSError then names ``path``)."""
-    path = Path(path)
-    with naming(path):
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "w") as fh:
-                fh.write(text)
-            os.chmod(tmp, 0o644)  # mkstemp makes it private; a results file is an ordinary file
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
 
 
 def save_results(path: Path | str, results: ResultsFile) -> None:

@@ -8,7 +8,6 @@ boxes and their K trajectories.
 """
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import matplotlib
@@ -22,6 +21,7 @@ from matplotlib.patches import Polygon
 from PIL import Image, ImageDraw
 
 from vip3d.errors import UserError
+from vip3d.files import atomic_path
 from vip3d.viz import colors
 from vip3d.viz.blueprint import GRID_ORDER
 from vip3d.data.geometry import apply_xy, invert
@@ -151,8 +151,6 @@ def birds_eye(
 def save_png(image: np.ndarray, path: Path) -> Path:
     """Write an (H, W, 3) uint8 image as PNG, atomically (a crash leaves no half-written file)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    partial = path.with_name(path.name + ".part")
-    Image.fromarray(image).save(partial, format="PNG")
-    os.replace(partial, path)
+    with atomic_path(path) as partial:
+        Image.fromarray(image).save(partial, format="PNG")
     return path

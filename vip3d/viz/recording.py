@@ -20,7 +20,6 @@ Timelines: "keyframe" (sequence, index in the scene) and "time" (the sample time
 """
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -28,6 +27,7 @@ import numpy as np
 import rerun as rr
 
 from vip3d.errors import UserError
+from vip3d.files import atomic_path
 from vip3d.viz import colors
 from vip3d.viz.blueprint import default_blueprint
 from vip3d.data.geometry import yaw_to_quat
@@ -211,14 +211,12 @@ def write_recording(
     `progress`, if given, is called with each frame index (e.g. a tqdm's update).
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    partial = path.with_name(path.name + ".part")
     rec = rr.RecordingStream(APP_ID, recording_id=f"{scene.name}")
     rec.set_log_time_enabled(False)  # wall-clock time would make two runs' files differ
     blueprint = default_blueprint([c.name for c in scene.frames[0].cameras] if scene.frames else [],
                                   with_metrics=predictions is not None or bool(metrics),
                                   with_summary=summary_markdown is not None)
-    try:
+    with atomic_path(path) as partial:
         rec.save(partial, default_blueprint=blueprint)
         rec.send_recording_name(f"{scene.name} ({scene.location})")
         rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
@@ -245,9 +243,5 @@ def write_recording(
                 progress(frame.index)
         rec.flush()
         rec.disconnect()  # closes the file sink and writes the footer
-        os.replace(partial, path)
-    finally:
-        if partial.exists():
-            partial.unlink()
     return path
 

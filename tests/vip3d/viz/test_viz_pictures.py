@@ -58,4 +58,4 @@ def test_save_png_round_trip(tmp_path, data):
     m = camera_mosaic(frame)
     path = save_png(m, tmp_path / "sub" / "mosaic.png")
     assert (np.asarray(Image.open(path)) == m).all()
-    assert not (tmp_path / "sub" / "mosaic.png.part").exists()
+    assert sorted(p.name for p in (tmp_path / "sub").iterdir()) == ["mosaic.png"]  # no temp file left

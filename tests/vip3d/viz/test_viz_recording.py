@@ -27,7 +27,7 @@ def test_rerun_verifies_the_file(written):
     done = verify(written)
     assert done.returncode == 0, done.stderr
     assert "1 file verified without error" in done.stdout + done.stderr
-    assert not written.with_name("pred.rrd.part").exists()
+    assert sorted(p.name for p in written.parent.iterdir()) == ["pred.rrd"]  # no temp file left
 
 
 def test_blueprint_and_recording_stores(written):
