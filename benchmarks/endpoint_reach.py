@@ -20,7 +20,7 @@ import json
 
 import numpy as np
 
-from vip3d.data import split_scene_names
+from vip3d.data.splits import split_scene_names
 from vip3d.data.ground_truth import GroundTruth
 from vip3d.evaluate import EvalConfig, gt_arrays
 from vip3d.metrics.detection import quaternion_yaws

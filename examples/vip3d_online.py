@@ -29,7 +29,7 @@ import torch
 
 import simscenes  # noqa: F401  (registers simscenes/<Town>-v0)
 from simscenes.env import ENV_IDS
-from simscenes.generate import _jsonable
+from simscenes.hdmap import town_to_hd_map
 from simscenes.writer.config import WriterConfig
 from simscenes.writer.scene_writer import encode_jpeg
 from vip3d.data.batch import FrameBatch
@@ -37,6 +37,7 @@ from vip3d.data.images import ego_to_image, load_image, normalise, scale_intrins
 from vip3d.data.maps import map_pieces, polylines_near
 from vip3d.errors import UserError
 from vip3d.inference import StreamingInference, load_checkpoint
+from vip3d.jsonable import jsonable
 from vip3d.metrics.epa import EPACounts, epa_frame
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "weights" / "perception-cpu-small.pt"
@@ -128,7 +129,7 @@ def run(args) -> dict:
                                              "duration_s": args.steps * 0.5 + 1.0})
     obs, info = env.reset(seed=args.seed)
     u = env.unwrapped
-    hd_map = json.loads(json.dumps(_jsonable(u.town.hd_map())))
+    hd_map = json.loads(json.dumps(jsonable(town_to_hd_map(u.town))))
     pieces = map_pieces(hd_map, cfg.data.map_resolution_m, cfg.data.vectors_per_polyline, u.town.name)
     stream = StreamingInference(model, cfg)
     scene = f"{u.town.name}-episode-{args.seed}"

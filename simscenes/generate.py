@@ -30,6 +30,8 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")  # before anything imports 
 
 from simscenes import run_safety
 from simscenes.errors import UserError, naming
+from simscenes.hdmap import town_to_hd_map
+from simscenes.ray_executor import check_ray_installed, ray_scenes
 from simscenes.writer.config import WriterConfig
 from simscenes.writer.dataset import assemble_dataset, split_scenes
 from simscenes.writer.jsonio import atomic_write_json, round_floats
@@ -101,8 +103,6 @@ class GenerateConfig:
         if self.address is not None and self.executor != "ray":
             raise UserError("--address is the Ray cluster to join: give it with --executor ray")
         if self.executor == "ray":
-            from simscenes.ray_executor import check_ray_installed
-
             check_ray_installed()  # before the output folder is touched
 
     @property
@@ -287,7 +287,7 @@ def render_and_stage(cfg: GenerateConfig, record, town, name: str, description: 
     t_written = time.perf_counter()
     parts = writer.finish(record.intents)
     parts["config_hash"] = config_hash(config_record(cfg))
-    map_bytes = (json.dumps(jsonable(town.hd_map()), sort_keys=True, allow_nan=False) + "\n").encode()
+    map_bytes = (json.dumps(jsonable(town_to_hd_map(town)), sort_keys=True, allow_nan=False) + "\n").encode()
     with naming(staging / "maps" / "expansion" / f"{town.name}.json"):
         (staging / "maps" / "expansion").mkdir(parents=True, exist_ok=True)
         (staging / "maps" / "expansion" / f"{town.name}.json").write_bytes(map_bytes)
@@ -309,6 +309,15 @@ def _commit(staging: Path, out: Path, name: str, parts_bytes: bytes) -> None:
         os.replace(path, target)
     write_bytes_atomic(out / STATE_DIR / "scenes" / f"{name}.json", parts_bytes)
     shutil.rmtree(staging, ignore_errors=True)
+
+
+def traced_scene(cfg: GenerateConfig, index: int) -> tuple[int, dict]:
+    """One scene in a Ray worker (simscenes.ray_executor); its timings say which process made it and
+    whether that process built its renderer for it (only for its first scene)."""
+    built = (cfg.rig_scale, cfg.cue_scale) not in _PROCESS_RENDERER
+    timings = generate_scene(cfg, index)
+    timings.update(pid=os.getpid(), renderer_built=built)
+    return index, timings
 
 
 def _scene_job(args) -> tuple[int, dict]:
@@ -422,9 +431,7 @@ def _generate_locked(cfg: GenerateConfig, record: dict) -> dict:
                disable=not cfg.progress)
     try:
         if cfg.executor == "ray":
-            from simscenes.ray_executor import ray_scenes
-
-            for i, t in ray_scenes(cfg, todo):
+            for i, t in ray_scenes(cfg, todo, traced_scene):
                 timings[i] = t
                 bar.update(1)
         elif cfg.workers == 1 or len(todo) <= 1:

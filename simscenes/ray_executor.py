@@ -1,6 +1,6 @@
 """`simscenes generate --executor ray`: every scene a Ray task.
 
-A task runs `generate_scene` in a Ray worker process, which writes the scene into the dataset folder
+A task runs `generate_scene` (`simscenes.generate.traced_scene`) in a Ray worker process, which writes the scene into the dataset folder
 itself (so on a cluster `--out` must be storage every node sees) and returns its timings. Ray reuses
 a worker process for task after task, and the renderer is cached per process
 (`simscenes.generate._renderer`), so each worker builds its OpenGL context and renderer once, not
@@ -50,19 +50,10 @@ def _init(ray, address: str | None) -> bool:
     return True
 
 
-def _scene_task(cfg, index: int) -> tuple[int, dict]:
-    """One scene in a Ray worker; its timings say which process made it and whether that process
-    built its renderer for it (only for its first scene)."""
-    from simscenes import generate
-
-    built = (cfg.rig_scale, cfg.cue_scale) not in generate._PROCESS_RENDERER
-    timings = generate.generate_scene(cfg, index)
-    timings.update(pid=os.getpid(), renderer_built=built)
-    return index, timings
-
-
-def ray_scenes(cfg, indices: list[int]) -> Iterator[tuple[int, dict]]:
-    """Run the scenes as Ray tasks; yields (index, timings) as tasks finish."""
+def ray_scenes(cfg, indices: list[int], scene_task) -> Iterator[tuple[int, dict]]:
+    """Run ``scene_task(cfg, index) -> (index, timings)`` (a module-level function, which Ray ships by
+    name: `simscenes.generate.traced_scene`) for every index as Ray tasks; yields its results as tasks
+    finish."""
     ray = import_ray()
     # Workers do not share this process's working directory.
     cfg = dataclasses.replace(cfg, out_dir=Path(cfg.out_dir).resolve())
@@ -70,7 +61,7 @@ def ray_scenes(cfg, indices: list[int]) -> Iterator[tuple[int, dict]]:
     pending = []
     try:
         # One CPU per task: a task is one renderer, which uses one core (llvmpipe).
-        task = ray.remote(num_cpus=1)(_scene_task)
+        task = ray.remote(num_cpus=1)(scene_task)
         pending = [task.remote(cfg, i) for i in indices]
         while pending:
             done, pending = ray.wait(pending, num_returns=1)

@@ -83,12 +83,6 @@ class Town:
                            lane_markings=list(self.markings), crosswalks=[c.polygon for c in self.crosswalks],
                            buildings=list(self.buildings), trees=self.trees.copy(), ground_extent=self.extent)
 
-    def hd_map(self) -> dict:
-        """The town as a nuScenes map-expansion JSON dict (see simscenes.hdmap)."""
-        from simscenes.hdmap import town_to_hd_map
-
-        return town_to_hd_map(self)
-
 
 def finalize_routes(lanes: dict[LaneKey, LaneInfo], routes: list[Route], crosswalks: list[Crosswalk],
                     stop_s: dict[LaneKey, float], clear_s: dict[LaneKey, float]) -> list[Route]:

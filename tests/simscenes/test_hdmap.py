@@ -8,7 +8,7 @@ import pytest
 from highway_env.road.lane import CircularLane, StraightLane
 
 from simscenes.config import MINI
-from simscenes.hdmap import arcline_path
+from simscenes.hdmap import arcline_path, town_to_hd_map
 from simscenes.scene import simulate_scene
 from simscenes.town import build_town
 
@@ -36,7 +36,7 @@ def test_arcline_straight_and_arc():
 def test_devkit_reads_the_map(kind, tmp_path, monkeypatch):
     town = build_town(kind, 3, f"simtown-{kind}-0")
     (tmp_path / "maps" / "expansion").mkdir(parents=True)
-    (tmp_path / "maps" / "expansion" / f"{town.name}.json").write_text(json.dumps(town.hd_map()))
+    (tmp_path / "maps" / "expansion" / f"{town.name}.json").write_text(json.dumps(town_to_hd_map(town)))
     monkeypatch.setattr(map_api, "locations", map_api.locations + [town.name])  # the only check lifted
     nmap = map_api.NuScenesMap(dataroot=str(tmp_path), map_name=town.name)
     ours = [i for i in town.lanes.values() if i.role != "junction"] + \

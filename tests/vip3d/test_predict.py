@@ -13,7 +13,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from fake_nuscenes import make_fake_nuscenes  # noqa: E402
 
 from vip3d.config import CPU_TINY  # noqa: E402
-from vip3d.predict import ego_to_global  # noqa: E402
+from vip3d.global_frame import ego_to_global  # noqa: E402
 
 
 def test_ego_to_global_by_hand():

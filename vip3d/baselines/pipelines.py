@@ -20,8 +20,8 @@ from vip3d.baselines.inputs import build_agent_batch, frame_yaws, motion_yaws, t
 from vip3d.baselines.predictor import TrajectoryPredictor, load_predictor
 from vip3d.baselines.trackers import CenterPointTracker, Detections, KalmanTracker, Track, TrackerConfig
 from vip3d.data.geometry import matrix_to_quat
+from vip3d.global_frame import ego_to_global, frame_prediction_to_global, yaw_matrix
 from vip3d.metrics.results_file import SamplePredictions
-from vip3d.predict import ego_to_global, yaw_matrix
 
 
 def map_pieces(frame_reader, token: str, data_cfg):
@@ -179,7 +179,6 @@ class QueryTrackPipeline:
 
     def tracks(self, frame, T_global_ego: np.ndarray) -> list[Track]:
         """ViP3D's reported tracks of this frame with their past centres (and query features)."""
-        from vip3d.predict import frame_prediction_to_global
 
         pred = self.stream.step(frame)
         g = frame_prediction_to_global(pred, T_global_ego)

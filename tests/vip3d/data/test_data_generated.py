@@ -10,8 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vip3d.data import (CAMERA_NAMES, ClipDataset, DataConfig, FrameBuilder, GroundTruth,
-                        NuScenesReader, scene_frames)
+from vip3d.data.config import CAMERA_NAMES, DataConfig
+from vip3d.data.dataset import ClipDataset, FrameBuilder, scene_frames
+from vip3d.data.ground_truth import GroundTruth
+from vip3d.data.nuscenes_reader import NuScenesReader
 
 
 def _lane_distance(points, frame):
