@@ -6,7 +6,10 @@ from pathlib import Path
 
 from vip3d.config import FRAME_HEADINGS
 from vip3d.errors import UserError
-from vip3d.experiments.grid import PRESETS, GridOptions, format_plan, run_experiments
+from vip3d.experiments.grid import format_plan, run_experiments
+from vip3d.experiments.options import PRESETS, GridOptions
+from vip3d.experiments.ray_executor import check_ray_installed
+from vip3d.weights import SHIPPED_PERCEPTION
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -65,9 +68,7 @@ def run(args: argparse.Namespace) -> int:
     if args.address is not None and args.executor != "ray":
         raise UserError("--address is the Ray cluster to join: give it with --executor ray")
     if args.executor == "ray":
-        from vip3d.experiments.ray_executor import check_ray_installed
         check_ray_installed()
-    from vip3d.weights import SHIPPED_PERCEPTION
     init = None if args.init == "none" else SHIPPED_PERCEPTION.get(args.preset) if args.init == "shipped" \
         else Path(args.init)
     if init is not None and not init.is_file():

@@ -373,7 +373,7 @@ def test_reproduce_lost_retrains_a_lost_checkpoint_and_keeps_its_readers_only_if
 
     from vip3d.experiments.cell_lock import LOCK
     from vip3d.cli import main
-    from vip3d.experiments.grid import weights_sha256
+    from vip3d.experiments.lost import weights_sha256
 
     out = tmp_path / "r"
     args = ["experiments", "--preset", "cpu-tiny", "--data", str(make_fake_nuscenes(tmp_path / "cues")),
