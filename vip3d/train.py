@@ -212,14 +212,65 @@ def train(run: TrainRun) -> dict:
         distributed.teardown(ranks)
 
 
+@dataclass
+class _Parts:
+    """What a run trains and with what: the model, its loss, optimiser and schedule, and the module a
+    step calls (``_LossStep``, wrapped in DistributedDataParallel under torchrun)."""
+
+    model: ViP3D
+    criterion: ViP3DCriterion
+    optimizer: torch.optim.Optimizer
+    scheduler: torch.optim.lr_scheduler.LambdaLR
+    step_module: torch.nn.Module | None = None
+
+
+@dataclass
+class _Position:
+    """Where a run is: steps done, and the epoch and batch of the next step in the data order."""
+
+    step: int = 0
+    epoch: int = 0
+    batch: int = 0
+
+
 def _train(run: TrainRun, ranks: distributed.Ranks) -> dict:
-    """``train`` on this rank."""
+    """``train`` on this rank: the run's config, its data, its model and state, then the loop."""
     started = time.monotonic()
-    device = ranks.device
     out = Path(run.out_dir)
     ckpt_path, metrics_path = out / CHECKPOINT, out / METRICS
-    cfg, seed = run.cfg, run.seed
-    resume_payload = None
+    cfg, seed, resume_payload = _run_config(run, ckpt_path)
+    if resume_payload is not None:
+        started -= resume_payload.get("elapsed_s", 0.0)  # a checkpoint from before the field: no time counted
+    check_output_dir(out)
+    distributed.barrier(ranks)  # every rank has checked the folder before rank 0 writes into it
+    train_set, val_clips = _clips(run, cfg, seed, ranks)
+    parts = _build(run, cfg, seed, train_set, ranks, fresh=resume_payload is None)
+    if resume_payload is not None:
+        pos = _restore(parts, resume_payload, ckpt_path, ranks)
+        if ranks.is_main:
+            truncate_metrics(metrics_path, pos.step)
+    else:
+        pos = _Position()
+        rank_rng = distributed.gather_objects(rng_state(), ranks)
+        if ranks.is_main:
+            metrics_path.write_text("")
+            save_checkpoint(ckpt_path, parts.model, parts.optimizer, parts.scheduler, cfg, 0, 0, 0, seed,
+                            time.monotonic() - started, rank_rng)
+    distributed.barrier(ranks)
+    parts.step_module = _step_module(parts.model, ranks, ranks.device)
+    first_step = pos.step
+    last = last_logged_loss(metrics_path) if resume_payload is not None else {}  # a finished run resumed: its own
+    timing = _loop(run, ranks, cfg, seed, parts, train_set, val_clips, pos, ckpt_path, metrics_path, started, last)
+    steps_here = max(1, pos.step - first_step)
+    return {"step": pos.step, "last": timing["last"], "mean_step_s": timing["step_s"] / steps_here,
+            "data_share": timing["data_s"] / max(timing["step_s"], 1e-9), "checkpoint": str(ckpt_path),
+            "elapsed_s": time.monotonic() - started}  # with a resumed run's time before the resume
+
+
+def _run_config(run: TrainRun, ckpt_path: Path) -> tuple[ViP3DConfig, int, dict | None]:
+    """The config and seed this run trains with (a resumed run's own, from its checkpoint, whose
+    payload is the third value; a new run's with ``--init``'s perception part) and its schedule's length."""
+    cfg, seed, resume_payload = run.cfg, run.seed, None
     if run.resume and run.init is not None:
         raise UserError("--init starts a new run from perception weights; a resumed run already holds its "
                         "weights: drop --init")
@@ -231,20 +282,22 @@ def _train(run: TrainRun, ranks: distributed.Ranks) -> dict:
         try:
             seed = int(resume_payload["seed"])
         except (TypeError, ValueError) as err:
-            raise UserError(f"{ckpt_path}: not a vip3d checkpoint: its seed does not load ({err})") from None
-        started -= resume_payload.get("elapsed_s", 0.0)  # a checkpoint from before the field: no time counted
+            raise UserError(f"{ckpt_path}: not a vip3d checkpoint: its config does not load ({err})") from None
     elif ckpt_path.exists():
-        raise UserError(f"{out} already holds a checkpoint; pass --resume to continue it or choose another --out")
+        raise UserError(f"{ckpt_path.parent} already holds a checkpoint; pass --resume to continue it or choose "
+                        "another --out")
     if run.init is not None and resume_payload is None:
         cfg = with_perception_of(cfg, read_weights(run.init)[1])
     if run.max_steps is not None:
         cfg = replace(cfg, train=replace(cfg.train, max_steps=run.max_steps))
-    check_output_dir(out)
-    distributed.barrier(ranks)  # every rank has checked the folder before rank 0 writes into it
-    tc = cfg.train
+    return cfg, seed, resume_payload
 
-    # --- data: training clips in a (seed, epoch)-determined order, a few fixed validation clips
-    # a clip is history_frames (run without gradient) + clip_len supervised keyframes
+
+def _clips(run: TrainRun, cfg: ViP3DConfig, seed: int, ranks: distributed.Ranks) -> tuple[ClipDataset, list]:
+    """Training clips in a (seed, epoch)-determined order, and a few fixed validation clips (rank 0's).
+
+    A clip is history_frames (run without gradient) + clip_len supervised keyframes."""
+    tc = cfg.train
     clip_data = replace(cfg.data, clip_len=cfg.data.clip_len + tc.history_frames)
     try:
         train_set = ClipDataset(run.data_dir, "train", clip_data, seed=seed)
@@ -263,13 +316,19 @@ def _train(run: TrainRun, ranks: distributed.Ranks) -> dict:
     distributed.check_batch(tc.batch_size, len(train_set), ranks)
     if not ranks.is_main:
         val_clips = []  # rank 0 alone computes the validation loss
+    return train_set, val_clips
 
-    # --- model, loss, optimiser, schedule
+
+def _build(run: TrainRun, cfg: ViP3DConfig, seed: int, train_set: ClipDataset, ranks: distributed.Ranks,
+           fresh: bool) -> _Parts:
+    """Model (seeded; a new run's from ``--init``'s perception weights), loss, optimiser, schedule."""
+    tc = cfg.train
     torch.manual_seed(seed)
-    model = build_model(cfg.model).to(device).train()
-    if run.init is not None and resume_payload is None:
+    model = build_model(cfg.model).to(ranks.device).train()
+    if run.init is not None and fresh:
         info = init_from_perception(model, run.init)
         if ranks.is_main:
+            out = Path(run.out_dir)
             with naming(out / INIT):
                 (out / INIT).write_text(json.dumps(info, indent=1) + "\n")
     cue_weights = None
@@ -277,121 +336,144 @@ def _train(run: TrainRun, ranks: distributed.Ranks) -> dict:
         counts = cue_class_counts(train_set.reader, train_set.scene_names)
         cue_weights = [torch.tensor(balanced_weights(c), dtype=torch.float32) for c in counts]
     criterion = build_criterion(tc.loss, model, cue_weights)
-    predict = tc.stage is Stage.FULL  # the perception stage trains a detector: no trajectory terms
     optimizer = torch.optim.AdamW(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
     scheduler = torch.optim.lr_scheduler.LambdaLR(
         optimizer, lambda s: learning_rate_factor(s, tc.warmup_steps, tc.max_steps, tc.min_lr_ratio))
-    step, epoch, batch_index = 0, 0, 0
-    if resume_payload is not None:
-        load_model_state(model, resume_payload["model"], ckpt_path)
-        try:
-            optimizer.load_state_dict(resume_payload["optimizer"])
-            scheduler.load_state_dict(resume_payload["scheduler"])
-            rank_rng = resume_payload.get("rank_rng", [resume_payload["rng"]])
-            # the same number of processes: each its own stream; another number: rank 0's for all
-            set_rng_state(rank_rng[ranks.rank] if len(rank_rng) == ranks.world else resume_payload["rng"])
-        except (KeyError, TypeError, ValueError, RuntimeError) as err:
-            raise UserError(f"{ckpt_path}: its optimiser, schedule or RNG state does not load ({err}); "
-                            "start a new run in another --out") from None
-        step, epoch, batch_index = resume_payload["step"], resume_payload["epoch"], resume_payload["batch"]
-        if ranks.is_main:
-            truncate_metrics(metrics_path, step)
-    else:
-        rank_rng = distributed.gather_objects(rng_state(), ranks)
-        if ranks.is_main:
-            metrics_path.write_text("")
-            save_checkpoint(ckpt_path, model, optimizer, scheduler, cfg, step, epoch, batch_index, seed,
-                            time.monotonic() - started, rank_rng)
-    distributed.barrier(ranks)
-    # several processes: DDP averages the gradients in the backward pass (the losses are normalised
-    # over the global batch, vip3d/distributed.py); a loss term a rank's clips lack leaves parameters unused
+    return _Parts(model, criterion, optimizer, scheduler)
+
+
+def _restore(parts: _Parts, payload: dict, ckpt_path: Path, ranks: distributed.Ranks) -> _Position:
+    """Weights, optimiser, schedule and RNG state of a resumed run; where it stopped."""
+    load_model_state(parts.model, payload["model"], ckpt_path)
+    try:
+        parts.optimizer.load_state_dict(payload["optimizer"])
+        parts.scheduler.load_state_dict(payload["scheduler"])
+        rank_rng = payload.get("rank_rng", [payload["rng"]])
+        # the same number of processes: each its own stream; another number: rank 0's for all
+        set_rng_state(rank_rng[ranks.rank] if len(rank_rng) == ranks.world else payload["rng"])
+    except (KeyError, TypeError, ValueError, RuntimeError) as err:
+        raise UserError(f"{ckpt_path}: its optimiser, schedule or RNG state does not load ({err}); "
+                        "start a new run in another --out") from None
+    return _Position(payload["step"], payload["epoch"], payload["batch"])
+
+
+def _step_module(model: ViP3D, ranks: distributed.Ranks, device: str) -> torch.nn.Module:
+    """The module a step calls: several processes wrap it in DDP, which averages the gradients in the
+    backward pass (the losses are normalised over the global batch, vip3d/distributed.py); a loss
+    term a rank's clips lack leaves parameters unused."""
     step_module = _LossStep(model)
     if ranks.world > 1:
         step_module = torch.nn.parallel.DistributedDataParallel(
             step_module, device_ids=[torch.device(device)] if device.startswith("cuda") else None,
             find_unused_parameters=True)
+    return step_module
 
-    bar = tqdm(total=tc.max_steps, initial=step, desc=f"train {cfg.name}", dynamic_ncols=True,
+
+def _loop(run: TrainRun, ranks: distributed.Ranks, cfg: ViP3DConfig, seed: int, parts: _Parts,
+          train_set: ClipDataset, val_clips: list, pos: _Position, ckpt_path: Path, metrics_path: Path,
+          started: float, last: dict) -> dict:
+    """Steps until max_steps or max_minutes, epoch after epoch from ``pos`` (advanced in place); each
+    step logged, checkpoints every checkpoint_every steps and at the end. Returns the last loss terms
+    and the data and step seconds summed."""
+    tc = cfg.train
+    bar = tqdm(total=tc.max_steps, initial=pos.step, desc=f"train {cfg.name}", dynamic_ncols=True,
                disable=not (ranks.is_main and run.progress))
-    data_s_total = step_s_total = 0.0
-    last = last_logged_loss(metrics_path) if resume_payload is not None else {}  # a finished run resumed: its own
+    timing = {"data_s": 0.0, "step_s": 0.0, "last": last}
     stopped_by_time = False
     log_file = metrics_path.open("a") if ranks.is_main else contextlib.nullcontext()
     with log_file as log, _closing(bar):
-        while step < tc.max_steps and not stopped_by_time:
+        while pos.step < tc.max_steps and not stopped_by_time:
             # items are (clip index, epoch): the epoch picks the clip's flip (ClipDataset)
-            batches = [ranks.share([(i, epoch) for i in b])
-                       for b in epoch_batches(len(train_set), tc.batch_size, seed, epoch)]
+            batches = [ranks.share([(i, pos.epoch) for i in b])
+                       for b in epoch_batches(len(train_set), tc.batch_size, seed, pos.epoch)]
             # its own generator: a loader draws its base seed when iterated, and from torch's global RNG
             # that draw (one more after a resume) would shift the track-erasing draws of later steps
-            loader = DataLoader(train_set, batch_sampler=batches[batch_index:], collate_fn=collate_clips,
+            loader = DataLoader(train_set, batch_sampler=batches[pos.batch:], collate_fn=collate_clips,
                                 num_workers=tc.num_workers, generator=torch.Generator().manual_seed(seed))
             t_data = time.perf_counter()
             for clip in loader:
-                data_s = time.perf_counter() - t_data
-                check_finite_inputs(clip)
-                clip = clip.to(device)
-
-                try:
-                    with distributed.global_batch(ranks):
-                        loss = step_module(criterion, clip, tc.history_frames, tc.track_erase, tc.track_insert,
-                                           predict)
-                except NonFiniteError as err:  # the matcher's: the outputs went NaN before any loss term
-                    raise NonFiniteError(f"{err} at step {step + 1} (samples {clip.frames[0].sample_token}): "
-                                         f"training diverged, lower train.lr; last good checkpoint {ckpt_path} "
-                                         "kept") from None
-                if not torch.isfinite(loss.total):
-                    bad = [k for k, v in loss.terms.items() if not math.isfinite(v)] or ["total"]
-                    raise NonFiniteError(f"non-finite loss term '{bad[0]}' at step {step + 1} "
-                                         f"(samples {clip.frames[0].sample_token}); last good checkpoint {ckpt_path} kept")
-                optimizer.zero_grad(set_to_none=True)
-                loss.total.backward()
-                grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), tc.grad_clip_norm)
-                if not torch.isfinite(grad_norm):
-                    raise NonFiniteError(f"non-finite gradient at step {step + 1}; last good checkpoint {ckpt_path} kept")
-                lr = optimizer.param_groups[0]["lr"]  # the rate this step used
-                optimizer.step()
-                scheduler.step()
-                step, batch_index = step + 1, batch_index + 1
-                step_s = time.perf_counter() - t_data
-
-                data_s_total, step_s_total = data_s_total + data_s, step_s_total + step_s
-                # the global batch's terms: the mean of the ranks' (each normalised over the whole batch)
-                last = distributed.mean_over_ranks({"loss": float(loss.total.detach()), **loss.terms}, ranks)
-                num_matched = int(distributed.sum_over_ranks(loss.num_matched, ranks))
-                row = {"step": step, "epoch": epoch, "lr": lr, **last,
-                       "num_matched": num_matched, "grad_norm": float(grad_norm), "data_s": data_s, "step_s": step_s}
-                if val_clips and step % tc.val_every == 0:
-                    try:
-                        row.update(validation_loss(model, criterion, val_clips, device, tc.history_frames,
-                                                   predict))
-                    except NonFiniteError as err:
-                        raise NonFiniteError(f"{err} in the validation loss after step {step}: training "
-                                             f"diverged, lower train.lr; last good checkpoint {ckpt_path} kept") from None
+                row, timing["last"] = _step(clip, cfg, parts, ranks, pos, ckpt_path, t_data)
+                timing["data_s"], timing["step_s"] = timing["data_s"] + row["data_s"], timing["step_s"] + row["step_s"]
+                if val_clips and pos.step % tc.val_every == 0:
+                    row.update(_validation_row(parts, val_clips, ranks.device, cfg, pos.step, ckpt_path))
                 if ranks.is_main:
                     with naming(metrics_path):  # a full disk: a half line, which a resume drops
                         log.write(json.dumps(row) + "\n")
                         log.flush()
                 bar.update(1)
-                bar.set_postfix({k: f"{v:.3f}" for k, v in last.items()}, refresh=False)
-
-                elapsed_s = time.monotonic() - started
-                out_of_time = run.max_minutes is not None and elapsed_s > 60 * run.max_minutes
-                if run.max_minutes is not None:  # rank 0's clock decides for all
-                    out_of_time = distributed.any_rank(out_of_time and ranks.is_main, ranks)
-                if step % tc.checkpoint_every == 0 or step == tc.max_steps or out_of_time:
-                    rank_rng = distributed.gather_objects(rng_state(), ranks)
-                    if ranks.is_main:
-                        save_checkpoint(ckpt_path, model, optimizer, scheduler, cfg, step, epoch, batch_index,
-                                        seed, elapsed_s, rank_rng)
-                        bar.write(f"step {step}: " + " ".join(f"{k} {v:.4f}" for k, v in last.items()))
-                if step >= tc.max_steps or out_of_time:
+                bar.set_postfix({k: f"{v:.3f}" for k, v in timing["last"].items()}, refresh=False)
+                out_of_time = _checkpoint_if_due(run, ranks, cfg, seed, parts, pos, ckpt_path, started,
+                                                 timing["last"], bar)
+                if pos.step >= tc.max_steps or out_of_time:
                     stopped_by_time = out_of_time
                     break
                 t_data = time.perf_counter()
             else:
-                epoch, batch_index = epoch + 1, 0
-    steps_here = max(1, step - (resume_payload["step"] if resume_payload else 0))
-    return {"step": step, "last": last, "mean_step_s": step_s_total / steps_here,
-            "data_share": data_s_total / max(step_s_total, 1e-9), "checkpoint": str(ckpt_path),
-            "elapsed_s": time.monotonic() - started}  # with a resumed run's time before the resume
+                pos.epoch, pos.batch = pos.epoch + 1, 0
+    return timing
+
+
+def _step(clip: ClipBatch, cfg: ViP3DConfig, parts: _Parts, ranks: distributed.Ranks, pos: _Position,
+          ckpt_path: Path, t_data: float) -> tuple[dict, dict[str, float]]:
+    """One optimiser step on ``clip`` (``pos`` advanced); its metrics row and loss terms. A non-finite
+    input, loss or gradient stops the run, naming the step; the last good checkpoint stays."""
+    tc = cfg.train
+    data_s = time.perf_counter() - t_data
+    check_finite_inputs(clip)
+    clip = clip.to(ranks.device)
+    try:
+        with distributed.global_batch(ranks):
+            loss = parts.step_module(parts.criterion, clip, tc.history_frames, tc.track_erase, tc.track_insert,
+                                     tc.stage is Stage.FULL)  # the perception stage trains a detector: no trajectories
+    except NonFiniteError as err:  # the matcher's: the outputs went NaN before any loss term
+        raise NonFiniteError(f"{err} at step {pos.step + 1} (samples {clip.frames[0].sample_token}): "
+                             f"training diverged, lower train.lr; last good checkpoint {ckpt_path} "
+                             "kept") from None
+    if not torch.isfinite(loss.total):
+        bad = [k for k, v in loss.terms.items() if not math.isfinite(v)] or ["total"]
+        raise NonFiniteError(f"non-finite loss term '{bad[0]}' at step {pos.step + 1} "
+                             f"(samples {clip.frames[0].sample_token}); last good checkpoint {ckpt_path} kept")
+    parts.optimizer.zero_grad(set_to_none=True)
+    loss.total.backward()
+    grad_norm = torch.nn.utils.clip_grad_norm_(parts.model.parameters(), tc.grad_clip_norm)
+    if not torch.isfinite(grad_norm):
+        raise NonFiniteError(f"non-finite gradient at step {pos.step + 1}; last good checkpoint {ckpt_path} kept")
+    lr = parts.optimizer.param_groups[0]["lr"]  # the rate this step used
+    parts.optimizer.step()
+    parts.scheduler.step()
+    pos.step, pos.batch = pos.step + 1, pos.batch + 1
+    step_s = time.perf_counter() - t_data
+    # the global batch's terms: the mean of the ranks' (each normalised over the whole batch)
+    terms = distributed.mean_over_ranks({"loss": float(loss.total.detach()), **loss.terms}, ranks)
+    num_matched = int(distributed.sum_over_ranks(loss.num_matched, ranks))
+    row = {"step": pos.step, "epoch": pos.epoch, "lr": lr, **terms,
+           "num_matched": num_matched, "grad_norm": float(grad_norm), "data_s": data_s, "step_s": step_s}
+    return row, terms
+
+
+def _validation_row(parts: _Parts, val_clips: list, device: str, cfg: ViP3DConfig, step: int,
+                    ckpt_path: Path) -> dict:
+    """The validation loss terms after ``step``; a non-finite one stops the run."""
+    try:
+        return validation_loss(parts.model, parts.criterion, val_clips, device, cfg.train.history_frames,
+                               cfg.train.stage is Stage.FULL)
+    except NonFiniteError as err:
+        raise NonFiniteError(f"{err} in the validation loss after step {step}: training "
+                             f"diverged, lower train.lr; last good checkpoint {ckpt_path} kept") from None
+
+
+def _checkpoint_if_due(run: TrainRun, ranks: distributed.Ranks, cfg: ViP3DConfig, seed: int, parts: _Parts,
+                       pos: _Position, ckpt_path: Path, started: float, last: dict, bar: tqdm) -> bool:
+    """Write the checkpoint every checkpoint_every steps, at max_steps and when out of time (rank 0's
+    clock decides for all); whether the run is out of time."""
+    elapsed_s = time.monotonic() - started
+    out_of_time = run.max_minutes is not None and elapsed_s > 60 * run.max_minutes
+    if run.max_minutes is not None:
+        out_of_time = distributed.any_rank(out_of_time and ranks.is_main, ranks)
+    if pos.step % cfg.train.checkpoint_every == 0 or pos.step == cfg.train.max_steps or out_of_time:
+        rank_rng = distributed.gather_objects(rng_state(), ranks)
+        if ranks.is_main:
+            save_checkpoint(ckpt_path, parts.model, parts.optimizer, parts.scheduler, cfg, pos.step, pos.epoch,
+                            pos.batch, seed, elapsed_s, rank_rng)
+            bar.write(f"step {pos.step}: " + " ".join(f"{k} {v:.4f}" for k, v in last.items()))
+    return out_of_time
