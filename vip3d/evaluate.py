@@ -28,7 +28,10 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
+from vip3d.data.ground_truth import GroundTruth
+from vip3d.data.splits import nonempty_split
 from vip3d.errors import UserError
 from vip3d.metrics.detection import (TP_ERRORS, BoxAttributes, DetectionSample, mean_average_precision,
                                      quaternion_yaws, true_positive_errors)
@@ -100,6 +103,28 @@ def evaluate(results: ResultsFile, gt, split: str = "val", config: EvalConfig = 
              progress: bool = False) -> dict:
     """All metrics of ``results`` on ``split`` of the dataset behind ``gt`` (a vip3d.data.GroundTruth)."""
     cfg, t_total = config, time.perf_counter()
+    scenes, tokens = _scenes_scored(results, gt, split, cfg)
+    timing = {"ground_truth_s": 0.0, "prediction_metrics_s": 0.0}
+    data = {c: _ClassData() for c in CLASS_NAMES}
+    num_pred_samples = 0
+    for sc in tqdm(scenes, desc="eval", unit="scene") if progress else scenes:
+        num_pred_samples += _add_scene(data, sc, results, gt, cfg, timing)
+    per_class = _per_class(data, cfg, timing)
+    mean = _mean(per_class, data)
+    timing["total_s"] = time.perf_counter() - t_total
+    return {
+        "meta": {"results_meta": results.meta, "split": split, "num_scenes": len(scenes),
+                 "num_samples": len(tokens), "num_samples_prediction": num_pred_samples,
+                 "subset": cfg.subset,
+                 "config": {"future_steps": cfg.future_steps, "class_range_m": dict(cfg.class_range_m),
+                            "drop_gt_without_points": cfg.drop_gt_without_points,
+                            "min_pred_score": cfg.min_pred_score, "epa": asdict(cfg.epa)}},
+        "per_class": per_class, "mean": mean, "time_s": timing,
+    }
+
+
+def _scenes_scored(results: ResultsFile, gt, split: str, cfg: EvalConfig) -> tuple[list, list[str]]:
+    """The scenes of ``split`` and their sample tokens; UserError unless ``results`` has exactly those samples."""
     if cfg.subset != "all" and not gt.has_cues:
         raise UserError(f"{gt.reader.meta_dir}: --subset {cfg.subset} needs simscenes_cues.json (a SimScenes dataset)")
     scenes = [gt.reader.scene(n) for n in _split_scenes(gt, split)]
@@ -112,44 +137,48 @@ def evaluate(results: ResultsFile, gt, split: str = "val", config: EvalConfig = 
     extra = [t for t in results.samples if t not in known]
     if extra:
         raise UserError(f"results have sample {extra[0]!r}, which is not in split {split!r} of {gt.reader.root}")
+    return scenes, tokens
+
+
+def _add_scene(data: dict, sc, results: ResultsFile, gt, cfg: EvalConfig, timing: dict) -> int:
+    """Add one scene's samples to each class's detection, tracking and EPA data (``timing`` summed);
+    returns how many of its samples have the full prediction horizon."""
     ranges = dict(cfg.class_range_m)
-    data = {c: _ClassData() for c in CLASS_NAMES}
-    timing = {"ground_truth_s": 0.0, "prediction_metrics_s": 0.0}
+    frames = {c: [] for c in CLASS_NAMES}
+    times = []
+    n = len(sc.sample_tokens)
     num_pred_samples = 0
-    iterator = scenes
-    if progress:
-        from tqdm import tqdm
-        iterator = tqdm(scenes, desc="eval", unit="scene")
-    for sc in iterator:
-        frames = {c: [] for c in CLASS_NAMES}
-        times = []
-        n = len(sc.sample_tokens)
-        for k, token in enumerate(sc.sample_tokens):
+    for k, token in enumerate(sc.sample_tokens):
+        t0 = time.perf_counter()
+        info = gt.reader.sample(token)
+        ego_xy = info.T_global_ego[:2, 3]
+        times.append(info.timestamp_us)
+        pred = results.samples[token]
+        has_horizon = k + cfg.future_steps <= n - 1
+        num_pred_samples += int(has_horizon)
+        for label, name in enumerate(CLASS_NAMES):
+            agents, gt_xy = gt_arrays(gt, token, label, ego_xy, ranges[name], cfg)
+            keep = (pred.labels == label) & (np.linalg.norm(pred.translation[:, :2] - ego_xy, axis=1)
+                                             < ranges[name])
+            p = pred.select(keep)
+            timing["ground_truth_s"] += time.perf_counter() - t0
             t0 = time.perf_counter()
-            info = gt.reader.sample(token)
-            ego_xy = info.T_global_ego[:2, 3]
-            times.append(info.timestamp_us)
-            pred = results.samples[token]
-            has_horizon = k + cfg.future_steps <= n - 1
-            num_pred_samples += int(has_horizon)
-            for label, name in enumerate(CLASS_NAMES):
-                agents, gt_xy = gt_arrays(gt, token, label, ego_xy, ranges[name], cfg)
-                keep = (pred.labels == label) & (np.linalg.norm(pred.translation[:, :2] - ego_xy, axis=1)
-                                                 < ranges[name])
-                p = pred.select(keep)
-                timing["ground_truth_s"] += time.perf_counter() - t0
-                t0 = time.perf_counter()
-                data[name].detection.append(DetectionSample(p.translation[:, :2], p.scores, gt_xy,
-                                                            _pred_attributes(p), _gt_attributes(agents)))
-                frames[name].append(TrackingFrame.build([a.instance_token for a in agents], gt_xy,
-                                                        p.tracking_ids, p.translation[:, :2], p.tracking_scores))
-                if has_horizon:
-                    data[name].epa += _epa_sample(p, agents, gt_xy, cfg, token)
-                timing["prediction_metrics_s"] += time.perf_counter() - t0
-                t0 = time.perf_counter()
-        for name in CLASS_NAMES:
-            data[name].raw_tracks.append(frames[name])
-            data[name].tracking.append(interpolate_tracks(average_track_scores(frames[name]), times))
+            data[name].detection.append(DetectionSample(p.translation[:, :2], p.scores, gt_xy,
+                                                        _pred_attributes(p), _gt_attributes(agents)))
+            frames[name].append(TrackingFrame.build([a.instance_token for a in agents], gt_xy,
+                                                    p.tracking_ids, p.translation[:, :2], p.tracking_scores))
+            if has_horizon:
+                data[name].epa += _epa_sample(p, agents, gt_xy, cfg, token)
+            timing["prediction_metrics_s"] += time.perf_counter() - t0
+            t0 = time.perf_counter()
+    for name in CLASS_NAMES:
+        data[name].raw_tracks.append(frames[name])
+        data[name].tracking.append(interpolate_tracks(average_track_scores(frames[name]), times))
+    return num_pred_samples
+
+
+def _per_class(data: dict, cfg: EvalConfig, timing: dict) -> dict:
+    """Each class's prediction (EPA, minADE, ...), tracking (AMOTA, ...) and detection (mAP, TP errors) metrics."""
     t0 = time.perf_counter()
     det = mean_average_precision({c: data[c].detection for c in CLASS_NAMES})
     tp_errors = {c: true_positive_errors(data[c].detection) for c in CLASS_NAMES}
@@ -169,22 +198,18 @@ def evaluate(results: ResultsFile, gt, split: str = "val", config: EvalConfig = 
             "counts": asdict(e),
             "on_agent_by_track_age": on_agent_by_track_age(data[c].raw_tracks, cfg.epa.match_threshold_m),
         }
+    return per_class
+
+
+def _mean(per_class: dict, data: dict) -> dict:
+    """The metrics averaged over the classes (IDS summed; mAP and TP errors over the classes with GT)."""
     has_gt = [c for c in CLASS_NAMES if sum(len(s.gt_xy) for s in data[c].detection) > 0]
     mean = {m: mean_over_types({c: per_class[c][m] for c in CLASS_NAMES})
             for m in ("EPA", "minADE", "minADE_full", "minFDE", "MR", "AMOTA", "AMOTP", "MOTA", "MOTP", "recall")}
     mean["IDS"] = float(np.nansum([per_class[c]["IDS"] for c in CLASS_NAMES]))
     for m in ("mAP", *TP_ERRORS):
         mean[m] = float(np.mean([per_class[c][m] for c in has_gt])) if has_gt else float("nan")
-    timing["total_s"] = time.perf_counter() - t_total
-    return {
-        "meta": {"results_meta": results.meta, "split": split, "num_scenes": len(scenes),
-                 "num_samples": len(tokens), "num_samples_prediction": num_pred_samples,
-                 "subset": cfg.subset,
-                 "config": {"future_steps": cfg.future_steps, "class_range_m": dict(cfg.class_range_m),
-                            "drop_gt_without_points": cfg.drop_gt_without_points,
-                            "min_pred_score": cfg.min_pred_score, "epa": asdict(cfg.epa)}},
-        "per_class": per_class, "mean": mean, "time_s": timing,
-    }
+    return mean
 
 
 def _pred_attributes(p) -> BoxAttributes:
@@ -200,7 +225,6 @@ def _gt_attributes(agents) -> BoxAttributes:
 
 
 def _split_scenes(gt, split: str) -> list[str]:
-    from vip3d.data.splits import nonempty_split
     return nonempty_split(gt.reader, split, "evaluate")
 
 
@@ -225,8 +249,6 @@ def evaluate_files(results_path: Path | str | list, data_dir: Path | str, split:
                    config: EvalConfig = EvalConfig(), progress: bool = False) -> dict:
     """Load a results file (or the parts of one, ``merge_results``) and a dataset and evaluate
     (timings include loading)."""
-    from vip3d.data.ground_truth import GroundTruth
-
     t0 = time.perf_counter()
     if isinstance(results_path, (list, tuple)):
         results = merge_results(results_path)

@@ -13,10 +13,15 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from tqdm import tqdm
+
 from vip3d.config import Stage
+from vip3d.data.ground_truth import GroundTruth
+from vip3d.data.nuscenes_reader import NuScenesReader
+from vip3d.data.splits import split_scene_names
 from vip3d.errors import UserError
 from vip3d.files import write_text_atomic
-from vip3d.predict import DETECTION_MIN_SCORE
+from vip3d.predict import DETECTION_MIN_SCORE, DetectionPipeline
 from vip3d.probe import (BANDS, BOX_FEATURES, CLASS_NAMES, COUNTS, MATCH_THRESHOLD_M, MAX_RANGE_M, SOURCES, FrameBoxes,
                          format_table, frame_samples, probe_report, watch_traffic_rad)
 
@@ -57,14 +62,12 @@ class ProbeRun:
 def detect(model, frame, min_score: float):
     """The detector alone on one frame (B = 1), as ``vip3d predict --method detections`` runs it,
     without trajectories (``DetectionPipeline.detect``)."""
-    from vip3d.predict import DetectionPipeline
-
     return DetectionPipeline(model, min_score).detect(frame, trajectories=False)
 
 
 def collect_samples(run: ProbeRun, model, cfg, reader, gt, scenes: list[str], watch_rad: float, bar=None):
     """ProbeSamples of ``scenes`` (streamed in order, state reset per scene) and per-class match counts."""
-    import torch
+    import torch  # these three import torch: here, `vip3d probe --help` stays fast
 
     from vip3d.data.dataset import scene_frames
     from vip3d.inference import StreamingInference
@@ -89,27 +92,13 @@ def collect_samples(run: ProbeRun, model, cfg, reader, gt, scenes: list[str], wa
 
 def run_probe(run: ProbeRun) -> dict:
     """Extract samples on both splits, fit and score every probe, write ``run.out``; returns the report."""
-    from vip3d.data.ground_truth import GroundTruth
-    from vip3d.data.nuscenes_reader import NuScenesReader
-    from vip3d.data.splits import split_scene_names
-    from vip3d.checkpoint import load_checkpoint
+    from vip3d.checkpoint import load_checkpoint  # torch at import: keeps `vip3d probe --help` fast
 
     t_start = time.perf_counter()
     if not Path(run.checkpoint).is_file():
         raise UserError(f"{run.checkpoint}: checkpoint not found")
     reader = NuScenesReader(run.data_dir)
-    if not reader.cues:
-        raise UserError(f"{reader.meta_dir}: no cue tables, probes need a SimScenes dataset (simscenes_cues.json)")
-    scenes = {}
-    for role, split in (("fit", run.split_fit), ("eval", run.split_eval)):
-        names = split_scene_names(reader, split)[:run.max_scenes]
-        if not names:
-            raise UserError(f"split {split!r} of {reader.root} has no scenes (--split-{role})")
-        scenes[role] = names
-    shared = set(scenes["fit"]) & set(scenes["eval"])
-    if shared:
-        raise UserError(f"--split-fit {run.split_fit} and --split-eval {run.split_eval} share scene "
-                        f"{sorted(shared)[0]!r}; probes must be scored on scenes they were not fitted on")
+    scenes = probe_scenes(run, reader)
     watch_rad, watch_source = watch_traffic_rad(reader.meta_dir)
     model, cfg = load_checkpoint(run.checkpoint, run.device)
     if cfg.train.stage is Stage.PERCEPTION and run.source == "tracks":
@@ -118,7 +107,6 @@ def run_probe(run: ProbeRun) -> dict:
     gt = GroundTruth(reader, future_steps=1)
     bar = None
     if run.progress:
-        from tqdm import tqdm
         total = sum(len(reader.scene(n).sample_tokens) for names in scenes.values() for n in names)
         bar = tqdm(total=total, desc=f"probe {run.source}", unit="frame")
     t0 = time.perf_counter()
@@ -132,24 +120,44 @@ def run_probe(run: ProbeRun) -> dict:
     t0 = time.perf_counter()
     tasks = probe_report(fit, evaluate, run.l2)
     t_fit = time.perf_counter() - t0
-    report = {
-        "meta": {"checkpoint": str(run.checkpoint), "data": str(run.data_dir), "source": run.source,
-                 "split_fit": run.split_fit, "split_eval": run.split_eval,
-                 "scenes_fit": scenes["fit"], "scenes_eval": scenes["eval"],
-                 "match_threshold_m": MATCH_THRESHOLD_M, "max_range_m": MAX_RANGE_M,
-                 "bands_m": {name: [lo, hi] for name, lo, hi in BANDS},
-                 "watch_traffic_rad": watch_rad, "watch_traffic_source": watch_source,
-                 "head_ahead_below_rad": 0.5 * watch_rad, "l2": run.l2,
-                 "min_score": run.min_score if run.source == "detections" else None,
-                 "feature_dims": {"queries": next((int(s.queries.shape[0]) for s in fit + evaluate), None),
-                                  "box": BOX_FEATURES},
-                 "time_s": {"extract": t_extract, "fit": t_fit, "total": time.perf_counter() - t_start}},
-        "matching": {"fit": fit_counts, "eval": eval_counts},
-        "tasks": tasks,
-    }
+    meta = _meta(run, scenes, watch_rad, watch_source, fit + evaluate)
+    meta["time_s"] = {"extract": t_extract, "fit": t_fit, "total": time.perf_counter() - t_start}
+    report = {"meta": meta, "matching": {"fit": fit_counts, "eval": eval_counts}, "tasks": tasks}
     if run.out is not None:
         _write_json(Path(run.out), report)
     return report
+
+
+def probe_scenes(run: ProbeRun, reader: NuScenesReader) -> dict[str, list[str]]:
+    """{"fit": scene names, "eval": scene names} of the run's two splits (at most ``max_scenes`` each);
+    UserError unless the dataset has cue tables and the splits are non-empty and disjoint."""
+    if not reader.cues:
+        raise UserError(f"{reader.meta_dir}: no cue tables, probes need a SimScenes dataset (simscenes_cues.json)")
+    scenes = {}
+    for role, split in (("fit", run.split_fit), ("eval", run.split_eval)):
+        names = split_scene_names(reader, split)[:run.max_scenes]
+        if not names:
+            raise UserError(f"split {split!r} of {reader.root} has no scenes (--split-{role})")
+        scenes[role] = names
+    shared = set(scenes["fit"]) & set(scenes["eval"])
+    if shared:
+        raise UserError(f"--split-fit {run.split_fit} and --split-eval {run.split_eval} share scene "
+                        f"{sorted(shared)[0]!r}; probes must be scored on scenes they were not fitted on")
+    return scenes
+
+
+def _meta(run: ProbeRun, scenes: dict, watch_rad: float, watch_source: str, samples: list) -> dict:
+    """What the report's probes were fitted and scored on (its ``meta``, but for the timings)."""
+    return {"checkpoint": str(run.checkpoint), "data": str(run.data_dir), "source": run.source,
+            "split_fit": run.split_fit, "split_eval": run.split_eval,
+            "scenes_fit": scenes["fit"], "scenes_eval": scenes["eval"],
+            "match_threshold_m": MATCH_THRESHOLD_M, "max_range_m": MAX_RANGE_M,
+            "bands_m": {name: [lo, hi] for name, lo, hi in BANDS},
+            "watch_traffic_rad": watch_rad, "watch_traffic_source": watch_source,
+            "head_ahead_below_rad": 0.5 * watch_rad, "l2": run.l2,
+            "min_score": run.min_score if run.source == "detections" else None,
+            "feature_dims": {"queries": next((int(s.queries.shape[0]) for s in samples), None),
+                             "box": BOX_FEATURES}}
 
 
 def _write_json(path: Path, obj: dict) -> None:
@@ -179,7 +187,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Extract, fit, print the table and write the JSON."""
-    import torch
+    import torch  # here, not at the top: keeps `vip3d probe --help` fast
 
     torch.set_num_threads(max(1, args.threads))
     report = run_probe(ProbeRun(checkpoint=args.checkpoint, data_dir=args.data, out=args.out, source=args.source,

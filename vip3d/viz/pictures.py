@@ -68,6 +68,30 @@ def _to_ego_xy(frame: FrameView, xy_global: np.ndarray) -> np.ndarray:
     return apply_xy(invert(frame.T_global_ego), np.asarray(xy_global, dtype=np.float64))
 
 
+def _rgbf(rgb) -> tuple[float, ...]:
+    """0-255 colour -> matplotlib's 0-1."""
+    return tuple(c / 255 for c in rgb)
+
+
+class _TopView:
+    """Matplotlib axes drawn in the ego frame of ``frame``: ego x up, ego y to the left."""
+
+    def __init__(self, ax, frame: FrameView):
+        self.ax, self.frame = ax, frame
+
+    def ego(self, xy_global: np.ndarray) -> np.ndarray:
+        """Global (N, 2) -> ego (N, 2)."""
+        return _to_ego_xy(self.frame, xy_global)
+
+    def plot(self, xy_ego: np.ndarray, **kw) -> None:
+        """A line through ego points (axes are (y, x))."""
+        self.ax.plot(xy_ego[:, 1], xy_ego[:, 0], **kw)
+
+    def patch(self, xy_ego: np.ndarray, **kw) -> None:
+        """A closed polygon of ego points."""
+        self.ax.add_patch(Polygon(np.column_stack([xy_ego[:, 1], xy_ego[:, 0]]), closed=True, **kw))
+
+
 def birds_eye(
     frame: FrameView,
     scene_map: MapView | None,
@@ -90,62 +114,75 @@ def birds_eye(
     ax.set_ylim(-extent_m, extent_m)
     ax.set_aspect("equal")
     ax.axis("off")
-
-    def plot(xy_ego, **kw):  # ego (x, y) -> axes (y, x)
-        ax.plot(xy_ego[:, 1], xy_ego[:, 0], **kw)
-
-    def patch(xy_ego, **kw):
-        ax.add_patch(Polygon(np.column_stack([xy_ego[:, 1], xy_ego[:, 0]]), closed=True, **kw))
-
-    rgbf = lambda rgb: tuple(c / 255 for c in rgb)  # noqa: E731
+    view = _TopView(ax, frame)
     if scene_map is not None:
-        for poly in scene_map.drivable:
-            patch(_to_ego_xy(frame, poly), facecolor="0.92", lw=0, zorder=0)
-        for poly in scene_map.walkways:
-            patch(_to_ego_xy(frame, poly), facecolor=rgbf(colors.WALKWAY_COLOR), alpha=0.25, lw=0, zorder=0)
-        for poly in scene_map.crosswalks:
-            patch(_to_ego_xy(frame, poly), facecolor=rgbf(colors.CROSSWALK_COLOR), alpha=0.3, lw=0)
-        for line in scene_map.lanes:
-            plot(_to_ego_xy(frame, line), color=rgbf(colors.LANE_COLOR), lw=1, zorder=1)
-        for line in scene_map.lane_connectors:
-            plot(_to_ego_xy(frame, line), color=rgbf(colors.CONNECTOR_COLOR), lw=0.8, ls=":", zorder=1)
+        _draw_map(view, scene_map)
     for a in frame.agents:
-        rgb = rgbf(colors.class_color(a.class_name))
-        outline = _to_ego_xy(frame, box_footprint(a.translation[:2], a.size_wlh[:2], a.yaw))
-        patch(outline, facecolor=rgb, alpha=0.35, lw=0, zorder=2)
-        centre = _to_ego_xy(frame, a.translation[None, :2])
-        if a.class_name == "pedestrian":  # a 0.6 m box is a few pixels: mark it
-            ax.scatter(centre[:, 1], centre[:, 0], s=12, color=rgb, zorder=3)
-        elif a.class_name == "vehicle":  # heading: a tick from the centre to the front
-            front = a.translation[:2] + 0.5 * a.size_wlh[1] * np.array([np.cos(a.yaw), np.sin(a.yaw)])
-            plot(np.concatenate([centre, _to_ego_xy(frame, front[None])]), color=rgb, lw=1, zorder=3)
-        cue = a.cue.label() if a.cue else ""
-        if cue:  # to the left of the box in the picture (ego +y)
-            at = centre[0] + [0.0, 0.5 * a.size_wlh[0] + 0.6]
-            ax.text(at[1], at[0], cue, fontsize=6, ha="right", va="center", color="0.15", zorder=7)
-        if a.class_name != "other" and a.future_valid.any():
-            fut = _to_ego_xy(frame, np.concatenate([a.translation[None, :2], a.future_xy[a.future_valid]]))
-            plot(fut, color=rgbf(colors.GT_FUTURE_COLOR), lw=1.5, ls="--", zorder=3)
+        _draw_agent(view, a)
     for p in preds or ():
-        rgb = rgbf(colors.track_color(p.track_id))
-        outline = _to_ego_xy(frame, box_footprint(p.translation[:2], p.size_wlh[:2], p.yaw))
-        patch(outline, fill=False, edgecolor=rgb, lw=1.5, zorder=4)
-        best = float(p.traj_scores.max()) if len(p.traj_scores) else 1.0
-        for traj, s in zip(p.trajectories, p.traj_scores):
-            rel = float(s) / (best or 1.0)
-            xy = _to_ego_xy(frame, np.concatenate([p.translation[None, :2], traj]))
-            plot(xy, color=rgb, lw=0.5 + 1.5 * rel, alpha=0.25 + 0.75 * rel, zorder=5)
-    patch(box_footprint((1.3, 0.0), (1.8, 4.2), 0.0), facecolor=rgbf(colors.EGO_COLOR), lw=0, zorder=6)
-    handles = [Line2D([], [], color=rgbf(colors.CLASS_COLORS["vehicle"]), lw=4, alpha=0.5, label="GT vehicle"),
-               Line2D([], [], color=rgbf(colors.CLASS_COLORS["pedestrian"]), lw=4, alpha=0.5, label="GT pedestrian"),
-               Line2D([], [], color=rgbf(colors.GT_FUTURE_COLOR), ls="--", label="GT future")]
-    if preds:
+        _draw_prediction(view, p)
+    view.patch(box_footprint((1.3, 0.0), (1.8, 4.2), 0.0), facecolor=_rgbf(colors.EGO_COLOR), lw=0, zorder=6)
+    _draw_legend(ax, bool(preds), title)
+    canvas.draw()
+    return np.asarray(canvas.buffer_rgba())[..., :3].copy()
+
+
+def _draw_map(view: _TopView, scene_map: MapView) -> None:
+    """Drivable area, walkways and crosswalks filled; lanes solid, lane connectors dotted."""
+    for poly in scene_map.drivable:
+        view.patch(view.ego(poly), facecolor="0.92", lw=0, zorder=0)
+    for poly in scene_map.walkways:
+        view.patch(view.ego(poly), facecolor=_rgbf(colors.WALKWAY_COLOR), alpha=0.25, lw=0, zorder=0)
+    for poly in scene_map.crosswalks:
+        view.patch(view.ego(poly), facecolor=_rgbf(colors.CROSSWALK_COLOR), alpha=0.3, lw=0)
+    for line in scene_map.lanes:
+        view.plot(view.ego(line), color=_rgbf(colors.LANE_COLOR), lw=1, zorder=1)
+    for line in scene_map.lane_connectors:
+        view.plot(view.ego(line), color=_rgbf(colors.CONNECTOR_COLOR), lw=0.8, ls=":", zorder=1)
+
+
+def _draw_agent(view: _TopView, a) -> None:
+    """A GT agent: its box filled, a heading tick or a dot, its cue label and its future."""
+    rgb = _rgbf(colors.class_color(a.class_name))
+    view.patch(view.ego(box_footprint(a.translation[:2], a.size_wlh[:2], a.yaw)), facecolor=rgb, alpha=0.35, lw=0,
+               zorder=2)
+    centre = view.ego(a.translation[None, :2])
+    if a.class_name == "pedestrian":  # a 0.6 m box is a few pixels: mark it
+        view.ax.scatter(centre[:, 1], centre[:, 0], s=12, color=rgb, zorder=3)
+    elif a.class_name == "vehicle":  # heading: a tick from the centre to the front
+        front = a.translation[:2] + 0.5 * a.size_wlh[1] * np.array([np.cos(a.yaw), np.sin(a.yaw)])
+        view.plot(np.concatenate([centre, view.ego(front[None])]), color=rgb, lw=1, zorder=3)
+    cue = a.cue.label() if a.cue else ""
+    if cue:  # to the left of the box in the picture (ego +y)
+        at = centre[0] + [0.0, 0.5 * a.size_wlh[0] + 0.6]
+        view.ax.text(at[1], at[0], cue, fontsize=6, ha="right", va="center", color="0.15", zorder=7)
+    if a.class_name != "other" and a.future_valid.any():
+        fut = view.ego(np.concatenate([a.translation[None, :2], a.future_xy[a.future_valid]]))
+        view.plot(fut, color=_rgbf(colors.GT_FUTURE_COLOR), lw=1.5, ls="--", zorder=3)
+
+
+def _draw_prediction(view: _TopView, p: PredictedAgent) -> None:
+    """A predicted agent: its box outlined and its modes, in its track's colour, width and alpha by score."""
+    rgb = _rgbf(colors.track_color(p.track_id))
+    view.patch(view.ego(box_footprint(p.translation[:2], p.size_wlh[:2], p.yaw)), fill=False, edgecolor=rgb, lw=1.5,
+               zorder=4)
+    best = float(p.traj_scores.max()) if len(p.traj_scores) else 1.0
+    for traj, s in zip(p.trajectories, p.traj_scores):
+        rel = float(s) / (best or 1.0)
+        xy = view.ego(np.concatenate([p.translation[None, :2], traj]))
+        view.plot(xy, color=rgb, lw=0.5 + 1.5 * rel, alpha=0.25 + 0.75 * rel, zorder=5)
+
+
+def _draw_legend(ax, with_predictions: bool, title: str) -> None:
+    """The legend (upper right) and the title (upper left)."""
+    handles = [Line2D([], [], color=_rgbf(colors.CLASS_COLORS["vehicle"]), lw=4, alpha=0.5, label="GT vehicle"),
+               Line2D([], [], color=_rgbf(colors.CLASS_COLORS["pedestrian"]), lw=4, alpha=0.5, label="GT pedestrian"),
+               Line2D([], [], color=_rgbf(colors.GT_FUTURE_COLOR), ls="--", label="GT future")]
+    if with_predictions:
         handles.append(Line2D([], [], color="0.3", lw=1.5, label="predicted (colour = track)"))
     ax.legend(handles=handles, loc="upper right", fontsize=7, framealpha=0.8)
     if title:
         ax.text(0.01, 0.99, title, transform=ax.transAxes, va="top", fontsize=8)
-    canvas.draw()
-    return np.asarray(canvas.buffer_rgba())[..., :3].copy()
 
 
 def save_png(image: np.ndarray, path: Path) -> Path:
