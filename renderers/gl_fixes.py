@@ -23,6 +23,7 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import os
+import sys
 import types
 
 import numpy as np
@@ -86,7 +87,6 @@ _state = {"applied": False, "original": None}
 
 def _ensure_platform() -> str:
     """Select OSMesa unless the user chose a platform; must happen before PyOpenGL picks one."""
-    import sys
 
     platform = os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
     # llvmpipe starts one rasteriser thread per online CPU, even when this process may use fewer
@@ -108,7 +108,7 @@ def check_opengl() -> None:
     """Fail with a clear message if PyOpenGL is too old or OSMesa is not installed."""
     platform = _ensure_platform()
     try:
-        import OpenGL
+        import OpenGL  # after _ensure_platform: PyOpenGL reads PYOPENGL_PLATFORM when first imported
     except ImportError as err:
         raise RendererSetupError(f"PyOpenGL is not installed ({err}); run scripts/setup.sh") from err
     if _version_tuple(OpenGL.__version__) < REQUIRED_PYOPENGL:
@@ -120,7 +120,7 @@ def check_opengl() -> None:
         if ctypes.util.find_library("OSMesa") is None:
             raise RendererSetupError("libOSMesa not found: apt-get install libosmesa6 (Debian/Ubuntu)")
         try:
-            from OpenGL import osmesa  # noqa: F401
+            from OpenGL import osmesa  # noqa: F401 - loads libOSMesa: the check itself
         except Exception as err:  # PyOpenGL raises various errors when the library cannot load
             raise RendererSetupError(f"PyOpenGL cannot load OSMesa ({err}); apt-get install libosmesa6") from err
 
@@ -132,8 +132,8 @@ def apply() -> None:
     if _state["applied"]:
         return
     check_opengl()
-    import pyrender
-    import pyrender.shader_program as sp
+    import pyrender  # after check_opengl: pyrender imports OpenGL on the platform set there
+    import pyrender.shader_program as sp  # (the same)
 
     version = getattr(pyrender, "__version__", "?")
     cache_cls = getattr(sp, "ShaderProgramCache", None)
@@ -152,7 +152,7 @@ def apply() -> None:
 
 def remove() -> None:
     """Undo the shader-cache fix (tests only: shows that the leak regression test detects the leak)."""
-    import pyrender.shader_program as sp
+    import pyrender.shader_program as sp  # loaded by apply() when anything is to undo
 
     if _state["applied"]:
         sp.OpenGL = _state["original"]

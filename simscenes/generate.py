@@ -38,6 +38,11 @@ from simscenes.writer.jsonio import atomic_write_json, round_floats
 from simscenes.writer.scene_writer import SceneWriter
 from vip3d.files import write_bytes_atomic
 from vip3d.jsonable import jsonable
+from simscenes import config as world
+from simscenes.scene import town_for_scene
+from simscenes.scene import simulate_scene
+from tqdm import tqdm
+import multiprocessing as mp
 
 GENERATOR_VERSION = "simscenes 0.1.0"
 STATE_DIR = ".simscenes"
@@ -133,7 +138,6 @@ def scene_name(index: int) -> str:
 
 def world_config(cfg: GenerateConfig):
     """The preset's WorldConfig with the overrides applied (unknown preset or field: UserError)."""
-    from simscenes import config as world
 
     presets = world.PRESETS
     if cfg.preset not in presets:
@@ -177,6 +181,7 @@ _PROCESS_RENDERER = {}  # one SixCameraRenderer per process, rig scale and cue s
 def _renderer(scale: float, cue_scale: float = 1.0):
     key = (scale, cue_scale)
     if key not in _PROCESS_RENDERER:
+        # OpenGL loads with the renderer: only in a process that renders (merge and the env import this module)
         from renderers.renderer import SixCameraRenderer
         from renderers.rig import nuscenes_rig
 
@@ -186,7 +191,6 @@ def _renderer(scale: float, cue_scale: float = 1.0):
 
 def _town_for_scene(wcfg, dataset_seed: int, index: int):
     """The town scene `index` plays in (the world decides which towns a dataset spans)."""
-    from simscenes.scene import town_for_scene
 
     return town_for_scene(wcfg, dataset_seed, index)
 
@@ -196,7 +200,7 @@ _PROCESS_SILHOUETTES = {}  # one silhouette counter (asset cache) per process, r
 
 def _visibility(cfg: GenerateConfig, frames, T_global_ego, visuals, hide_cues: bool) -> dict[int, float]:
     """Visible fraction per instance id from the instance masks, for agents the writer may annotate."""
-    from renderers.visibility import SilhouetteCounter, visibility_fractions
+    from renderers.visibility import SilhouetteCounter, visibility_fractions  # trimesh: only where scenes are rendered
 
     renderer = _renderer(cfg.rig_scale, cfg.cue_scale)
     key = (cfg.rig_scale, cfg.cue_scale)
@@ -219,7 +223,6 @@ def _visibility(cfg: GenerateConfig, frames, T_global_ego, visuals, hide_cues: b
 
 def generate_scene(cfg: GenerateConfig, index: int) -> dict[str, float]:
     """Simulate, render and write scene `index`, then move it into `cfg.out_dir`; returns timings [s]."""
-    from simscenes.scene import simulate_scene
 
     t_start = time.perf_counter()
     cpu_start = time.process_time()
@@ -425,7 +428,6 @@ def _generate_locked(cfg: GenerateConfig, record: dict) -> dict:
                         "pass a larger --scenes or use a new --out folder")
     todo = [i for i in cfg.indices if _load_parts(out, scene_name(i), digest) is None]
     timings: dict[int, dict] = {}
-    from tqdm import tqdm
 
     bar = tqdm(total=len(cfg.indices), initial=len(cfg.indices) - len(todo), unit="scene", desc="generate",
                disable=not cfg.progress)
@@ -439,7 +441,6 @@ def _generate_locked(cfg: GenerateConfig, record: dict) -> dict:
                 timings[i] = generate_scene(cfg, i)
                 bar.update(1)
         else:
-            import multiprocessing as mp
 
             # spawn: every worker starts clean and builds its own OpenGL context and renderer.
             with mp.get_context("spawn").Pool(min(cfg.workers, len(todo)), initializer=run_safety.init_pool_worker,

@@ -10,6 +10,7 @@ once per scene. The bytes of a scene depend only on its seed, so the dataset is 
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import os
 from collections.abc import Iterator
 from pathlib import Path
@@ -21,7 +22,6 @@ INSTALL_HINT = "Ray is not installed; install the optional extra with `pip insta
 
 def check_ray_installed() -> None:
     """A one-line UserError saying how to install Ray when it is missing (without importing it: slow)."""
-    import importlib.util
 
     if importlib.util.find_spec("ray") is None:
         raise UserError(INSTALL_HINT)
@@ -30,7 +30,7 @@ def check_ray_installed() -> None:
 def import_ray():
     """The `ray` module, or a one-line UserError saying how to install it."""
     try:
-        import ray
+        import ray  # an optional dependency (the [distributed] extra), and slow to import
     except ImportError:
         raise UserError(INSTALL_HINT) from None
     return ray

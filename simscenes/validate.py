@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from PIL import Image
 
 from simscenes.writer.dataset import EXTENSION_TABLES, NUSCENES_TABLES
 
@@ -312,7 +313,6 @@ class _Checker:
                 self.add(self.fname("scene"), rec["token"], "nbr_samples < 1")
 
     def check_files(self) -> None:
-        from PIL import Image
 
         for rec in self.tables.get("sample_data", []):
             rel, tok = rec["filename"], rec["token"]
@@ -357,7 +357,6 @@ class _Checker:
                 self.add(self.fname("sample_data"), tok, f"unknown fileformat {rec['fileformat']!r}")
 
     def check_maps(self) -> None:
-        from PIL import Image
 
         for rec in self.tables.get("map", []):
             path = self.root / rec["filename"]

@@ -23,12 +23,16 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from importlib.metadata import version
 from pathlib import Path
 from typing import Protocol
 
 import numpy as np
+from tqdm import tqdm
 
 from vip3d.config import FRAME_HEADINGS, Stage
+from vip3d.data.nuscenes_reader import NuScenesReader
+from vip3d.data.splits import nonempty_split
 from vip3d.errors import UserError
 from vip3d.global_frame import frame_prediction_to_global
 from vip3d.metrics.results_file import ResultsFile, SamplePredictions, save_results
@@ -115,7 +119,7 @@ class ViP3DPipeline:
     """ViP3D end to end: state only in the track queries (vip3d.inference.StreamingInference)."""
 
     def __init__(self, model, cfg):
-        from vip3d.inference import StreamingInference
+        from vip3d.inference import StreamingInference  # torch at import: keeps `vip3d predict --help` fast
         self.stream = StreamingInference(model, cfg)
 
     def reset(self) -> None:
@@ -140,9 +144,10 @@ class DetectionPipeline:
         """The queries of this frame (B = 1) scoring at least ``min_score`` that HeadConfig.nms_radius_m
         keeps, as a FramePrediction in the ego frame (track ids are query indices; without
         ``trajectories`` the decoder does not run and they are empty)."""
-        import torch
-        from vip3d.inference import FramePrediction
-        from vip3d.model.boxes import circle_nms, decode_boxes
+        import torch  # these three load torch: here, `vip3d predict --help` stays fast
+
+        from vip3d.inference import FramePrediction  # (torch)
+        from vip3d.model.boxes import circle_nms, decode_boxes  # (torch)
 
         frame = frame.to(next(self.model.parameters()).device)
         out = self.model.forward_frame(frame, self.model.tracker.initial_state(1, frame.images.device),
@@ -172,19 +177,17 @@ def build_pipeline(run: PredictRun, model, cfg, reader) -> Pipeline:
         return ViP3DPipeline(model, cfg)
     if run.method == "detections":
         return DetectionPipeline(model)
-    from vip3d.baselines.pipelines import build_baseline_pipeline  # torch at import: keeps `predict --help` fast
+    from vip3d.baselines.pipelines import build_baseline_pipeline  # torch at import: keeps `vip3d predict --help` fast
     return build_baseline_pipeline(run.method, model, cfg, run.predictor, run.device, reader, run.track_scores,
                                    run.frame_heading, run.detections)
 
 
 def predict(run: PredictRun) -> dict:
     """Run ``run.method`` over the split and write ``run.out``; returns a small summary."""
-    import torch
+    import torch  # these three load torch: here, `vip3d predict --help` stays fast
 
-    from vip3d.data.dataset import scene_frames
-    from vip3d.data.nuscenes_reader import NuScenesReader
-    from vip3d.data.splits import nonempty_split
-    from vip3d.checkpoint import load_checkpoint
+    from vip3d.checkpoint import load_checkpoint  # (torch)
+    from vip3d.data.dataset import scene_frames  # (torch)
 
     t_start = time.perf_counter()
     check_output_file(run.out)  # before the run, not after it
@@ -202,7 +205,6 @@ def predict(run: PredictRun) -> dict:
     samples: dict[str, SamplePredictions] = {}
     bar = None
     if run.progress:
-        from tqdm import tqdm
         bar = tqdm(total=total, desc=f"predict {run.method}", unit="frame")
     current = None
     t_model = 0.0
@@ -233,7 +235,6 @@ def predict(run: PredictRun) -> dict:
 
 def _version() -> str:
     try:
-        from importlib.metadata import version
         return version("simscenes-vip3d")
     except Exception:  # noqa: BLE001 - not installed as a distribution
         return "unknown"

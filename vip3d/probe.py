@@ -270,7 +270,7 @@ def fit_probe(X: np.ndarray, y: np.ndarray, n_classes: int, l2: float = 1e-2, ma
     features z = (x - mean) / std (fit split; a constant feature keeps std 1), with w_i = 1 / n_{y_i}
     (every class present weighs the same). Zero start, so the result is deterministic.
     """
-    import torch
+    import torch  # here, not at the top: `vip3d probe --help` reads this module
 
     X = torch.as_tensor(np.asarray(X, dtype=np.float64))
     yt = torch.as_tensor(np.asarray(y, dtype=np.int64))

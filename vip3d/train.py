@@ -34,17 +34,25 @@ from torch.utils.data import DataLoader
 from tqdm import tqdm
 
 from vip3d import distributed
-from vip3d.checkpoint import (CHECKPOINT, RESUME_KEYS, checkpoint_config, load_model_state, read_checkpoint,
-                              rng_state, save_checkpoint, set_rng_state)
+from vip3d.checkpoint import (
+    CHECKPOINT,
+    RESUME_KEYS,
+    checkpoint_config,
+    load_model_state,
+    read_checkpoint,
+    rng_state,
+    save_checkpoint,
+    set_rng_state,
+)
 from vip3d.config import Stage, ViP3DConfig
 from vip3d.criterion import ViP3DCriterion, build_criterion
 from vip3d.data.batch import ClipBatch
 from vip3d.data.cues import balanced_weights, cue_class_counts
 from vip3d.data.dataset import ClipDataset, collate_clips
 from vip3d.errors import NonFiniteError, UserError, naming
+from vip3d.files import write_text_atomic
 from vip3d.model import ViP3D, build_model
 from vip3d.output_paths import check_output_dir
-from vip3d.files import write_text_atomic
 from vip3d.weights import init_from_perception, read_weights
 
 METRICS = "metrics.jsonl"

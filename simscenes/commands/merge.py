@@ -13,7 +13,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Merge, and print a one-line summary."""
-    from simscenes.merge import merge_shards
+    from simscenes.merge import merge_shards  # here: keeps `simscenes merge --help` fast
 
     counts = merge_shards(args.out, args.parts)
     print(f"{args.out}: {counts['scene']} scenes, {counts['sample']} samples, "

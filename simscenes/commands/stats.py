@@ -6,6 +6,8 @@ import json
 from pathlib import Path
 
 from simscenes.commands import add_dataset_argument, dataset_root
+from simscenes.errors import UserError
+from vip3d.files import write_bytes_atomic
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -17,9 +19,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Read the dataset, fit the classifiers on train scenes, print the table (and JSON) for val."""
     root = dataset_root(args)
-    from simscenes.errors import UserError
-    from simscenes.stats import format_table, intent_readability, tracks_from_dataset
-    from vip3d.files import write_bytes_atomic
+    from simscenes.stats import format_table, intent_readability, tracks_from_dataset  # here: keeps `simscenes stats --help` fast
 
     tracks, splits = tracks_from_dataset(root)
     if not isinstance(splits, dict):

@@ -6,6 +6,7 @@ import argparse
 import sys
 
 from simscenes.commands import add_dataset_argument, dataset_root
+from simscenes.errors import UserError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -19,8 +20,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Validate and print the problems (or a one-line OK)."""
     root = dataset_root(args)
-    from simscenes.errors import UserError
-    from simscenes.validate import find_table_dir, validate_dataset
+    from simscenes.validate import find_table_dir, validate_dataset  # here: keeps `simscenes validate --help` fast
 
     if args.max_problems < 0:
         raise UserError(f"--max-problems must be >= 0, got {args.max_problems}")

@@ -26,7 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Write the recording (and pictures) and print where they are."""
-    from simscenes.view import view_scene
+    from simscenes.view import view_scene  # here: keeps `simscenes view --help` fast
 
     written = view_scene(dataset_root(args), args.scene, args.output, args.png_dir, args.keyframes,
                          images=not args.no_images, progress=not args.no_progress, version=args.version)

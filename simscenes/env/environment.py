@@ -35,6 +35,12 @@ from simscenes.env.ego import META_ACTIONS, DrivenEgo, MetaController, bicycle_s
 from simscenes.env.observation import LaneIndex, agents_array, observation_space
 from simscenes.env.online import OnlineCues
 from simscenes.scene import Keyframe, ego_pose, scene_start_us
+from simscenes.scene import dataset_town
+from simscenes.scene import build_world
+from simscenes.env.pictures import birdseye, mosaic
+from simscenes.scene import SceneRecord
+from simscenes.env.episode import write_episode
+from simscenes.generate import _renderer
 
 ZFAR_M = 200.0  # the renderer's far plane [m]: the largest depth
 ARRIVAL_MARGIN_M = 5.0  # the ego has arrived when its centre is this close to its route's end [m]
@@ -81,7 +87,6 @@ class SimScenesEnv(gym.Env):
         else:
             self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.metadata = {**self.metadata, "render_fps": cfg["policy_frequency"]}
-        from simscenes.scene import dataset_town
 
         wcfg = self.world_cfg
         self.town = dataset_town(wcfg, cfg["dataset_seed"], wcfg.town_kinds.index(cfg["town"]), cfg["town_index"])
@@ -96,7 +101,6 @@ class SimScenesEnv(gym.Env):
         super().reset(seed=seed)
         if repr(self.config) != self._applied:
             self._define_spaces()
-        from simscenes.scene import build_world
 
         self.scene_seed = int(self.np_random.integers(2 ** 31 - 1))
         for attempt in range(self.world_cfg.max_attempts):
@@ -167,7 +171,6 @@ class SimScenesEnv(gym.Env):
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; make the env with render_mode='rgb_array'")
             return None
-        from simscenes.env.pictures import birdseye, mosaic
 
         view = self.config["render_view"]
         if view == "auto":
@@ -185,7 +188,6 @@ class SimScenesEnv(gym.Env):
     # ---- the episode as a nuScenes scene ----
     def scene_record(self, name: str = "scene-0000"):
         """The episode so far as a SceneRecord (its 2 Hz keyframes), for the dataset writer."""
-        from simscenes.scene import SceneRecord
 
         base = scene_start_us(self.scene_seed)
         intents = self.cues.intents(self.world, self.statics,
@@ -194,7 +196,6 @@ class SimScenesEnv(gym.Env):
 
     def write_scene(self, out_dir, name: str = "scene-0000") -> dict:
         """Write the episode so far as a one-scene nuScenes-format dataset under `out_dir` (new or empty)."""
-        from simscenes.env.episode import write_episode
 
         return write_episode(self, out_dir, name)
 
@@ -230,7 +231,6 @@ class SimScenesEnv(gym.Env):
                                            list(self.current)))
 
     def _render_cameras(self):
-        from simscenes.generate import _renderer
 
         renderer = _renderer(self.config["observation"]["camera_scale"], self.config["cue_scale"])
         key = (self._episode, len(self._visuals))

@@ -13,14 +13,12 @@ import shutil
 from pathlib import Path
 
 from simscenes.errors import UserError
+from simscenes.generate import GENERATOR_VERSION, STATE_DIR, GenerateConfig, _commit, config_record, render_and_stage
+from simscenes.writer.dataset import assemble_dataset
 
 
 def write_episode(env, out_dir, name: str = "scene-0000") -> dict:
     """Write `env`'s episode so far under `out_dir` (which must be new or empty); returns table counts."""
-    from simscenes.generate import (GENERATOR_VERSION, STATE_DIR, GenerateConfig, _commit, config_record,
-                                    render_and_stage)
-    from simscenes.writer.dataset import assemble_dataset
-
     if env.world is None or not env.keyframes:
         raise UserError("no episode to write: call reset() first")
     out = Path(out_dir)

@@ -2,6 +2,10 @@
 from __future__ import annotations
 
 from simscenes.town.town import Town
+from simscenes.town.intersection import build_intersection
+from simscenes.town.intersection import build_tjunction
+from simscenes.town.roundabout import build_roundabout
+from simscenes.town.arterial import build_arterial
 
 TOWN_BUILDERS = ("intersection", "tjunction", "roundabout", "arterial")
 
@@ -10,16 +14,12 @@ def build_town(kind: str, seed: int, name: str | None = None) -> Town:
     """Build a town of `kind` ("intersection", "tjunction", "roundabout", "arterial") from `seed`."""
     name = name or f"simtown-{kind}-{seed}"
     if kind == "intersection":
-        from simscenes.town.intersection import build_intersection
         return build_intersection(name, seed)
     if kind == "tjunction":
-        from simscenes.town.intersection import build_tjunction
         return build_tjunction(name, seed)
     if kind == "roundabout":
-        from simscenes.town.roundabout import build_roundabout
         return build_roundabout(name, seed)
     if kind == "arterial":
-        from simscenes.town.arterial import build_arterial
         return build_arterial(name, seed)
     raise ValueError(f"unknown town kind {kind!r}; choose from {', '.join(TOWN_BUILDERS)}")
 

@@ -10,7 +10,8 @@ import numpy as np
 import torch
 
 from vip3d.baselines.predictor import AgentBatch, PredictorConfig
-from vip3d.data.maps import MapPieces, polylines_near
+from vip3d.data.maps import MapPieces, cached_map_pieces, polylines_near
+from vip3d.errors import UserError
 
 
 def agent_pose(xy: np.ndarray, yaw: float, z: float = 0.0) -> np.ndarray:
@@ -129,7 +130,6 @@ def gt_past_xy(reader, agents, steps: int) -> np.ndarray:
 def gt_training_batch(gt, split: str, cfg: PredictorConfig, resolution_m: float = 1.0,
                       vectors: int = 10) -> AgentBatch:
     """Predictor training data from the GT trajectories of a split (the traditional pipeline's)."""
-    from vip3d.data.maps import cached_map_pieces
 
     batches = []
     for token in gt.sample_tokens(split):
@@ -147,6 +147,5 @@ def gt_training_batch(gt, split: str, cfg: PredictorConfig, resolution_m: float 
             future_xy=np.array([a.future_xy[:cfg.future_steps] for a in agents]),
             future_valid=np.array([a.future_valid[:cfg.future_steps] for a in agents]), ego_yaw=ego_yaw))
     if not batches:
-        from vip3d.errors import UserError
         raise UserError(f"split {split!r} has no agent with a future to train the trajectory predictor on")
     return concat_batches(batches)

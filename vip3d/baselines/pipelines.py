@@ -15,18 +15,24 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
-from vip3d.baselines.inputs import build_agent_batch, frame_yaws, motion_yaws, to_global
+from vip3d.baselines.inputs import build_agent_batch, concat_batches, frame_yaws, motion_yaws, to_global
 from vip3d.baselines.predictor import TrajectoryPredictor, load_predictor
 from vip3d.baselines.trackers import CenterPointTracker, Detections, KalmanTracker, Track, TrackerConfig
+from vip3d.data.dataset import scene_frames
 from vip3d.data.geometry import matrix_to_quat
+from vip3d.data.maps import cached_map_pieces
+from vip3d.errors import UserError
 from vip3d.global_frame import ego_to_global, frame_prediction_to_global, yaw_matrix
+from vip3d.inference import StreamingInference
+from vip3d.metrics.epa import match_agents
 from vip3d.metrics.results_file import SamplePredictions
+from vip3d.model.boxes import circle_nms, decode_boxes
 
 
 def map_pieces(frame_reader, token: str, data_cfg):
     """The map pieces of the sample's location at the data config's resolution (None without a map)."""
-    from vip3d.data.maps import cached_map_pieces
     info = frame_reader.sample(token)
     path = frame_reader.map_path(info.location)
     return cached_map_pieces(path, data_cfg.map_resolution_m, data_cfg.vectors_per_polyline) if path.is_file() else None
@@ -35,7 +41,6 @@ def map_pieces(frame_reader, token: str, data_cfg):
 def detect(model, frame, T_global_ego: np.ndarray, with_features: bool = False) -> Detections:
     """Single-frame detections of the ViP3D detector (empty track state, HeadConfig.nms_radius_m's
     circle NMS), global frame."""
-    from vip3d.model.boxes import circle_nms, decode_boxes
 
     state = model.tracker.initial_state(1, frame.images.device)
     out = model.forward_frame(frame, state)
@@ -166,7 +171,6 @@ class QueryTrackPipeline:
 
     def __init__(self, model, cfg, predictor: TrajectoryPredictor | None, reader, use_queries: bool,
                  past_steps: int | None = None):
-        from vip3d.inference import StreamingInference
         self.stream = StreamingInference(model, cfg)
         self.model, self.cfg, self.predictor, self.reader, self.use_queries = model, cfg, predictor, reader, use_queries
         self.past_steps = past_steps if past_steps is not None else predictor.cfg.past_steps
@@ -213,7 +217,6 @@ def build_baseline_pipeline(method: str, model, cfg, predictor_path, device: str
     traditional trackers (None: the checkpoint's tracker birth_score and miss_score); ``frame_heading``
     of the traditional pipelines' predictor frame (``track_inputs``); ``detections``: their detector's
     boxes per sample token, shared across runs (``TraditionalPipeline``)."""
-    from vip3d.errors import UserError
 
     predictor = load_predictor(predictor_path, device)
     if reader is None:
@@ -242,16 +245,11 @@ def tracked_training_batch(model, cfg, reader, gt, split: str, pcfg, use_queries
     the current centre (Hungarian, <= ``match_threshold_m``), and that agent's GT future is the
     target; the inputs are the track's own past centres (and its detached query).
     """
-    from vip3d.baselines.inputs import concat_batches
-    from vip3d.data.dataset import scene_frames
-    from vip3d.errors import UserError
-    from vip3d.metrics.epa import match_agents
 
     pipe = QueryTrackPipeline(model, cfg, None, reader, use_queries, past_steps=pcfg.past_steps)
     batches, current = [], None
     frames = scene_frames(reader, split, cfg.data)
     if progress:
-        from tqdm import tqdm
         frames = tqdm(frames, desc="tracks for predictor", unit="frame")
     with torch.no_grad():
         for frame in frames:

@@ -18,14 +18,19 @@ from __future__ import annotations
 
 import time
 from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
 
+from vip3d.config import PredictionConfig, PredictionFrame
 from vip3d.errors import UserError
 from vip3d.files import atomic_path
+from vip3d.model.decoders.base import AgentContext, TrajectoryTarget
+from vip3d.model.decoders.goal import GoalDecoder
+from vip3d.model.decoders.heatmap import HeatmapDecoder
 from vip3d.safe_load import safe_torch_load
 
 
@@ -110,9 +115,6 @@ class TrajectoryPredictor(nn.Module):
                                       nn.Linear(2 * c, cfg.num_modes * cfg.future_steps * 2))
             self.mode = nn.Sequential(nn.Linear(2 * c, c), nn.ReLU(), nn.Linear(c, cfg.num_modes))
         else:
-            from vip3d.config import PredictionConfig, PredictionFrame
-            from vip3d.model.decoders.goal import GoalDecoder
-            from vip3d.model.decoders.heatmap import HeatmapDecoder
             pcfg = PredictionConfig(hidden_dim=c, num_modes=cfg.num_modes, future_steps=cfg.future_steps,
                                     frame=PredictionFrame.ALLOCENTRIC)  # the inputs are already in our frame
             self.z_proj = nn.Linear(2 * c, c)
@@ -120,7 +122,6 @@ class TrajectoryPredictor(nn.Module):
 
     def _context(self, b: AgentBatch, z: torch.Tensor):
         """The model decoders' AgentContext: one query per agent, at the origin of its own frame."""
-        from vip3d.model.decoders.base import AgentContext
         a = len(b)
         return AgentContext(self.z_proj(z)[:, None], z.new_zeros(a, 1, 2), z.new_zeros(a, 1),
                             z.new_zeros(a, 1, self.cfg.hidden_dim), torch.ones(a, 1, dtype=torch.bool, device=z.device),
@@ -158,7 +159,6 @@ class TrajectoryPredictor(nn.Module):
     def training_loss(self, b: AgentBatch) -> torch.Tensor:
         """The training loss on a batch with futures."""
         if self.decoder is not None:
-            from vip3d.model.decoders.base import TrajectoryTarget
             a = len(b)
             out = self.decoder(self._context(b, self.encode(b)))
             target = TrajectoryTarget(torch.arange(a), torch.zeros(a, dtype=torch.long), b.future, b.future_valid,
@@ -230,7 +230,6 @@ def save_predictor(path, model: TrajectoryPredictor, info: dict | None = None) -
 
 def load_predictor(path, device: str = "cpu") -> TrajectoryPredictor:
     """A predictor written by ``save_predictor`` (eval mode)."""
-    from pathlib import Path
     path = Path(path)
     if not path.is_file():
         raise UserError(f"{path}: predictor checkpoint not found (train one with `vip3d experiments`)")

@@ -17,7 +17,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Export; prints the file, its size and sha256."""
-    from vip3d.weights import export_weights
+    from vip3d.weights import export_weights  # torch at import: keeps `vip3d export-weights --help` fast
 
     if args.out.exists() and args.out.is_dir():
         raise UserError(f"{args.out}: is a folder; give the weights file's path")

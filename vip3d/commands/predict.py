@@ -44,7 +44,7 @@ def _shard(text: str) -> tuple[int, int]:
 
 def run(args: argparse.Namespace) -> int:
     """Run the pipeline and write the results file."""
-    import torch
+    import torch  # here, not at the top: keeps `vip3d predict --help` fast
 
     torch.set_num_threads(max(1, args.threads))
     summary = predict(PredictRun(checkpoint=args.checkpoint, data_dir=args.data, out=args.out, split=args.split,

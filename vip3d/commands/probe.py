@@ -22,8 +22,20 @@ from vip3d.data.splits import split_scene_names
 from vip3d.errors import UserError
 from vip3d.files import write_text_atomic
 from vip3d.predict import DETECTION_MIN_SCORE, DetectionPipeline
-from vip3d.probe import (BANDS, BOX_FEATURES, CLASS_NAMES, COUNTS, MATCH_THRESHOLD_M, MAX_RANGE_M, SOURCES, FrameBoxes,
-                         format_table, frame_samples, probe_report, watch_traffic_rad)
+from vip3d.probe import (
+    BANDS,
+    BOX_FEATURES,
+    CLASS_NAMES,
+    COUNTS,
+    MATCH_THRESHOLD_M,
+    MAX_RANGE_M,
+    SOURCES,
+    FrameBoxes,
+    format_table,
+    frame_samples,
+    probe_report,
+    watch_traffic_rad,
+)
 
 
 @dataclass(frozen=True)
@@ -69,8 +81,8 @@ def collect_samples(run: ProbeRun, model, cfg, reader, gt, scenes: list[str], wa
     """ProbeSamples of ``scenes`` (streamed in order, state reset per scene) and per-class match counts."""
     import torch  # these three import torch: here, `vip3d probe --help` stays fast
 
-    from vip3d.data.dataset import scene_frames
-    from vip3d.inference import StreamingInference
+    from vip3d.data.dataset import scene_frames  # (torch)
+    from vip3d.inference import StreamingInference  # (torch)
 
     stream = StreamingInference(model, cfg) if run.source == "tracks" else None
     samples, counts, current, history = [], {}, None, {}

@@ -38,9 +38,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Train; prints a one-line summary. Exit 0 on success."""
-    import torch
+    import torch  # these two load torch: here, `vip3d train --help` stays fast
 
-    from vip3d.train import TrainRun, train
+    from vip3d.train import TrainRun, train  # (torch)
 
     if not args.data.is_dir():
         raise UserError(f"{args.data}: dataset directory not found")

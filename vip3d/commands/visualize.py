@@ -4,6 +4,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from vip3d.errors import UserError
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of `vip3d visualize`."""
@@ -31,7 +33,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Write the recording and pictures, then print where they are and how to open them."""
-    from vip3d.errors import UserError
+    # matplotlib and rerun load with these: here, `vip3d visualize --help` stays fast
     from vip3d.viz.outputs import VisualizeRequest, pick_scene, visualize
     from vip3d.viz.recording import RecordingOptions
     from vip3d.viz.results import load_results

@@ -20,11 +20,11 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Polygon
 from PIL import Image, ImageDraw
 
+from vip3d.data.geometry import apply_xy, invert
 from vip3d.errors import UserError
 from vip3d.files import atomic_path
 from vip3d.viz import colors
 from vip3d.viz.blueprint import GRID_ORDER
-from vip3d.data.geometry import apply_xy, invert
 from vip3d.viz.geometry import box_corners, box_footprint, project_box
 from vip3d.viz.hdmap import MapView
 from vip3d.viz.results import PredictedAgent

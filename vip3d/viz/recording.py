@@ -26,11 +26,11 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 
+from vip3d.data.geometry import yaw_to_quat
 from vip3d.errors import UserError
 from vip3d.files import atomic_path
 from vip3d.viz import colors
 from vip3d.viz.blueprint import default_blueprint
-from vip3d.data.geometry import yaw_to_quat
 from vip3d.viz.geometry import box_corners, project_box
 from vip3d.viz.results import PredictedAgent
 from vip3d.viz.scene import AgentView, CameraView, FrameView, SceneView

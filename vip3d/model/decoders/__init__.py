@@ -5,6 +5,8 @@ from vip3d.config import DecoderKind, PredictionConfig
 from vip3d.errors import UserError
 from vip3d.model.decoders.base import AgentContext, TrajectoryDecoder, TrajectoryOutput, TrajectoryTarget
 from vip3d.model.decoders.regression import RegressionDecoder
+from vip3d.model.decoders.goal import GoalDecoder
+from vip3d.model.decoders.heatmap import HeatmapDecoder
 
 __all__ = ["AgentContext", "TrajectoryDecoder", "TrajectoryOutput", "TrajectoryTarget", "RegressionDecoder", "build_decoder"]
 
@@ -13,11 +15,8 @@ def build_decoder(cfg: PredictionConfig) -> TrajectoryDecoder:
     """The decoder ``cfg.decoder`` names (add a branch here for a new DecoderKind)."""
     if cfg.decoder is DecoderKind.REGRESSION:
         return RegressionDecoder(cfg)
-    # imported here so that a decoder module being worked on cannot break the others
     if cfg.decoder is DecoderKind.GOAL:
-        from vip3d.model.decoders.goal import GoalDecoder
         return GoalDecoder(cfg)
     if cfg.decoder is DecoderKind.HEATMAP:
-        from vip3d.model.decoders.heatmap import HeatmapDecoder
         return HeatmapDecoder(cfg)
     raise UserError(f"trajectory decoder '{cfg.decoder.value}' is not available; use 'regression'")
