@@ -14,7 +14,6 @@ existing folder is an error.
 from __future__ import annotations
 
 import dataclasses
-import enum
 import hashlib
 import json
 import math
@@ -31,10 +30,19 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")  # before anything imports 
 
 from simscenes import run_safety
 from simscenes.errors import UserError, naming
+from simscenes.hdmap import town_to_hd_map
+from simscenes.ray_executor import check_ray_installed, ray_scenes
 from simscenes.writer.config import WriterConfig
 from simscenes.writer.dataset import assemble_dataset, split_scenes
-from simscenes.writer.jsonio import atomic_write_bytes, atomic_write_json, round_floats
+from simscenes.writer.jsonio import atomic_write_json, round_floats
 from simscenes.writer.scene_writer import SceneWriter
+from vip3d.files import write_bytes_atomic
+from vip3d.jsonable import jsonable
+from simscenes import config as world
+from simscenes.scene import town_for_scene
+from simscenes.scene import simulate_scene
+from tqdm import tqdm
+import multiprocessing as mp
 
 GENERATOR_VERSION = "simscenes 0.1.0"
 STATE_DIR = ".simscenes"
@@ -100,8 +108,6 @@ class GenerateConfig:
         if self.address is not None and self.executor != "ray":
             raise UserError("--address is the Ray cluster to join: give it with --executor ray")
         if self.executor == "ray":
-            from simscenes.ray_executor import check_ray_installed
-
             check_ray_installed()  # before the output folder is touched
 
     @property
@@ -128,30 +134,10 @@ def scene_name(index: int) -> str:
     return f"scene-{index:04d}"
 
 
-def _jsonable(obj):
-    """Plain JSON structure of a config (dataclasses, enums, numpy, tuples, paths)."""
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return {f.name: _jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
-    if isinstance(obj, enum.Enum):
-        return _jsonable(obj.value)
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, Path):
-        return str(obj)
-    return obj
-
-
 # ---- the world and the renderer (simscenes.config / simscenes.scene / renderers.renderer) ----
 
 def world_config(cfg: GenerateConfig):
     """The preset's WorldConfig with the overrides applied (unknown preset or field: UserError)."""
-    from simscenes import config as world
 
     presets = world.PRESETS
     if cfg.preset not in presets:
@@ -176,7 +162,7 @@ def config_record(cfg: GenerateConfig) -> dict:
     """Everything that determines the dataset's bytes except the number of scenes."""
     record = {"generator_version": GENERATOR_VERSION, "preset": cfg.preset, "seed": cfg.seed,
               "hide_cues": cfg.hide_cues, "version": cfg.version_dir, "rig_scale": cfg.rig_scale,
-              "world": _jsonable(world_config(cfg)), "writer": _jsonable(cfg.writer)}
+              "world": jsonable(world_config(cfg)), "writer": jsonable(cfg.writer)}
     # Recorded only when not realistic (absent = 1.0): datasets made before the option existed keep
     # their config hash, so they still resume and their bytes stay the same.
     if cfg.cue_scale != 1.0:
@@ -195,6 +181,7 @@ _PROCESS_RENDERER = {}  # one SixCameraRenderer per process, rig scale and cue s
 def _renderer(scale: float, cue_scale: float = 1.0):
     key = (scale, cue_scale)
     if key not in _PROCESS_RENDERER:
+        # OpenGL loads with the renderer: only in a process that renders (merge and the env import this module)
         from renderers.renderer import SixCameraRenderer
         from renderers.rig import nuscenes_rig
 
@@ -204,7 +191,6 @@ def _renderer(scale: float, cue_scale: float = 1.0):
 
 def _town_for_scene(wcfg, dataset_seed: int, index: int):
     """The town scene `index` plays in (the world decides which towns a dataset spans)."""
-    from simscenes.scene import town_for_scene
 
     return town_for_scene(wcfg, dataset_seed, index)
 
@@ -214,7 +200,7 @@ _PROCESS_SILHOUETTES = {}  # one silhouette counter (asset cache) per process, r
 
 def _visibility(cfg: GenerateConfig, frames, T_global_ego, visuals, hide_cues: bool) -> dict[int, float]:
     """Visible fraction per instance id from the instance masks, for agents the writer may annotate."""
-    from renderers.visibility import SilhouetteCounter, visibility_fractions
+    from renderers.visibility import SilhouetteCounter, visibility_fractions  # trimesh: only where scenes are rendered
 
     renderer = _renderer(cfg.rig_scale, cfg.cue_scale)
     key = (cfg.rig_scale, cfg.cue_scale)
@@ -237,7 +223,6 @@ def _visibility(cfg: GenerateConfig, frames, T_global_ego, visuals, hide_cues: b
 
 def generate_scene(cfg: GenerateConfig, index: int) -> dict[str, float]:
     """Simulate, render and write scene `index`, then move it into `cfg.out_dir`; returns timings [s]."""
-    from simscenes.scene import simulate_scene
 
     t_start = time.perf_counter()
     cpu_start = time.process_time()
@@ -305,7 +290,7 @@ def render_and_stage(cfg: GenerateConfig, record, town, name: str, description: 
     t_written = time.perf_counter()
     parts = writer.finish(record.intents)
     parts["config_hash"] = config_hash(config_record(cfg))
-    map_bytes = (json.dumps(_jsonable(town.hd_map()), sort_keys=True, allow_nan=False) + "\n").encode()
+    map_bytes = (json.dumps(jsonable(town_to_hd_map(town)), sort_keys=True, allow_nan=False) + "\n").encode()
     with naming(staging / "maps" / "expansion" / f"{town.name}.json"):
         (staging / "maps" / "expansion").mkdir(parents=True, exist_ok=True)
         (staging / "maps" / "expansion" / f"{town.name}.json").write_bytes(map_bytes)
@@ -325,8 +310,17 @@ def _commit(staging: Path, out: Path, name: str, parts_bytes: bytes) -> None:
         target = out / path.relative_to(staging)
         target.parent.mkdir(parents=True, exist_ok=True)
         os.replace(path, target)
-    atomic_write_bytes(out / STATE_DIR / "scenes" / f"{name}.json", parts_bytes)
+    write_bytes_atomic(out / STATE_DIR / "scenes" / f"{name}.json", parts_bytes)
     shutil.rmtree(staging, ignore_errors=True)
+
+
+def traced_scene(cfg: GenerateConfig, index: int) -> tuple[int, dict]:
+    """One scene in a Ray worker (simscenes.ray_executor); its timings say which process made it and
+    whether that process built its renderer for it (only for its first scene)."""
+    built = (cfg.rig_scale, cfg.cue_scale) not in _PROCESS_RENDERER
+    timings = generate_scene(cfg, index)
+    timings.update(pid=os.getpid(), renderer_built=built)
+    return index, timings
 
 
 def _scene_job(args) -> tuple[int, dict]:
@@ -434,15 +428,12 @@ def _generate_locked(cfg: GenerateConfig, record: dict) -> dict:
                         "pass a larger --scenes or use a new --out folder")
     todo = [i for i in cfg.indices if _load_parts(out, scene_name(i), digest) is None]
     timings: dict[int, dict] = {}
-    from tqdm import tqdm
 
     bar = tqdm(total=len(cfg.indices), initial=len(cfg.indices) - len(todo), unit="scene", desc="generate",
                disable=not cfg.progress)
     try:
         if cfg.executor == "ray":
-            from simscenes.ray_executor import ray_scenes
-
-            for i, t in ray_scenes(cfg, todo):
+            for i, t in ray_scenes(cfg, todo, traced_scene):
                 timings[i] = t
                 bar.update(1)
         elif cfg.workers == 1 or len(todo) <= 1:
@@ -450,7 +441,6 @@ def _generate_locked(cfg: GenerateConfig, record: dict) -> dict:
                 timings[i] = generate_scene(cfg, i)
                 bar.update(1)
         else:
-            import multiprocessing as mp
 
             # spawn: every worker starts clean and builds its own OpenGL context and renderer.
             with mp.get_context("spawn").Pool(min(cfg.workers, len(todo)), initializer=run_safety.init_pool_worker,

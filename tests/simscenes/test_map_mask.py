@@ -6,6 +6,7 @@ import numpy as np
 import shapely
 from PIL import Image
 
+from simscenes.hdmap import town_to_hd_map
 from simscenes.town import build_town
 from simscenes.writer.map_mask import MARGIN_M, semantic_prior_mask
 
@@ -35,7 +36,7 @@ def test_a_rectangle_by_hand():
 
 def test_a_town_mask_is_its_drivable_area_and_walkways():
     town = build_town("tjunction", 3, "simtown-tjunction-0")
-    hd_map = town.hd_map()
+    hd_map = town_to_hd_map(town)
     raster = semantic_prior_mask(hd_map)
     px = _pixels(raster) == 255
     nodes = {n["token"]: (n["x"], n["y"]) for n in hd_map["node"]}

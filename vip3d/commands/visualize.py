@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from vip3d.commands import add_dataset_version_argument
+from vip3d.errors import UserError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -36,7 +37,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Write the recording and pictures, then print where they are and how to open them."""
-    from vip3d.errors import UserError
+    # matplotlib and rerun load with these: here, `vip3d visualize --help` stays fast
     from vip3d.viz.outputs import VisualizeRequest, pick_scene, require_output, visualize
     from vip3d.viz.recording import RecordingOptions
     from vip3d.viz.results import load_results
