@@ -179,7 +179,6 @@ def bench_train(args) -> dict:
     """Seconds per step, 1 process vs 2 gloo processes at one global batch; the all-reduce's share."""
     import socket
 
-    import torch
     import torch.multiprocessing as tmp_mp
 
     from vip3d.config import get_preset

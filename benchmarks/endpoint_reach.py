@@ -20,8 +20,8 @@ import json
 
 import numpy as np
 
-from vip3d.data.splits import split_scene_names
 from vip3d.data.ground_truth import GroundTruth
+from vip3d.data.splits import split_scene_names
 from vip3d.evaluate import EvalConfig, gt_arrays
 from vip3d.metrics.detection import quaternion_yaws
 from vip3d.metrics.epa import match_agents
@@ -111,7 +111,7 @@ def main() -> None:
     ap.add_argument("--split", default="val")
     ap.add_argument("--by", choices=("displacement", "heading"), default="displacement",
                     help="bin the matched agents by their 6 s displacement, or by their predicted box's "
-                         "heading error (agents that go at least %.0f m)" % MOVED_M)
+                         f"heading error (agents that go at least {MOVED_M:.0f} m)")
     args = ap.parse_args()
     cfg = EvalConfig()
     rows = matched_rows(load_results(args.results), GroundTruth(args.data, future_steps=cfg.future_steps),

@@ -71,9 +71,9 @@ def main() -> int:
 
     from vip3d.baselines.pipelines import tracked_training_batch
     from vip3d.baselines.predictor import train_predictor
+    from vip3d.checkpoint import load_checkpoint
     from vip3d.data.ground_truth import GroundTruth
     from vip3d.experiments.options import PRESETS
-    from vip3d.checkpoint import load_checkpoint
 
     torch.set_num_threads(args.threads)
     preset = PRESETS["cpu-small"]

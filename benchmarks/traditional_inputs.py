@@ -43,12 +43,17 @@ def main() -> int:
     import torch
 
     from vip3d.baselines.inputs import motion_yaws
-    from vip3d.baselines.pipelines import build_baseline_pipeline, map_pieces, predict_trajectories, track_inputs
+    from vip3d.baselines.pipelines import (
+        build_baseline_pipeline,
+        map_pieces,
+        predict_trajectories,
+        track_inputs,
+    )
+    from vip3d.checkpoint import load_checkpoint
     from vip3d.data.dataset import scene_frames
     from vip3d.data.ground_truth import GroundTruth
     from vip3d.metrics.epa import match_agents
     from vip3d.metrics.prediction import min_fde_k
-    from vip3d.checkpoint import load_checkpoint
 
     torch.set_num_threads(args.threads)
     model, cfg = load_checkpoint(args.checkpoint)

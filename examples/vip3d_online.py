@@ -107,7 +107,7 @@ def score(keyframes, predictions, future_steps: int, gt_range_m: float) -> dict[
         T_ego = np.linalg.inv(keyframes[k].T_global_ego)
         for c, name in enumerate(CLASSES):
             gt = [a for a in keyframes[k].agents if class_index(a.category) == c
-                  and np.abs((T_ego[:2, :2] @ a.translation[:2] + T_ego[:2, 3])).max() <= gt_range_m]
+                  and np.abs(T_ego[:2, :2] @ a.translation[:2] + T_ego[:2, 3]).max() <= gt_range_m]
             gt_xy = np.array([a.translation[:2] for a in gt]).reshape(-1, 2)
             fut = np.zeros((len(gt), future_steps, 2))
             fut_ok = np.zeros((len(gt), future_steps), bool)

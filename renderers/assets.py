@@ -84,7 +84,9 @@ class SoupBuilder:
 
     def build(self) -> TriangleSoup:
         """The accumulated soup (float32 arrays)."""
-        cat = lambda xs, d: np.concatenate(xs).astype(np.float32) if xs else np.zeros((0, d), np.float32)
+        def cat(xs, d):
+            return np.concatenate(xs).astype(np.float32) if xs else np.zeros((0, d), np.float32)
+
         groups = {g: np.concatenate(ix) for g, ix in self.groups.items()}
         return TriangleSoup(cat(self._pos, 3), cat(self._nrm, 3), cat(self._col, 4), groups, list(self.parts),
                             list(self.lamp_parts))

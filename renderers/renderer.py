@@ -12,8 +12,8 @@ camera's frustum are hidden for that camera; the lit pass uses a Lambert shader 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 
@@ -96,7 +96,7 @@ def effective_lamps(agent: AgentVisual, hide_cues: bool) -> LampState:
     return lamps
 
 
-def _primitive_mesh(soup: TriangleSoup, colors: np.ndarray, material) -> "pyrender.Mesh":
+def _primitive_mesh(soup: TriangleSoup, colors: np.ndarray, material) -> pyrender.Mesh:
     prim = pyrender.Primitive(positions=soup.positions, normals=soup.normals, color_0=colors,
                               material=material, mode=pyrender.constants.GLTF.TRIANGLES)
     return pyrender.Mesh(primitives=[prim])

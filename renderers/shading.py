@@ -32,7 +32,7 @@ class LambertProgramCache(ShaderProgramCache):
         return len(self._program_cache)
 
 
-def install_lambert(offscreen: "pyrender.OffscreenRenderer") -> LambertProgramCache:
+def install_lambert(offscreen: pyrender.OffscreenRenderer) -> LambertProgramCache:
     """Make `offscreen` use the Lambert lit shader; returns the new cache."""
     inner = getattr(offscreen, "_renderer", None)
     old = getattr(inner, "_program_cache", None)

@@ -19,7 +19,7 @@ denominator, as in nuScenes ("fraction of the annotation visible in all six imag
 """
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 import shapely

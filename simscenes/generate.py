@@ -28,21 +28,22 @@ import numpy as np
 
 os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")  # before anything imports OpenGL
 
+import multiprocessing as mp
+
+from tqdm import tqdm
+
+from simscenes import config as world
 from simscenes import run_safety
 from simscenes.errors import UserError, naming
 from simscenes.hdmap import town_to_hd_map
 from simscenes.ray_executor import check_ray_installed, ray_scenes
+from simscenes.scene import simulate_scene, town_for_scene
 from simscenes.writer.config import WriterConfig
 from simscenes.writer.dataset import assemble_dataset, split_scenes
 from simscenes.writer.jsonio import atomic_write_json, round_floats
 from simscenes.writer.scene_writer import SceneWriter
 from vip3d.files import write_bytes_atomic
 from vip3d.jsonable import jsonable
-from simscenes import config as world
-from simscenes.scene import town_for_scene
-from simscenes.scene import simulate_scene
-from tqdm import tqdm
-import multiprocessing as mp
 
 GENERATOR_VERSION = "simscenes 0.1.0"
 STATE_DIR = ".simscenes"
@@ -200,7 +201,10 @@ _PROCESS_SILHOUETTES = {}  # one silhouette counter (asset cache) per process, r
 
 def _visibility(cfg: GenerateConfig, frames, T_global_ego, visuals, hide_cues: bool) -> dict[int, float]:
     """Visible fraction per instance id from the instance masks, for agents the writer may annotate."""
-    from renderers.visibility import SilhouetteCounter, visibility_fractions  # trimesh: only where scenes are rendered
+    from renderers.visibility import (  # trimesh: only where scenes are rendered
+        SilhouetteCounter,
+        visibility_fractions,
+    )
 
     renderer = _renderer(cfg.rig_scale, cfg.cue_scale)
     key = (cfg.rig_scale, cfg.cue_scale)

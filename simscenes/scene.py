@@ -12,13 +12,19 @@ from functools import lru_cache
 import numpy as np
 
 from renderers.types import AgentKind, AgentVisual, LampState, StaticWorld
-from simscenes.agents.population import StaticAgent, draw_vehicle, initial_vehicles, pedestrians, static_agents
+from simscenes.agents.geometry import boxes_overlap
 from simscenes.agents.pedestrians import Pedestrian
+from simscenes.agents.population import (
+    StaticAgent,
+    draw_vehicle,
+    initial_vehicles,
+    pedestrians,
+    static_agents,
+)
 from simscenes.agents.vehicles import CATEGORY, Vehicle, desired_speed
 from simscenes.agents.world import World
 from simscenes.config import WorldConfig
 from simscenes.cues import CueState, TurnSignal, lamp_sides, pedestrian_head_rel, signal_window, vehicle_cues
-from simscenes.agents.geometry import boxes_overlap
 from simscenes.town import Town, build_town
 
 BASE_TIMESTAMP_US = 1_700_000_000_000_000

@@ -7,12 +7,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from simscenes.errors import UserError
 from vip3d.errors import UserError as Vip3dUserError
 from vip3d.viz.outputs import VisualizeRequest, require_output, visualize
 from vip3d.viz.recording import RecordingOptions
 from vip3d.viz.scene import DatasetView
-
-from simscenes.errors import UserError
 
 
 def view_scene(root: Path, scene: str | None, output: Path | None, png_dir: Path | None = None,

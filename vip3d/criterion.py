@@ -37,11 +37,15 @@ import torch
 import torch.nn.functional as F
 
 from vip3d.config import LossConfig
-from vip3d.distributed import active, batch_div, batch_mean
 from vip3d.data.batch import ClipBatch, FrameBatch
 from vip3d.data.cues import CUE_ATTRIBUTES, cue_logit_slices
+from vip3d.distributed import active, batch_div, batch_mean
 from vip3d.matcher import HungarianMatcher, build_matcher
 from vip3d.model.boxes import encode_boxes
+from vip3d.model.decoders import TrajectoryDecoder, TrajectoryTarget
+from vip3d.model.image_aux import heatmap_loss, heatmap_targets
+from vip3d.model.tracker import TrackAssignment, TrackState
+from vip3d.model.vip3d import FrameOutput, ViP3D
 
 #: per box-code entry (x, y, z, log w, log l, log h, sin, cos, vx, vy): DETR3D's code weights
 BOX_CODE_WEIGHTS = (1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.2, 0.2)
@@ -51,10 +55,6 @@ FOCAL_ALPHA, FOCAL_GAMMA = 0.25, 2.0
 MATCH_CLS, MATCH_BOX = 2.0, 0.25
 #: a matched query's quality target is exp(-d / this), d its centre's distance to its agent [m]
 QUALITY_SCALE_M = 1.0
-from vip3d.model.decoders import TrajectoryDecoder, TrajectoryTarget
-from vip3d.model.image_aux import heatmap_loss, heatmap_targets
-from vip3d.model.tracker import TrackAssignment, TrackState
-from vip3d.model.vip3d import FrameOutput, ViP3D
 
 
 @dataclass

@@ -16,14 +16,13 @@ from dataclasses import dataclass
 
 import torch
 
+from vip3d.checkpoint import load_checkpoint
 from vip3d.config import BirthPass, ViP3DConfig
 from vip3d.data.batch import FrameBatch
-from vip3d.model import ViP3D
-from vip3d.model.vip3d import with_newborns
-from vip3d.model import track_rules
+from vip3d.model import ViP3D, track_rules
 from vip3d.model.boxes import decode_boxes
 from vip3d.model.tracker import TrackState
-from vip3d.checkpoint import load_checkpoint
+from vip3d.model.vip3d import with_newborns
 
 __all__ = ["FramePrediction", "StreamingInference", "load_checkpoint"]
 

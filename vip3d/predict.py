@@ -177,7 +177,9 @@ def build_pipeline(run: PredictRun, model, cfg, reader) -> Pipeline:
         return ViP3DPipeline(model, cfg)
     if run.method == "detections":
         return DetectionPipeline(model)
-    from vip3d.baselines.pipelines import build_baseline_pipeline  # torch at import: keeps `vip3d predict --help` fast
+    from vip3d.baselines.pipelines import (
+        build_baseline_pipeline,  # torch at import: keeps `vip3d predict --help` fast
+    )
     return build_baseline_pipeline(run.method, model, cfg, run.predictor, run.device, reader, run.track_scores,
                                    run.frame_heading, run.detections)
 

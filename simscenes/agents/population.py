@@ -9,8 +9,8 @@ import numpy as np
 from renderers.types import AgentKind
 from simscenes.agents.pedestrians import SIZE_RANGE, Pedestrian, kerb_path
 from simscenes.agents.vehicles import SIZES, Vehicle, desired_speed
-from simscenes.cues import TurnSignal
 from simscenes.config import WorldConfig
+from simscenes.cues import TurnSignal
 from simscenes.town.base import Route
 from simscenes.town.town import Town
 

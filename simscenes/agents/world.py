@@ -6,7 +6,7 @@ any machine.
 """
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -14,7 +14,15 @@ from simscenes.agents.junction import JunctionManager
 from simscenes.agents.lane_change import lane_change_step
 from simscenes.agents.pedestrians import Pedestrian, step_pedestrian
 from simscenes.agents.population import VehicleExtras, draw_vehicle, free_at
-from simscenes.agents.vehicles import A_MAX, A_MIN, LOOKAHEAD_M, Vehicle, desired_speed, idm_accel, path_leaders
+from simscenes.agents.vehicles import (
+    A_MAX,
+    A_MIN,
+    LOOKAHEAD_M,
+    Vehicle,
+    desired_speed,
+    idm_accel,
+    path_leaders,
+)
 from simscenes.config import WorldConfig
 from simscenes.town.town import Town
 
@@ -52,7 +60,7 @@ class World:
     # ---- one step ----
     def step(self, t_s: float, dt: float) -> None:
         """Advance everything from t_s to t_s + dt."""
-        cfg, town = self.cfg, self.town
+        town = self.town
         crossing = [p for p in self.peds if p.phase == "cross"]
         positions = {v.iid: v.s for v in self.vehicles}
         self.junction.update_positions(positions)

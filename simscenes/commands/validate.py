@@ -6,8 +6,8 @@ import argparse
 import sys
 
 from simscenes.commands import add_dataset_argument, dataset_root
-from vip3d.commands import add_dataset_version_argument
 from simscenes.errors import UserError
+from vip3d.commands import add_dataset_version_argument
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -20,7 +20,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Validate and print the problems (or a one-line OK)."""
     root = dataset_root(args)
-    from simscenes.validate import find_table_dir, validate_dataset  # here: keeps `simscenes validate --help` fast
+    from simscenes.validate import (  # here: keeps `simscenes validate --help` fast
+        find_table_dir,
+        validate_dataset,
+    )
 
     if args.max_problems < 0:
         raise UserError(f"--max-problems must be >= 0, got {args.max_problems}")

@@ -11,6 +11,7 @@ Registration happens on `import simscenes` and costs only gymnasium's import: en
 strings, the world and the renderer load on the first `gym.make`.
 """
 from __future__ import annotations
+
 from gymnasium.envs.registration import register, registry
 
 # registered id -> town kind (simscenes.config.TOWN_KINDS)

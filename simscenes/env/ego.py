@@ -53,7 +53,7 @@ class DrivenEgo(Vehicle):
         return self.xy.copy(), float(self.heading)
 
     @classmethod
-    def take_over(cls, ego: Vehicle) -> "DrivenEgo":
+    def take_over(cls, ego: Vehicle) -> DrivenEgo:
         """The same car (route, size, speed) at the pose its route puts it, now driven."""
         xy, heading = ego.pose()
         fields = {k: getattr(ego, k) for k in Vehicle.__dataclass_fields__ if not k.startswith("_")}

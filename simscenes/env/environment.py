@@ -32,15 +32,12 @@ from simscenes.agents.geometry import overlaps_any
 from simscenes.config import PRESETS
 from simscenes.env.config import default_config, merge_config
 from simscenes.env.ego import META_ACTIONS, DrivenEgo, MetaController, bicycle_step, project_on_route
+from simscenes.env.episode import write_episode
 from simscenes.env.observation import LaneIndex, agents_array, observation_space
 from simscenes.env.online import OnlineCues
-from simscenes.scene import Keyframe, ego_pose, scene_start_us
-from simscenes.scene import dataset_town
-from simscenes.scene import build_world
 from simscenes.env.pictures import birdseye, mosaic
-from simscenes.scene import SceneRecord
-from simscenes.env.episode import write_episode
 from simscenes.generate import _renderer
+from simscenes.scene import Keyframe, SceneRecord, build_world, dataset_town, ego_pose, scene_start_us
 
 ZFAR_M = 200.0  # the renderer's far plane [m]: the largest depth
 ARRIVAL_MARGIN_M = 5.0  # the ego has arrived when its centre is this close to its route's end [m]

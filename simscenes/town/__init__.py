@@ -1,11 +1,10 @@
 """Towns: lane graphs on highway-env's RoadNetwork with sidewalks, crosswalks and scenery."""
 from __future__ import annotations
 
-from simscenes.town.town import Town
-from simscenes.town.intersection import build_intersection
-from simscenes.town.intersection import build_tjunction
-from simscenes.town.roundabout import build_roundabout
 from simscenes.town.arterial import build_arterial
+from simscenes.town.intersection import build_intersection, build_tjunction
+from simscenes.town.roundabout import build_roundabout
+from simscenes.town.town import Town
 
 TOWN_BUILDERS = ("intersection", "tjunction", "roundabout", "arterial")
 

@@ -29,7 +29,7 @@ class ArmGeometry:
     parking: list = field(default_factory=list)
     sides: list = field(default_factory=list)
 
-    def extend(self, other: "ArmGeometry") -> None:
+    def extend(self, other: ArmGeometry) -> None:
         """Append another arm's geometry."""
         for name in ("roads", "sidewalks", "markings", "stop_lines", "crosswalks", "parking", "sides"):
             getattr(self, name).extend(getattr(other, name))

@@ -15,6 +15,7 @@ from simscenes.town.base import Frame2D, LaneGraphBuilder, arc_points, make_rout
 from simscenes.town.scenery import RoadSide, marking, place_scenery
 from simscenes.town.town import Town, finalize_routes
 
+
 def _unit(k: int) -> tuple[np.ndarray, np.ndarray]:
     th = k * np.pi / 2
     u = np.array([np.cos(th), np.sin(th)])

@@ -43,7 +43,6 @@ def build_roundabout(name: str, seed: int) -> Town:
     a = w / 2
     cx = float(np.sqrt((R + r_e) ** 2 - (a + r_e) ** 2))
     delta = float(np.arctan2(a + r_e, cx))
-    stop_along = cx + GAP_M + cw + STOP_GAP_M
     g = LaneGraphBuilder(frame)
     stop_s, clear_s = {}, {}
     geo = ArmGeometry()

@@ -21,7 +21,12 @@ from simscenes.lidar import T_ego_lidar, depth_to_cloud, points_in_boxes
 from simscenes.writer.config import WriterConfig
 from simscenes.writer.geometry import quaternion_from_matrix, quaternion_from_yaw
 from simscenes.writer.static_tables import (
-    ATTRIBUTES, CATEGORIES, LIDAR_CHANNEL, attribute_token, category_token, sensor_token,
+    ATTRIBUTES,
+    CATEGORIES,
+    LIDAR_CHANNEL,
+    attribute_token,
+    category_token,
+    sensor_token,
     visibility_token,
 )
 from simscenes.writer.tokens import make_token

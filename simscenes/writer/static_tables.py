@@ -6,7 +6,6 @@ dataset written here shares them.
 from __future__ import annotations
 
 from renderers.rig import CAMERA_NAMES
-
 from simscenes.writer.tokens import make_token
 
 LIDAR_CHANNEL = "LIDAR_TOP"

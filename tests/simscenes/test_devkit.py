@@ -8,7 +8,6 @@ matplotlib.use("Agg")
 
 import numpy as np
 import pytest
-
 from test_writer_fakes import write_fake_dataset
 
 nuscenes = pytest.importorskip("nuscenes",

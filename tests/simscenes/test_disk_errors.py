@@ -7,9 +7,9 @@ import errno
 import os
 
 import pytest
+from test_writer_fakes import write_fake_dataset
 
 from simscenes.errors import disk_error_line, naming
-from test_writer_fakes import write_fake_dataset
 
 VERSION = "v1.0-test"
 

@@ -8,7 +8,7 @@ from renderers.types import AgentKind
 from simscenes.agents.pedestrians import kerb_path
 from simscenes.config import DEFAULT
 from simscenes.cues import TurnSignal
-from simscenes.scene import find_overlaps, simulate_scene, _simulate_once
+from simscenes.scene import _simulate_once, find_overlaps, simulate_scene
 from simscenes.town import build_town
 
 CFG = dataclasses.replace(DEFAULT, cue_noise=0.0)

@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 import shapely
 
-from simscenes.scene import town_for_scene
 from simscenes.config import DEFAULT
+from simscenes.scene import town_for_scene
 from simscenes.town import build_town
 from simscenes.town.base import Frame2D, heading_change
 

@@ -9,10 +9,10 @@ from pathlib import Path
 
 import pytest
 from PIL import Image
+from test_writer_fakes import write_fake_dataset
 
 from simscenes.cli import main
 from simscenes.validate import validate_dataset
-from test_writer_fakes import write_fake_dataset
 
 VERSION = "v1.0-test"
 TD = Path(VERSION)

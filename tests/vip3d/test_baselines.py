@@ -11,8 +11,14 @@ import torch
 sys.path.insert(0, str(Path(__file__).parent))
 
 from vip3d.baselines.inputs import build_agent_batch, to_agent, to_global  # noqa: E402
-from vip3d.baselines.predictor import (AgentBatch, PredictorConfig, PredictorTrainConfig, load_predictor,  # noqa: E402
-                                       save_predictor, train_predictor)
+from vip3d.baselines.predictor import (  # noqa: E402
+    AgentBatch,
+    PredictorConfig,
+    PredictorTrainConfig,
+    load_predictor,
+    save_predictor,
+    train_predictor,
+)
 from vip3d.baselines.trackers import CenterPointTracker, Detections, KalmanTracker, TrackerConfig  # noqa: E402
 
 
@@ -189,8 +195,8 @@ def test_gt_training_batch_counts(baseline_setup):
 def test_tracks_without_queries_are_the_tracks_with_queries_less_the_queries(baseline_setup):
     """`vip3d experiments` trains both Table 2 predictors on one run over the train split."""
     from vip3d.baselines.pipelines import tracked_training_batch
-    from vip3d.data.ground_truth import GroundTruth
     from vip3d.checkpoint import load_checkpoint
+    from vip3d.data.ground_truth import GroundTruth
 
     root, ckpt, _, _, qdata = baseline_setup
     model, cfg = load_checkpoint(ckpt)

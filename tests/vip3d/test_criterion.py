@@ -11,8 +11,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent / "model"))
 
 from vip3d_synthetic import make_clip, make_frame  # noqa: E402
 
-from vip3d.config import CPU_TINY, LossConfig  # noqa: E402
 import vip3d.criterion as criterion_module  # noqa: E402
+from vip3d.config import CPU_TINY, LossConfig  # noqa: E402
 from vip3d.criterion import BOX_CODE_WEIGHTS, build_criterion  # noqa: E402
 from vip3d.model import FrameOutput, build_model  # noqa: E402
 from vip3d.model.boxes import encode_boxes  # noqa: E402

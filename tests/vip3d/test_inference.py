@@ -13,9 +13,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent / "model"))
 from vip3d_synthetic import make_frame  # noqa: E402
 
 from vip3d.config import CPU_TINY, BirthPass, ReportedVelocity, RuleScore, override  # noqa: E402
-from vip3d.model import track_rules  # noqa: E402
 from vip3d.inference import StreamingInference  # noqa: E402
-from vip3d.model import build_model  # noqa: E402
+from vip3d.model import (
+    build_model,  # noqa: E402
+    track_rules,  # noqa: E402
+)
 from vip3d.model.boxes import decode_boxes  # noqa: E402
 from vip3d.model.vip3d import with_newborns  # noqa: E402
 

@@ -51,11 +51,11 @@ def tiny_run(tmp_path_factory):
 
 
 def test_predict_writes_every_sample_in_the_global_frame(tiny_run):
+    from vip3d.checkpoint import load_checkpoint
     from vip3d.cli import main
     from vip3d.data.dataset import scene_frames
     from vip3d.data.nuscenes_reader import NuScenesReader
     from vip3d.inference import StreamingInference
-    from vip3d.checkpoint import load_checkpoint
 
     root, ckpt, tmp = tiny_run
     out = tmp / "results.json"
@@ -117,9 +117,9 @@ def test_unknown_method_and_missing_predictor_are_user_errors(tiny_run):
              "exec; nothing in it was run"),
 ])
 def test_damaged_checkpoint_is_one_line_naming_it(tiny_run, tmp_path, capsys, kind, message):
-    from vip3d.cli import main
-
     from hostile_files import write_code_running_checkpoint
+
+    from vip3d.cli import main
 
     root, ckpt, _ = tiny_run
     bad = tmp_path / "bad.pt"
@@ -169,11 +169,11 @@ def test_out_under_a_file_or_a_folder_is_one_line_before_the_run(tiny_run, tmp_p
 
 def test_detections_method_reports_every_query_above_the_floor_frame_by_frame(tiny_run):
     """The detector alone: each frame from an empty track state, the queries scoring >= the floor."""
+    from vip3d.checkpoint import load_checkpoint
     from vip3d.data.dataset import scene_frames
     from vip3d.data.nuscenes_reader import NuScenesReader
     from vip3d.metrics.results_file import load_results
     from vip3d.predict import DETECTION_MIN_SCORE, DetectionPipeline, PredictRun, predict
-    from vip3d.checkpoint import load_checkpoint
 
     root, ckpt, tmp = tiny_run
     out = tmp / "detections.json"

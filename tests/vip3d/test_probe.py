@@ -21,10 +21,21 @@ from vip3d.commands.probe import ProbeRun, run_probe  # noqa: E402
 from vip3d.data.cues import indicator_class  # noqa: E402
 from vip3d.data.ground_truth import GTAgent  # noqa: E402
 from vip3d.errors import UserError  # noqa: E402
-from vip3d.probe import (BANDS, BOX_FEATURES, TASKS, FrameBoxes, agent_labels, balanced_accuracy,  # noqa: E402
-                         box_features, fit_probe, frame_samples, head_class, intent_task, probe_task,
-                         watch_traffic_rad)
-
+from vip3d.probe import (  # noqa: E402
+    BANDS,
+    BOX_FEATURES,
+    TASKS,
+    FrameBoxes,
+    agent_labels,
+    balanced_accuracy,
+    box_features,
+    fit_probe,
+    frame_samples,
+    head_class,
+    intent_task,
+    probe_task,
+    watch_traffic_rad,
+)
 
 # ------------------------------------------------------------------------------ fitting and scoring
 
@@ -239,12 +250,12 @@ def _check_structure(report):
 
 
 def test_probe_command_on_tracks(generated, capsys):
+    from vip3d.checkpoint import load_checkpoint
     from vip3d.cli import main
     from vip3d.data.dataset import scene_frames
     from vip3d.data.ground_truth import GroundTruth
     from vip3d.inference import StreamingInference
     from vip3d.metrics.epa import match_agents
-    from vip3d.checkpoint import load_checkpoint
 
     root, ckpt, tmp = generated
     out = tmp / "probe.json"

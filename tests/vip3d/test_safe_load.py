@@ -12,9 +12,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from hostile_files import write_code_running_checkpoint  # noqa: E402
 
 from vip3d.baselines.predictor import PredictorConfig, TrajectoryPredictor, load_predictor, save_predictor  # noqa: E402
+from vip3d.checkpoint import rng_state  # noqa: E402
 from vip3d.errors import UserError  # noqa: E402
 from vip3d.safe_load import DamagedFileError, UnsafeFileError, safe_torch_load  # noqa: E402
-from vip3d.checkpoint import rng_state  # noqa: E402
 from vip3d.weights import SHIPPED_PERCEPTION, read_weights  # noqa: E402
 
 REFUSED = "refused, not loaded: a {what} holds only tensors and plain data, this file asks for "

@@ -17,10 +17,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # fake_nuscenes
 
 from fake_nuscenes import make_fake_nuscenes  # noqa: E402
 
+from vip3d.checkpoint import load_checkpoint  # noqa: E402
 from vip3d.cli import main  # noqa: E402
 from vip3d.config import CPU_TINY, load_config  # noqa: E402
 from vip3d.errors import UserError  # noqa: E402
-from vip3d.checkpoint import load_checkpoint  # noqa: E402
 from vip3d.train import TrainRun, train  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]

@@ -13,12 +13,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # fake_nuscenes
 
 from fake_nuscenes import make_fake_nuscenes  # noqa: E402
 
+from vip3d.checkpoint import load_checkpoint  # noqa: E402
 from vip3d.cli import main  # noqa: E402
 from vip3d.config import CPU_TINY, Stage, to_dict  # noqa: E402
 from vip3d.data.dataset import scene_frames  # noqa: E402
 from vip3d.errors import UserError  # noqa: E402
 from vip3d.model import build_model  # noqa: E402
-from vip3d.checkpoint import load_checkpoint  # noqa: E402
 from vip3d.weights import MANIFEST, file_sha256, init_from_perception, is_perception_key  # noqa: E402
 
 FAST = {"data": {"image_hw": [56, 100], "max_agents": 8, "max_polylines": 8},

@@ -90,7 +90,7 @@ class AgentBatch:
     def __len__(self) -> int:
         return self.past.shape[0]
 
-    def index(self, idx) -> "AgentBatch":
+    def index(self, idx) -> AgentBatch:
         """The agents at ``idx``."""
         pick = lambda x: None if x is None else x[idx]  # noqa: E731
         return AgentBatch(*(pick(getattr(self, f)) for f in self.__dataclass_fields__))

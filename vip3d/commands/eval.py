@@ -7,8 +7,8 @@ from pathlib import Path
 
 from vip3d.errors import UserError
 from vip3d.evaluate import SUBSETS, EvalConfig, evaluate_files, format_markdown
-from vip3d.metrics.epa import EPAConfig
 from vip3d.files import write_json_atomic, write_text_atomic
+from vip3d.metrics.epa import EPAConfig
 from vip3d.output_paths import check_output_file
 
 

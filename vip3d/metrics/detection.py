@@ -27,8 +27,8 @@ Centre distance is in the ground plane (x, y), like the devkit's ``center_distan
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 

@@ -82,7 +82,7 @@ class EPACounts:
     fde_count: int = 0
     miss_count: int = 0
 
-    def __add__(self, other: "EPACounts") -> "EPACounts":
+    def __add__(self, other: EPACounts) -> EPACounts:
         return EPACounts(**{f.name: getattr(self, f.name) + getattr(other, f.name) for f in fields(self)})
 
     def epa(self, fp_penalty: float = 0.5) -> float:

@@ -74,13 +74,13 @@ class SamplePredictions:
         return len(self.labels)
 
     @staticmethod
-    def empty() -> "SamplePredictions":
+    def empty() -> SamplePredictions:
         """No agent."""
         z = np.zeros
         return SamplePredictions(z((0, 3)), z((0, 3)), z((0, 4)), z((0, 2)), z(0, np.int64), z(0),
                                  np.zeros(0, dtype=object), z(0), z((0, 0, 0, 2)), z((0, 0)))
 
-    def select(self, mask: np.ndarray) -> "SamplePredictions":
+    def select(self, mask: np.ndarray) -> SamplePredictions:
         """The agents where ``mask`` (N,) is True."""
         return SamplePredictions(*(getattr(self, f)[mask] for f in self.__dataclass_fields__))
 

@@ -28,8 +28,8 @@ interpolated over the keyframes they skip (``interpolate_tracks``). Both work pe
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
-from typing import Sequence
 
 import numpy as np
 
@@ -55,7 +55,7 @@ class TrackingFrame:
     pred_scores: np.ndarray
 
     @staticmethod
-    def build(gt_ids, gt_xy, pred_ids, pred_xy, pred_scores) -> "TrackingFrame":
+    def build(gt_ids, gt_xy, pred_ids, pred_xy, pred_scores) -> TrackingFrame:
         """Frame from array-likes; empty inputs become correctly shaped empty arrays."""
         return TrackingFrame(np.asarray(gt_ids, dtype=object).reshape(-1),
                              np.asarray(gt_xy, dtype=np.float64).reshape(-1, 2),

@@ -7,7 +7,7 @@ from fake_nuscenes import RIG
 
 from vip3d.data.config import CAMERA_NAMES, DataConfig
 from vip3d.data.dataset import FrameBuilder
-from vip3d.data.images import flip_camera, ego_to_image, scale_intrinsics
+from vip3d.data.images import ego_to_image, flip_camera, scale_intrinsics
 from vip3d.data.nuscenes_reader import NuScenesReader
 
 

@@ -371,8 +371,8 @@ def test_reproduce_lost_retrains_a_lost_checkpoint_and_keeps_its_readers_only_if
     unless no finished cell read the lost file: then the retrain replaces the cell."""
     import shutil
 
-    from vip3d.experiments.cell_lock import LOCK
     from vip3d.cli import main
+    from vip3d.experiments.cell_lock import LOCK
     from vip3d.experiments.lost import weights_sha256
 
     out = tmp_path / "r"
@@ -459,8 +459,8 @@ def test_a_cell_another_live_process_computes_is_left_to_it_and_a_dead_ones_lock
     process is left to it (not run, saying who), a lock whose process is gone is taken over."""
     import signal
 
-    from vip3d.experiments.cell_lock import LOCK
     from vip3d.cli import main
+    from vip3d.experiments.cell_lock import LOCK
 
     out = tmp_path / "r"
     args = ["experiments", "--preset", "cpu-tiny", "--data", str(make_fake_nuscenes(tmp_path / "cues")),

@@ -1,7 +1,6 @@
 """End to end (the paper's claim): the trajectory loss alone reaches the image backbone's first conv,
 through the tracked queries, across frames."""
 import torch
-
 from vip3d_synthetic import make_clip
 
 from vip3d.config import CPU_TINY

@@ -5,8 +5,8 @@ from dataclasses import replace
 import torch
 
 from vip3d.config import CPU_TINY
-from vip3d.model.boxes import encode_boxes
 from vip3d.model import detr3d_head
+from vip3d.model.boxes import encode_boxes
 from vip3d.model.detr3d_head import BOX_KEYPOINTS, DecoderLayer, box_keypoints
 
 torch.set_num_threads(1)

@@ -1,7 +1,6 @@
 """Overfitting one clip with cpu-tiny: the loss falls and every agent's centre is found."""
 import pytest
 import torch
-
 from vip3d_synthetic import make_clip
 
 from vip3d.config import CPU_TINY

@@ -16,7 +16,6 @@ from vip3d.data.batch import ClipBatch, FrameBatch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/vip3d: fake_nuscenes
 from fake_nuscenes import RIG  # noqa: E402,F401  (the same DESIGN.md calibration as the fake dataset)
 
-
 #: default agents: instance -> (label, x0, y0 [m, global at t=0], yaw, vx, vy, frames present or None = all)
 AGENTS = {
     3: (0, 12.0, 0.5, 0.0, 4.0, 0.0, None),

@@ -4,9 +4,9 @@ from __future__ import annotations
 from vip3d.config import DecoderKind, PredictionConfig
 from vip3d.errors import UserError
 from vip3d.model.decoders.base import AgentContext, TrajectoryDecoder, TrajectoryOutput, TrajectoryTarget
-from vip3d.model.decoders.regression import RegressionDecoder
 from vip3d.model.decoders.goal import GoalDecoder
 from vip3d.model.decoders.heatmap import HeatmapDecoder
+from vip3d.model.decoders.regression import RegressionDecoder
 
 __all__ = ["AgentContext", "TrajectoryDecoder", "TrajectoryOutput", "TrajectoryTarget", "RegressionDecoder", "build_decoder"]
 
