@@ -53,7 +53,7 @@ from vip3d.errors import NonFiniteError, UserError, naming
 from vip3d.files import write_text_atomic
 from vip3d.model import ViP3D, build_model
 from vip3d.output_paths import check_output_dir
-from vip3d.weights import init_from_perception, read_weights
+from vip3d.weights import init_from_perception, is_perception_key, read_weights
 
 METRICS = "metrics.jsonl"
 INIT = "init.json"  # what a run started from (``TrainRun.init``): path, sha256, tensors loaded
@@ -77,6 +77,9 @@ class TrainRun:
         init: a perception checkpoint or weights file whose perception part (backbone, FPN, image
             head, DETR3D head) the new run starts from, architecture and weights (``with_perception_of``,
             vip3d/weights.py); None: random weights.
+        init_lr_scale: with ``init``, the perception part trains at this multiple of ``train.lr``, the
+            rest at ``train.lr`` (DETR3D puts 0.1 on its pretrained backbone; results/perception/
+            README.md measures it); kept in the run's init.json, so a resume uses the same.
         progress: show the progress bar (rank 0 only).
     """
 
@@ -89,6 +92,7 @@ class TrainRun:
     max_minutes: float | None = None
     device: str = "cpu"
     init: Path | None = None
+    init_lr_scale: float = 0.1
     progress: bool = True
 
 
@@ -324,21 +328,46 @@ def _build(run: TrainRun, cfg: ViP3DConfig, seed: int, train_set: ClipDataset, r
     tc = cfg.train
     torch.manual_seed(seed)
     model = build_model(cfg.model).to(ranks.device).train()
+    out = Path(run.out_dir)
+    lr_scale = 1.0  # a run from random weights, or from --init before the scale existed: one rate
     if run.init is not None and fresh:
-        info = init_from_perception(model, run.init)
+        info = {**init_from_perception(model, run.init), "lr_scale": run.init_lr_scale}
+        lr_scale = run.init_lr_scale
         if ranks.is_main:
-            out = Path(run.out_dir)
             with naming(out / INIT):
                 (out / INIT).write_text(json.dumps(info, indent=1) + "\n")
+    elif not fresh and (out / INIT).is_file():
+        lr_scale = _init_lr_scale(out / INIT)
     cue_weights = None
     if cfg.model.head.cue_head:  # balanced over the train split's agents (a lit indicator is rare)
         counts = cue_class_counts(train_set.reader, train_set.scene_names)
         cue_weights = [torch.tensor(balanced_weights(c), dtype=torch.float32) for c in counts]
     criterion = build_criterion(tc.loss, model, cue_weights)
-    optimizer = torch.optim.AdamW(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
+    optimizer = torch.optim.AdamW(parameter_groups(model, lr_scale, tc.lr), lr=tc.lr, weight_decay=tc.weight_decay)
     scheduler = torch.optim.lr_scheduler.LambdaLR(
         optimizer, lambda s: learning_rate_factor(s, tc.warmup_steps, tc.max_steps, tc.min_lr_ratio))
     return _Parts(model, criterion, optimizer, scheduler)
+
+
+def parameter_groups(model: torch.nn.Module, lr_scale: float, lr: float) -> list[dict]:
+    """AdamW's groups: everything at ``lr`` (scale 1), or the rest at ``lr`` and the perception part
+    (``weights.PERCEPTION_PREFIXES``) at ``lr_scale * lr``; the schedule scales both alike."""
+    if lr_scale == 1.0:
+        return [{"params": list(model.parameters())}]
+    named = list(model.named_parameters())
+    return [{"params": [p for n, p in named if not is_perception_key(n)]},
+            {"params": [p for n, p in named if is_perception_key(n)], "lr": lr_scale * lr}]
+
+
+def _init_lr_scale(path: Path) -> float:
+    """The perception part's learning-rate multiple a run from --init was started with (its init.json)."""
+    try:
+        scale = float(json.loads(path.read_text()).get("lr_scale", 1.0))
+    except (OSError, ValueError, TypeError, AttributeError) as err:
+        raise UserError(f"{path}: unreadable ({err}); it records what the run started from") from None
+    if not (math.isfinite(scale) and scale > 0):
+        raise UserError(f"{path}: lr_scale {scale} is not a positive number")
+    return scale
 
 
 def _restore(parts: _Parts, payload: dict, ckpt_path: Path, ranks: distributed.Ranks) -> _Position:

@@ -145,3 +145,39 @@ def test_resume_with_init_and_vip3d_on_a_detector_are_refused(perception, tmp_pa
     assert main(["predict", "--checkpoint", str(perception / "shipped" / "tiny.pt"), "--data", str(perception / "ds"),
                  "--split", "val", "--method", "detections", "--out", str(tmp_path / "r.json"),
                  "--no-progress"]) == 0
+
+
+def _lrs(run: Path) -> list[float]:
+    payload = torch.load(run / "checkpoint.pt", weights_only=False)
+    return [g["lr"] for g in payload["optimizer"]["param_groups"]]
+
+
+def test_init_trains_the_perception_part_at_its_lr_scale_and_a_resume_keeps_it(perception, tmp_path, capsys):
+    weights, fast = str(perception / "shipped" / "tiny.pt"), str(perception / "fast.json")
+    args = ["train", "--data", str(perception / "ds"), "--preset", "cpu-tiny", "--config", fast, "--max-steps", "4"]
+    assert main([*args, "--init", weights, "--out", str(tmp_path / "ft"), "--init-lr-scale", "0.25",
+                 "--max-minutes", "0"]) == 0  # stops at its first step, with a checkpoint
+    rest, part = _lrs(tmp_path / "ft")
+    assert part == pytest.approx(0.25 * rest) and rest > 0
+    payload = torch.load(tmp_path / "ft" / "checkpoint.pt", weights_only=False)
+    model = build_model(load_checkpoint(tmp_path / "ft" / "checkpoint.pt")[1].model)
+    names = [n for n, _ in model.named_parameters()]
+    sizes = [len(g["params"]) for g in payload["optimizer"]["param_groups"]]
+    assert sizes == [sum(not is_perception_key(n) for n in names), sum(is_perception_key(n) for n in names)]
+    assert json.loads((tmp_path / "ft" / "init.json").read_text())["lr_scale"] == 0.25
+    assert main([*args, "--out", str(tmp_path / "ft"), "--resume"]) == 0  # the groups of init.json, not one rate
+    rest, part = _lrs(tmp_path / "ft")
+    assert part == pytest.approx(0.25 * rest)
+    # the default is 0.1; from random weights there is one group
+    assert main([*args, "--init", weights, "--out", str(tmp_path / "ft2"), "--max-steps", "1"]) == 0
+    rest, part = _lrs(tmp_path / "ft2")
+    assert part == pytest.approx(0.1 * rest)
+    assert main([*args, "--out", str(tmp_path / "scratch"), "--max-steps", "1"]) == 0
+    assert len(_lrs(tmp_path / "scratch")) == 1
+    capsys.readouterr()
+    for bad in (["--init-lr-scale", "0.1"], ["--init", weights, "--init-lr-scale", "nan"],
+                ["--init", weights, "--init-lr-scale", "-1"]):
+        assert main([*args, *bad, "--out", str(tmp_path / "bad")]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "--init-lr-scale" in err[0]
+    assert not (tmp_path / "bad").exists()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import time
 from pathlib import Path
@@ -27,6 +28,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--init", type=Path,
                         help="start the perception part from this perception checkpoint or weights file "
                              "(e.g. weights/perception-cpu-small-cues.pt); the rest from scratch")
+    parser.add_argument("--init-lr-scale", type=float, default=None, metavar="S",
+                        help="with --init: the perception part trains at S x train.lr, the rest at train.lr "
+                             "(default 0.1, DETR3D's multiple for its pretrained backbone; 1: one rate)")
     parser.add_argument("--seed", type=int, default=0, help="seed of weights, data order and flips")
     parser.add_argument("--max-steps", type=int, help="total optimiser steps (also the schedule length)")
     parser.add_argument("--max-minutes", type=float,
@@ -59,6 +63,11 @@ def run(args: argparse.Namespace) -> int:
             cfg = perception_stage(cfg)
         except ValueError as err:
             raise UserError(f"--stage perception: {err}") from None
+    if args.init_lr_scale is not None and args.init is None:
+        raise UserError("--init-lr-scale is the learning-rate multiple of the perception part --init loads: "
+                        "give --init too (a --resume keeps the run's own)")
+    if args.init_lr_scale is not None and not (math.isfinite(args.init_lr_scale) and args.init_lr_scale > 0):
+        raise UserError(f"--init-lr-scale must be a positive number, got {args.init_lr_scale}")
     if args.threads < 1:
         raise UserError(f"--threads must be >= 1, got {args.threads}")
     torch.set_num_threads(args.threads)
@@ -66,7 +75,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         summary = train(TrainRun(data_dir=args.data, cfg=cfg, out_dir=args.out, seed=args.seed, resume=args.resume,
                                  max_steps=args.max_steps, max_minutes=args.max_minutes, device=args.device,
-                                 init=args.init, progress=not args.no_progress))
+                                 init=args.init, progress=not args.no_progress,
+                                 **({} if args.init_lr_scale is None else {"init_lr_scale": args.init_lr_scale})))
     except UserError:
         if rank != 0:  # rank 0 meets the same mistake, and torchrun stops this rank before it repeats the line
             time.sleep(5)

@@ -84,6 +84,7 @@ class GridCells:
                 "data": self.fingerprints[data], "seed": seed}
         if opts.init is not None:
             spec["init"] = file_sha256(opts.init)
+            spec["init_lr_scale"] = TrainRun.init_lr_scale  # the default of every --init run of the grid
 
         def run(cell_dir: Path) -> dict:
             resume = (cell_dir / CHECKPOINT).is_file()
