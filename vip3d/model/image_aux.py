@@ -153,6 +153,13 @@ def heatmap_targets(gt_boxes: torch.Tensor, gt_labels: torch.Tensor, gt_valid: t
     cu, cv = uv[..., 0] / su, uv[..., 1] / sv  # centre in cells
     inside = (depth > max(MIN_TARGET_DEPTH_M, MIN_DEPTH_M)) & (cu >= 0) & (cu < w) & (cv >= 0) & (cv < h)
     inside &= gt_valid[:, None, :]
+    # only the agents some camera sees add to a target (the others' Gaussians are masked to 0): the
+    # (B, N, M, h, w) maps below over those alone, not over the M padded slots (12 of 64 on `small`)
+    seen = inside.any(dim=1).any(dim=0)  # (M,)
+    if not seen.all():
+        keep = torch.nonzero(seen).squeeze(1) if seen.any() else seen.new_zeros(1, dtype=torch.long)
+        gt_boxes, gt_labels, inside = gt_boxes[:, keep], gt_labels[:, keep], inside[..., keep]
+        uv, depth, cu, cv = uv[:, :, keep], depth[..., keep], cu[..., keep], cv[..., keep]
     # focal length [px] from the projection P = K [R | t]: its rows are p0 = fx r0 + cx r2 and p2 = r2
     # (orthonormal rows r of R, K[2] = (0, 0, 1)), so fx = |p0 - (p0 . p2) p2|
     p0, p2 = ego_to_image[..., 0, :3], ego_to_image[..., 2, :3]

@@ -134,3 +134,23 @@ def test_depth_targets_of_overlapping_agents_take_the_nearer_one_except_at_a_cen
     assert (near.log_depth[rest] < far.log_depth[rest]).all()
     at_far = far.centre.unsqueeze(2).expand_as(far.offset)
     assert torch.allclose(both.offset[at_far], far.offset[at_far])
+
+
+def test_targets_ignore_padded_and_unseen_agents_exactly():
+    # the targets are computed over the agents some camera sees only: padding slots, an invalid agent
+    # and one behind every camera plane (0.5 m ahead, under the rig) must change no value
+    agents = {1: (0, 12.0, 0.0, 0.0, 0.0, 0.0, None), 2: (1, -8.0, 1.0, 0.0, 0.0, 0.0, None),
+              3: (0, 0.5, 0.0, 0.0, 0.0, 0.0, None), 4: (0, 7.0, -6.0, 0.0, 0.0, 0.0, None)}
+    frame = make_frame(0, hw=HW, agents=agents, ego_speed_mps=0.0, max_agents=7)  # 3 padding slots
+    seen = [0, 1]  # agent 4 is made invalid, agent 3 no camera sees
+    frame.gt_valid[0, 3] = False
+    full = heatmap_targets(frame.gt_boxes, frame.gt_labels, frame.gt_valid, frame.ego_to_image, HW, MAP_HW, 2)
+    alone = heatmap_targets(frame.gt_boxes[:, seen], frame.gt_labels[:, seen], frame.gt_valid[:, seen],
+                            frame.ego_to_image, HW, MAP_HW, 2)
+    assert full.heat.max() == 1.0 and full.centre.sum() == 2
+    for name in ("heat", "centre", "depth_cells", "log_depth", "offset"):
+        assert getattr(full, name).equal(getattr(alone, name)), name
+    # no agent seen at all: empty targets of the right shape
+    frame.gt_valid[:] = False
+    none = heatmap_targets(frame.gt_boxes, frame.gt_labels, frame.gt_valid, frame.ego_to_image, HW, MAP_HW, 2)
+    assert none.heat.shape == full.heat.shape and none.heat.max() == 0.0 and not none.depth_cells.any()
