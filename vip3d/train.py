@@ -42,6 +42,7 @@ from vip3d.data.batch import ClipBatch
 from vip3d.data.cues import balanced_weights, cue_class_counts
 from vip3d.data.dataset import ClipDataset, collate_clips
 from vip3d.errors import NonFiniteError, UserError, naming
+from vip3d.feature_cache import check_feature_cache, freeze_with_cache
 from vip3d.model import ViP3D, build_model
 from vip3d.output_paths import check_output_dir
 from vip3d.safe_load import safe_torch_load
@@ -73,6 +74,8 @@ class TrainRun:
             head, DETR3D head) the new run starts from, architecture and weights (``with_perception_of``,
             vip3d/weights.py); None: random weights.
         progress: show the progress bar (rank 0 only).
+        feature_cache: freeze the backbone and FPN (of ``init`` or the resumed run) and read their
+            features from this folder (vip3d/feature_cache.py); None: they train.
     """
 
     data_dir: Path
@@ -85,6 +88,7 @@ class TrainRun:
     device: str = "cpu"
     init: Path | None = None
     progress: bool = True
+    feature_cache: Path | None = None
 
 
 def with_perception_of(cfg: ViP3DConfig, perception: ViP3DConfig) -> ViP3DConfig:
@@ -335,6 +339,8 @@ def _train(run: TrainRun, ranks: distributed.Ranks) -> dict:
     if run.resume and run.init is not None:
         raise UserError("--init starts a new run from perception weights; a resumed run already holds its "
                         "weights: drop --init")
+    if run.feature_cache is not None:
+        check_feature_cache(run.feature_cache, pretrained=run.init is not None or run.resume)
     if run.resume:
         if not ckpt_path.is_file():
             raise UserError(f"{ckpt_path}: nothing to resume (no checkpoint); drop --resume to start a new run")
@@ -414,6 +420,8 @@ def _train(run: TrainRun, ranks: distributed.Ranks) -> dict:
             save_checkpoint(ckpt_path, model, optimizer, scheduler, cfg, step, epoch, batch_index, seed,
                             time.monotonic() - started, rank_rng)
     distributed.barrier(ranks)
+    if run.feature_cache is not None:
+        freeze_with_cache(model, run.feature_cache)
     # several processes: DDP averages the gradients in the backward pass (the losses are normalised
     # over the global batch, vip3d/distributed.py); a loss term a rank's clips lack leaves parameters unused
     step_module = _LossStep(model)

@@ -25,6 +25,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--init", type=Path,
                         help="start the perception part from this perception checkpoint or weights file "
                              "(e.g. weights/perception-cpu-small-cues.pt); the rest from scratch")
+    parser.add_argument("--feature-cache", type=Path, metavar="DIR",
+                        help="freeze the backbone and FPN of --init and read their features from DIR, computed "
+                             "once per image set (~5.7 MB per cpu-small frame and flip; see docs/CONTRACTS.md)")
     parser.add_argument("--seed", type=int, default=0, help="seed of weights, data order and flips")
     parser.add_argument("--max-steps", type=int, help="total optimiser steps (also the schedule length)")
     parser.add_argument("--max-minutes", type=float,
@@ -63,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         summary = train(TrainRun(data_dir=args.data, cfg=cfg, out_dir=args.out, seed=args.seed, resume=args.resume,
                                  max_steps=args.max_steps, max_minutes=args.max_minutes, device=args.device,
-                                 init=args.init, progress=not args.no_progress))
+                                 init=args.init, progress=not args.no_progress, feature_cache=args.feature_cache))
     except UserError:
         if rank != 0:  # rank 0 meets the same mistake, and torchrun stops this rank before it repeats the line
             time.sleep(5)

@@ -177,6 +177,9 @@ class ViP3D(nn.Module):
         for part in (self.backbone, self.fpn, self.image_aux):
             if part is not None:
                 part.to(memory_format=torch.channels_last)
+        # images (B, N, 3, H, W) -> FPN levels in place of ``image_features``: a frozen backbone's
+        # feature cache (vip3d/feature_cache.py); None computes them
+        self.feature_source: Callable[[torch.Tensor], list[torch.Tensor]] | None = None
 
     def image_features(self, images: torch.Tensor) -> list[torch.Tensor]:
         """(B, N, 3, H, W) -> FPN levels, each (B, N, C, h, w)."""
@@ -193,7 +196,8 @@ class ViP3D(nn.Module):
     def encode(self, frame: FrameBatch) -> FrameEncoding:
         """What a frame's queries decode from: image features, the image head, its proposals."""
         b = frame.batch_size
-        features = self.image_features(frame.images)
+        source = self.image_features if self.feature_source is None else self.feature_source
+        features = source(frame.images)
         image_hw = tuple(frame.images.shape[-2:])
         det_ref = self.head.denormalise(self.det_ref_norm).expand(b, -1, -1)
         det_query = self.det_query.expand(b, -1, -1)
