@@ -89,8 +89,14 @@ def sample_multiview(
 ) -> torch.Tensor:
     """Bilinear features at the projections of ``points_ego``, averaged over the views that see them.
 
+    The values of ``F.grid_sample`` (bilinear, zero padding, align_corners=False) summed over the
+    levels with their weights, but taken only at the A (sample, camera, point) pairs where the camera
+    sees the point (1-2 of 6 cameras for most points): each tap is a row of the channels-last map,
+    and a pair's four taps one weighted ``F.embedding_bag``, forward and backward (gradients reach
+    the features, the points and the level weights as through grid_sample).
+
     Args:
-        features: per FPN level (B, N, C, h, w).
+        features: per FPN level (B, N, C, h, w) (channels-last memory: the rows are a view).
         points_ego: (B, Q, 3) [m].
         ego_to_image: (B, N, 3, 4).
         image_hw: (H, W) of the images ``ego_to_image`` maps into [px].
@@ -99,20 +105,31 @@ def sample_multiview(
         (B, Q, C) sampled features (zeros for a point no camera sees).
     """
     b, n = ego_to_image.shape[:2]
+    q, c = points_ego.shape[1], features[0].shape[2]
     h_img, w_img = image_hw
     uv, depth = project_points(points_ego, ego_to_image)
-    # grid_sample with align_corners=False maps -1 / +1 to the outer pixel edges, i.e. u = 0 / u = W.
+    # grid_sample's normalised coordinates: -1 / +1 are the outer pixel edges, u = 0 / u = W
     grid = torch.stack([uv[..., 0] / w_img * 2 - 1, uv[..., 1] / h_img * 2 - 1], dim=-1)  # (B, N, Q, 2)
     valid = (depth > MIN_DEPTH_M) & (grid.abs() <= 1).all(dim=-1)  # (B, N, Q)
-    sampled = 0
+    bi, ni, qi = torch.nonzero(valid, as_tuple=True)  # (A,) each
+    g, weights = grid[bi, ni, qi], level_weights[bi, qi]  # (A, 2), (A, L)
+    sampled = points_ego.new_zeros(len(bi), c)
     for level, feat in enumerate(features):
-        c, h, w = feat.shape[2:]
-        out = F.grid_sample(feat.reshape(b * n, c, h, w), grid.reshape(b * n, -1, 1, 2),
-                            mode="bilinear", padding_mode="zeros", align_corners=False)  # (B*N, C, Q, 1)
-        out = out.reshape(b, n, c, -1).permute(0, 1, 3, 2)  # (B, N, Q, C)
-        sampled = sampled + out * level_weights[:, None, :, level, None]
-    mask = valid.unsqueeze(-1).to(sampled.dtype)  # (B, N, Q, 1)
-    return (sampled * mask).sum(dim=1) / mask.sum(dim=1).clamp_min(1.0)
+        h, w = feat.shape[-2:]
+        x, y = ((g[:, 0] + 1) * w - 1) / 2, ((g[:, 1] + 1) * h - 1) / 2  # [cells], 0 at the first cell's centre
+        x0, y0 = x.floor(), y.floor()
+        fx, fy = x - x0, y - y0
+        x0, y0 = x0.long(), y0.long()
+        xs = torch.stack([x0, x0 + 1, x0, x0 + 1], dim=1)  # (A, 4) the four taps
+        ys = torch.stack([y0, y0, y0 + 1, y0 + 1], dim=1)
+        tap_w = torch.stack([(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy], dim=1)
+        tap_w = tap_w * ((xs >= 0) & (xs < w) & (ys >= 0) & (ys < h))  # zero padding beyond the map
+        rows = ((bi * n + ni)[:, None] * h + ys.clamp(0, h - 1)) * w + xs.clamp(0, w - 1)
+        cells = feat.permute(0, 1, 3, 4, 2).reshape(b * n * h * w, c)  # (B*N*h*w, C)
+        taps = F.embedding_bag(rows, cells, per_sample_weights=tap_w.to(cells.dtype), mode="sum")  # (A, C)
+        sampled = sampled + taps * weights[:, level, None]
+    total = points_ego.new_zeros(b * q, c).index_add(0, bi * q + qi, sampled)
+    return (total / valid.sum(dim=1).clamp_min(1).reshape(b * q, 1)).reshape(b, q, c)
 
 
 class DecoderLayer(nn.Module):

@@ -7,6 +7,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/vip3d: fake_nuscenes
 
 from fake_nuscenes import RIG, camera_matrix, make_fake_nuscenes  # noqa: E402
+from vip3d_synthetic import make_frame  # noqa: E402
 
 from vip3d.data.config import DataConfig  # noqa: E402
 from vip3d.data.dataset import ClipDataset  # noqa: E402
@@ -45,3 +46,44 @@ def test_bilinear_sampling_valid_views_and_average():
     points = torch.tensor([[[4.0, 1.25, 0.0], [-4.0, 0.0, 0.0]]])
     out = sample_multiview([feat], points, e2i, (8, 16), torch.ones(1, 2, 1))
     assert torch.allclose(out[0, :, 0], torch.tensor([7.5, 0.0]), atol=1e-5)  # mean of 5 and 10
+
+
+def _grid_sample_reference(features, points_ego, ego_to_image, image_hw, level_weights):
+    """sample_multiview as it was written with F.grid_sample over every camera (the reference)."""
+    import torch.nn.functional as F
+
+    b, n = ego_to_image.shape[:2]
+    uv, depth = project_points(points_ego, ego_to_image)
+    grid = torch.stack([uv[..., 0] / image_hw[1] * 2 - 1, uv[..., 1] / image_hw[0] * 2 - 1], dim=-1)
+    valid = (depth > 0.1) & (grid.abs() <= 1).all(dim=-1)
+    sampled = 0
+    for level, feat in enumerate(features):
+        c, h, w = feat.shape[2:]
+        out = F.grid_sample(feat.reshape(b * n, c, h, w), grid.reshape(b * n, -1, 1, 2), mode="bilinear",
+                            padding_mode="zeros", align_corners=False)
+        sampled = sampled + out.reshape(b, n, c, -1).permute(0, 1, 3, 2) * level_weights[:, None, :, level, None]
+    mask = valid.unsqueeze(-1).to(sampled.dtype)
+    return (sampled * mask).sum(dim=1) / mask.sum(dim=1).clamp_min(1.0)
+
+
+def test_sampling_equals_grid_sample_with_its_gradients():
+    # two samples of six cameras, three levels, points all around (many near image borders, some
+    # behind every camera, some seen by two): values and gradients as grid_sample gives them
+    torch.manual_seed(0)
+    frame = make_frame(0, hw=(32, 64))
+    e2i = torch.cat([frame.ego_to_image, frame.ego_to_image.flip(1)])
+    feats = [torch.randn(2 * 6, 5, h, w).contiguous(memory_format=torch.channels_last).reshape(2, 6, 5, h, w)
+             .requires_grad_() for h, w in ((8, 16), (4, 8), (2, 4))]
+    points = torch.cat([torch.rand(2, 300, 2) * 60 - 30, torch.rand(2, 300, 1) * 3 - 1], -1).requires_grad_()
+    lw = torch.rand(2, 300, 3).requires_grad_()
+    inputs = [*feats, points, lw]
+    outs = []
+    for fn in (_grid_sample_reference, sample_multiview):
+        out = fn(feats, points, e2i, (32, 64), lw)
+        grads = torch.autograd.grad((out * torch.linspace(-1, 1, out.numel()).view_as(out)).sum(), inputs)
+        outs.append((out, grads))
+    (ref, ref_grads), (new, new_grads) = outs
+    assert (ref == 0).all(dim=-1).any() and (ref != 0).all(dim=-1).any()  # unseen points and seen ones
+    assert torch.allclose(new, ref, atol=1e-5)
+    for a, b in zip(new_grads, ref_grads):
+        assert torch.allclose(a, b, atol=1e-4, rtol=1e-4)
