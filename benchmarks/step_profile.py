@@ -231,6 +231,10 @@ def main() -> int:
     peak = matmul_peak_gflops(torch.bfloat16 if bf16 else torch.float32)
     fp32_peak = peak if not bf16 else matmul_peak_gflops(torch.float32)
     cfg = get_preset(args.preset)
+    if args.init:  # the weights' own perception architecture (as `vip3d train --init`)
+        from vip3d.train import with_perception_of
+        from vip3d.weights import read_weights
+        cfg = with_perception_of(cfg, read_weights(args.init)[1])
     torch.manual_seed(0)
     model = build_model(cfg.model)
     if args.init:  # trained perception weights: tracks are born, as in a real stream
