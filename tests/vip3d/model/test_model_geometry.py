@@ -87,3 +87,32 @@ def test_sampling_equals_grid_sample_with_its_gradients():
     assert torch.allclose(new, ref, atol=1e-5)
     for a, b in zip(new_grads, ref_grads):
         assert torch.allclose(a, b, atol=1e-4, rtol=1e-4)
+
+
+def test_clip_loss_and_gradients_equal_those_of_the_grid_sample_path(monkeypatch):
+    # the whole criterion on a 3-frame clip (cpu-tiny with keypoints, the image head and proposals):
+    # the same loss terms and parameter gradients as with the grid_sample sampler, to float tolerance
+    from dataclasses import replace
+
+    import vip3d.model.detr3d_head as detr3d_head
+    from vip3d.config import CPU_TINY
+    from vip3d.criterion import build_criterion
+    from vip3d.model import build_model
+    from vip3d_synthetic import make_clip
+
+    cfg = replace(CPU_TINY.model, head=replace(CPU_TINY.model.head, keypoints=True, image_aux=True))
+    runs = []
+    for sampler in (_grid_sample_reference, sample_multiview):
+        monkeypatch.setattr(detr3d_head, "sample_multiview", sampler)
+        torch.manual_seed(0)
+        model = build_model(cfg)
+        crit = build_criterion(CPU_TINY.train.loss, model)
+        loss = crit(model, make_clip(0, 3))
+        loss.total.backward()
+        runs.append((loss, {k: p.grad for k, p in model.named_parameters() if p.grad is not None}))
+    (ref, ref_grads), (new, new_grads) = runs
+    assert ref.num_matched == new.num_matched > 0
+    assert set(ref.terms) == set(new.terms) and all(abs(ref.terms[k] - new.terms[k]) < 1e-4 for k in ref.terms)
+    assert ref_grads.keys() == new_grads.keys() and "head.layers.0.out_proj.weight" in ref_grads
+    for k in ref_grads:
+        assert torch.allclose(new_grads[k], ref_grads[k], atol=1e-4, rtol=1e-3), k
