@@ -250,6 +250,8 @@ class DETR3DHead(nn.Module):
         """
         logits, codes, quality = [], [], []
         ref_norm = self.normalise(ref_ego).detach()
+        # the sampling reads rows of channels-last maps: one copy here for maps in another layout
+        features = [f.permute(0, 1, 3, 4, 2).contiguous().permute(0, 1, 4, 2, 3) for f in features]
         for i, (layer, cls_branch, reg_branch) in enumerate(zip(self.layers, self.cls_branches, self.reg_branches)):
             ref_ego_l = self.denormalise(ref_norm)
             box = codes[-1].detach() if codes else None  # the previous layer's box, for its keypoints

@@ -42,3 +42,15 @@ def image_autocast(precision: ImagePrecision, device: torch.device) -> contextli
     if resolve_precision(precision, device) is ImagePrecision.BFLOAT16:
         return torch.autocast(device.type, dtype=torch.bfloat16)
     return contextlib.nullcontext()
+
+
+def conv_layout(training: bool, precision: ImagePrecision, device: torch.device) -> torch.memory_format:
+    """The memory layout of the image convolutions' weights and inputs.
+
+    Channels-last (NHWC, oneDNN's own) everywhere but float32 training on a CPU: there the
+    convolutions' backward runs faster in NCHW (a cpu-small step ~10% on a 2-core AVX2 CPU, measured
+    side by side; benchmarks/step_speedup.py), while their forward alone, streaming, is faster in NHWC.
+    """
+    if training and device.type == "cpu" and resolve_precision(precision, device) is ImagePrecision.FLOAT32:
+        return torch.contiguous_format
+    return torch.channels_last

@@ -29,7 +29,7 @@ from vip3d.model.detr3d_head import DETR3DHead, build_head, grid_reference_point
 from vip3d.model.fpn import FPN, build_fpn
 from vip3d.model.image_aux import ImageAuxHead, ImageAuxOutput, camera_rays, heatmap_proposals
 from vip3d.model.map_encoder import AgentMapAttention, VectorNetEncoder, build_map_encoder
-from vip3d.model.precision import image_autocast
+from vip3d.model.precision import conv_layout, image_autocast
 from vip3d.model.tracker import QueryTracker, TrackAssignment, TrackState, build_tracker
 
 
@@ -172,20 +172,35 @@ class ViP3D(nn.Module):
                 self.motion_embed = nn.Sequential(nn.Linear(3 * f, cp), nn.ReLU(), nn.Linear(cp, cp))
             nn.init.zeros_(self.motion_embed[2].weight)  # adds nothing until trained
             nn.init.zeros_(self.motion_embed[2].bias)
-        # The image convolutions keep their weights and activations channels-last (NHWC), oneDNN's own
-        # layout: ~1.2-1.3x faster streaming on a 2-core AVX2 CPU, the same numbers to float rounding.
-        for part in (self.backbone, self.fpn, self.image_aux):
-            if part is not None:
-                part.to(memory_format=torch.channels_last)
+        # The image convolutions' weights and activations in the layout that is faster for the mode
+        # (precision.conv_layout; ``train`` switches it): channels-last (NHWC, oneDNN's own) made streaming
+        # ~1.2-1.3x faster on a 2-core AVX2 CPU; the same numbers to float rounding either way.
+        self.image_layout: torch.memory_format | None = None
+        self._set_image_layout()
         # images (B, N, 3, H, W) -> FPN levels in place of ``image_features``: a frozen backbone's
         # feature cache (vip3d/feature_cache.py); None computes them
         self.feature_source: Callable[[torch.Tensor], list[torch.Tensor]] | None = None
+
+    def train(self, mode: bool = True) -> ViP3D:
+        """``nn.Module.train``, with the image convolutions' layout for the mode."""
+        super().train(mode)
+        self._set_image_layout()
+        return self
+
+    def _set_image_layout(self) -> None:
+        device = self.det_query.device
+        layout = conv_layout(self.training, self.cfg.image_precision, device)
+        if layout != self.image_layout:
+            for part in (self.backbone, self.fpn, self.image_aux):
+                if part is not None:
+                    part.to(memory_format=layout)
+            self.image_layout = layout
 
     def image_features(self, images: torch.Tensor) -> list[torch.Tensor]:
         """(B, N, 3, H, W) -> FPN levels, each (B, N, C, h, w)."""
         b, n = images.shape[:2]
         with image_autocast(self.cfg.image_precision, images.device):
-            levels = self.fpn(self.backbone(images.flatten(0, 1).contiguous(memory_format=torch.channels_last)))
+            levels = self.fpn(self.backbone(images.flatten(0, 1).contiguous(memory_format=self.image_layout)))
         return [f.float().reshape(b, n, *f.shape[1:]) for f in levels]
 
     def forward_frame(self, frame: FrameBatch, state: TrackState, predict: bool = True) -> FrameOutput:

@@ -10,7 +10,7 @@ from vip3d.config import CPU_SMALL, CPU_TINY, ImagePrecision, from_dict, load_co
 from vip3d.criterion import build_criterion
 from vip3d.errors import UserError
 from vip3d.model import build_model
-from vip3d.model.precision import cpu_has_bf16_units, image_autocast, resolve_precision
+from vip3d.model.precision import conv_layout, cpu_has_bf16_units, image_autocast, resolve_precision
 
 BF16 = replace(CPU_TINY.model, image_precision=ImagePrecision.BFLOAT16)
 
@@ -92,27 +92,30 @@ def test_config_file_sets_the_precision_and_rejects_an_unknown_one(tmp_path):
     assert from_dict(old).model.image_precision is ImagePrecision.FLOAT32
 
 
-def test_image_convolutions_run_channels_last_with_the_same_numbers():
-    # the layout is oneDNN's speed-up, never a change of the model: the same weights in the default
-    # (NCHW) layout give the same features, and the same gradients reach the first layer
+def test_image_layout_follows_the_mode_with_the_same_numbers():
+    # the layout is oneDNN's speed-up, never a change of the model: channels-last (NHWC) in eval, NCHW
+    # in float32 training on a CPU (precision.conv_layout); the same weights give the same features
+    # either way, and the same gradients reach the first layer
     torch.manual_seed(0)
     cfg = replace(CPU_SMALL.model, image_precision=ImagePrecision.FLOAT32)
-    model = build_model(cfg)
+    model = build_model(cfg).eval()
     assert model.backbone.stem[0].weight.is_contiguous(memory_format=torch.channels_last)
     assert not model.backbone.stem[0].weight.is_contiguous()
-    nchw = build_model(cfg)
+    nchw = build_model(cfg).train()
     nchw.load_state_dict(model.state_dict())
-    for part in (nchw.backbone, nchw.fpn, nchw.image_aux):
-        part.to(memory_format=torch.contiguous_format)
-    assert nchw.backbone.stem[0].weight.is_contiguous()
+    stem = nchw.backbone.stem[0].weight
+    assert stem.is_contiguous() and nchw.image_aux.trunk[0].weight.is_contiguous()
     images = make_clip(0, 1).frames[0].images
-    levels = model.image_features(images)
-    b, n = images.shape[:2]
-    plain = [f.reshape(b, n, *f.shape[1:]) for f in nchw.fpn(nchw.backbone(images.flatten(0, 1)))]
+    levels, plain = model.image_features(images), nchw.image_features(images)
     assert levels[0].flatten(0, 1).is_contiguous(memory_format=torch.channels_last)
+    assert plain[0].flatten(0, 1).is_contiguous()
     for x, y in zip(levels, plain):
         assert x.shape == y.shape and torch.allclose(x, y, atol=1e-4, rtol=1e-4)
     sum(f.square().mean() for f in levels).backward()
     sum(f.square().mean() for f in plain).backward()
     ga, gb = model.backbone.stem[0].weight.grad, nchw.backbone.stem[0].weight.grad
     assert ga.abs().sum() > 0 and torch.allclose(ga, gb, atol=1e-5, rtol=1e-3)
+    # back to eval: the same parameter objects (an optimiser's), channels-last again
+    nchw.eval()
+    assert nchw.backbone.stem[0].weight is stem and stem.is_contiguous(memory_format=torch.channels_last)
+    assert conv_layout(True, ImagePrecision.BFLOAT16, torch.device("cpu")) == torch.channels_last
