@@ -6,9 +6,10 @@ they are computed the first time a frame's six images are seen and read back aft
 --init W --feature-cache DIR``). What is still trained (image head, DETR3D head, tracker, map,
 decoder) reads the same features either way.
 
-Layout: ``DIR/<w>/<ab>/<key>.pt`` where ``w`` is the first 16 hex digits of the sha256 of the frozen
-weights (backbone + FPN tensors, in state-dict order: other weights, another folder, so a changed
-checkpoint never reads stale features) and ``key`` the blake2b digest of one sample's image tensor
+Layout: ``DIR/<w>-<precision>/<ab>/<key>.pt`` where ``w`` is the first 16 hex digits of the sha256
+of the frozen weights (backbone + FPN tensors, in state-dict order: other weights, another folder, so
+a changed checkpoint never reads stale features), ``precision`` the convolutions' (float32, or
+bfloat16 on a CPU with the units: other features) and ``key`` the blake2b digest of one sample's image tensor
 (its shape and bytes: a flipped or cropped frame is another key). A file holds that sample's FPN
 levels in float16 (half the disk of float32; the features after the FPN's GroupNorm are O(1), well
 inside float16's range and its 3 significant digits), written to a temporary name and renamed into
@@ -28,6 +29,7 @@ from pathlib import Path
 import torch
 
 from vip3d.errors import UserError, naming
+from vip3d.model.precision import resolve_precision
 from vip3d.safe_load import safe_torch_load
 
 FORMAT = "vip3d-feature-cache/1"
@@ -71,7 +73,9 @@ class FeatureCache:
     def __init__(self, root: str | Path, model: torch.nn.Module):
         self.model = model
         self.weights_sha256 = frozen_weights_sha256(model)
-        self.dir = Path(root) / self.weights_sha256[:16]
+        # bfloat16 convolutions (a host with the units) give other features than float32 ones
+        self.precision = resolve_precision(model.cfg.image_precision, model.det_query.device).value
+        self.dir = Path(root) / f"{self.weights_sha256[:16]}-{self.precision}"
         self.hits = self.misses = self.rebuilt = 0
         manifest = self.dir / MANIFEST
         with naming(self.dir):
@@ -79,7 +83,8 @@ class FeatureCache:
             if not manifest.is_file():
                 fd, tmp = tempfile.mkstemp(dir=self.dir, prefix=".cache.", suffix=".tmp")
                 with os.fdopen(fd, "w") as f:
-                    json.dump({"format": FORMAT, "weights_sha256": self.weights_sha256, "dtype": "float16"}, f)
+                    json.dump({"format": FORMAT, "weights_sha256": self.weights_sha256, "dtype": "float16",
+                               "image_precision": self.precision}, f)
                 os.replace(tmp, manifest)
 
     def path(self, key: str) -> Path:
