@@ -50,6 +50,7 @@ from vip3d.data.batch import ClipBatch
 from vip3d.data.cues import balanced_weights, cue_class_counts
 from vip3d.data.dataset import ClipDataset, collate_clips
 from vip3d.errors import NonFiniteError, UserError, naming
+from vip3d.feature_cache import check_feature_cache, freeze_with_cache
 from vip3d.files import write_text_atomic
 from vip3d.model import ViP3D, build_model
 from vip3d.output_paths import check_output_dir
@@ -81,6 +82,8 @@ class TrainRun:
             rest at ``train.lr`` (DETR3D puts 0.1 on its pretrained backbone; results/perception/
             README.md measures it); kept in the run's init.json, so a resume uses the same.
         progress: show the progress bar (rank 0 only).
+        feature_cache: freeze the backbone and FPN (of ``init`` or the resumed run) and read their
+            features from this folder (vip3d/feature_cache.py); None: they train.
     """
 
     data_dir: Path
@@ -94,6 +97,7 @@ class TrainRun:
     init: Path | None = None
     init_lr_scale: float = 0.1
     progress: bool = True
+    feature_cache: Path | None = None
 
 
 def with_perception_of(cfg: ViP3DConfig, perception: ViP3DConfig) -> ViP3DConfig:
@@ -268,6 +272,8 @@ def _train(run: TrainRun, ranks: distributed.Ranks) -> dict:
             save_checkpoint(ckpt_path, parts.model, parts.optimizer, parts.scheduler, cfg, 0, 0, 0, seed,
                             time.monotonic() - started, rank_rng)
     distributed.barrier(ranks)
+    if run.feature_cache is not None:
+        freeze_with_cache(parts.model, run.feature_cache)
     parts.step_module = _step_module(parts.model, ranks, ranks.device)
     first_step = pos.step
     last = last_logged_loss(metrics_path) if resume_payload is not None else {}  # a finished run resumed: its own
@@ -285,6 +291,8 @@ def _run_config(run: TrainRun, ckpt_path: Path) -> tuple[ViP3DConfig, int, dict 
     if run.resume and run.init is not None:
         raise UserError("--init starts a new run from perception weights; a resumed run already holds its "
                         "weights: drop --init")
+    if run.feature_cache is not None:
+        check_feature_cache(run.feature_cache, pretrained=run.init is not None or run.resume)
     if run.resume:
         if not ckpt_path.is_file():
             raise UserError(f"{ckpt_path}: nothing to resume (no checkpoint); drop --resume to start a new run")

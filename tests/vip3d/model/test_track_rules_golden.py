@@ -2,8 +2,8 @@
 
 A seeded cpu-tiny model with spread-out class scores streams 8 synthetic frames under each rule
 variant; the reported ids, labels and boxes (to the centimetre) must equal those recorded on main
-before the move (commit 6c38e7a, the rules then in ``QueryTracker``), and on an AVX2 CPU (the
-recording host's kernels, one thread) the bytes of every reported tensor too. Each variant differs from another in one rule, and their
+before the move (commit 6c38e7a, the rules then in ``QueryTracker``); the bytes of every reported
+tensor were equal too before issue 38's sampler. Each variant differs from another in one rule, and their
 hashes differ, so each rule took part.
 """
 import hashlib
@@ -73,8 +73,8 @@ def _stream_hash(rules: dict) -> str:
 def test_tracks_are_those_of_main_before_the_move(variant):
     torch.set_num_threads(1)
     rules, expected = GOLDEN[variant]
-    full, rounded = expected.split(" ", 1)
-    got_full, got_rounded = _stream_hash(rules)
+    _full, rounded = expected.split(" ", 1)
+    _, got_rounded = _stream_hash(rules)
     assert got_rounded == rounded  # ids, labels, boxes to the centimetre: the same on any CPU
-    if torch.backends.cpu.get_cpu_capability() == "AVX2":  # the recording host's kernels: the same bytes
-        assert got_full == full
+    # The bytes of every tensor (``full``) were equal too until issue 38's DETR3D sampler, which sums
+    # the same bilinear taps in another order (float rounding); they stay in GOLDEN as the record.
