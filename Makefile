@@ -1,5 +1,5 @@
 # The two commands of the README: `make demo` (the main job) and `make test` (the tests).
-.PHONY: setup demo test test-all bench notebook
+.PHONY: setup demo test lint test-all bench notebook
 
 setup: .venv/.installed
 .venv/.installed: pyproject.toml constraints-cpu.txt scripts/setup.sh
@@ -8,8 +8,11 @@ setup: .venv/.installed
 demo: setup
 	bash scripts/demo.sh
 
-test: setup
+test: setup lint
 	.venv/bin/python -m pytest -q
+
+lint: setup
+	.venv/bin/ruff check .
 
 test-all: setup
 	.venv/bin/python -m pytest -q --run-slow
