@@ -9,25 +9,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
-from vip3d.config_enums import (  # noqa: F401
-    FRAME_HEADINGS,
-    BirthPass,
-    BlockType,
-    DecoderKind,
-    FrameHeading,
-    ImagePrecision,
-    NormType,
-    PredictionFrame,
-    ReportedVelocity,
-    RuleScore,
-    Stage,
-)
-
+from vip3d.config_enums import (FRAME_HEADINGS, BirthPass, BlockType, DecoderKind, FrameHeading,  # noqa: F401
+                                ImagePrecision, NormType, PredictionFrame, ReportedVelocity, RuleScore, Stage)
 # the file / --set / dict functions live in config_io; callers read them (and the enums) from here too
 from vip3d.config_io import apply_set, changed, load_config, override, parse_set, to_dict  # noqa: F401
 from vip3d.config_legacy import to_old_paths, upgrade
 from vip3d.data.config import CLASSES, CPU_SMALL_DATA, CPU_TINY_DATA, PAPER_DATA, DataConfig
 from vip3d.errors import UserError
+
 
 NUM_CLASSES = len(CLASSES)  #: vehicle, pedestrian (vip3d.data.config.CLASSES)
 MOTION_FRAMES = 4  #: box centres each track keeps, one per frame (2 s at 2 Hz; model/tracker.py)

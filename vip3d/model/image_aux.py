@@ -140,9 +140,7 @@ def heatmap_targets(gt_boxes: torch.Tensor, gt_labels: torch.Tensor, gt_valid: t
         gt_boxes: (B, M, 9) ego-frame boxes.  gt_labels: (B, M).  gt_valid: (B, M).
         ego_to_image: (B, N, 3, 4).  image_hw: (H, W) [px].  map_hw: (h, w) of the head's map.
     """
-    b, m = gt_valid.shape
-    n = ego_to_image.shape[1]
-    h, w = map_hw
+    (b, m), n, (h, w) = gt_valid.shape, ego_to_image.shape[1], map_hw
     dev = gt_boxes.device
     if m == 0:
         z = gt_boxes.new_zeros(b, n, h, w)
