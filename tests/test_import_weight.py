@@ -4,7 +4,8 @@ import subprocess
 import sys
 
 TORCH_FREE = ("vip3d.config", "vip3d.viz", "vip3d.viz.recording", "vip3d.viz.pictures", "vip3d.viz.scene",
-              "vip3d.files", "vip3d.jsonable", "simscenes.commands.view", "simscenes.view")
+              "vip3d.files", "vip3d.jsonable", "simscenes.commands.view", "simscenes.view",
+              "vip3d.commands.experiments", "vip3d.experiments.options")
 
 
 def test_config_viz_and_simscenes_view_import_without_torch():

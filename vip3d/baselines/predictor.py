@@ -25,6 +25,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from vip3d.baselines.predictor_config import PredictorConfig, PredictorTrainConfig  # noqa: F401 (re-exported)
 from vip3d.config import PredictionConfig, PredictionFrame
 from vip3d.errors import UserError
 from vip3d.files import atomic_path
@@ -32,38 +33,6 @@ from vip3d.model.decoders.base import AgentContext, TrajectoryTarget
 from vip3d.model.decoders.goal import GoalDecoder
 from vip3d.model.decoders.heatmap import HeatmapDecoder
 from vip3d.safe_load import safe_torch_load
-
-
-@dataclass(frozen=True)
-class PredictorConfig:
-    """Sizes of the trajectory-only predictor.
-
-    Attributes:
-        past_steps: Tp. future_steps: T. num_modes: K. hidden_dim: width.
-        map_polylines: P, nearest pieces per agent. map_radius_m: pieces farther are dropped [m].
-        map_features: F of a map vector. query_dim: C of agent queries (0: no query input).
-        decoder: "regression" (an MLP, min-of-K), "goal" (TNT) or "heatmap" (HOME): the last two are
-            the model's decoders (vip3d/model/decoders/) run in the predictor's frame.
-        frame: "allocentric" (x along the agent's heading) or "egocentric" (axes of the ego vehicle,
-            origin still at the agent), the paper's Table 4 switch.
-    """
-
-    past_steps: int = 4
-    future_steps: int = 12
-    num_modes: int = 6
-    hidden_dim: int = 64
-    map_polylines: int = 16
-    map_radius_m: float = 30.0
-    map_features: int = 8
-    query_dim: int = 0
-    decoder: str = "regression"
-    frame: str = "allocentric"
-
-    def __post_init__(self):
-        if self.decoder not in ("regression", "goal", "heatmap"):
-            raise ValueError(f"PredictorConfig.decoder must be regression, goal or heatmap, got {self.decoder!r}")
-        if self.frame not in ("allocentric", "egocentric"):
-            raise ValueError(f"PredictorConfig.frame must be allocentric or egocentric, got {self.frame!r}")
 
 
 @dataclass
@@ -178,18 +147,8 @@ class TrajectoryPredictor(nn.Module):
         return reg.mean() + F.cross_entropy(logits, best)
 
 
-@dataclass(frozen=True)
-class PredictorTrainConfig:
-    """Training of the predictor: AdamW, cosine decay, batches of agents."""
-
-    steps: int = 2000
-    batch_size: int = 128
-    lr: float = 2e-3
-    weight_decay: float = 1e-4
-    max_minutes: float | None = None
-
-
-def train_predictor(data: AgentBatch, cfg: PredictorConfig, train: PredictorTrainConfig = PredictorTrainConfig(),
+def train_predictor(data: AgentBatch, cfg: PredictorConfig,
+                    train: PredictorTrainConfig = PredictorTrainConfig(),  # noqa: B008 (frozen: immutable)
                     seed: int = 0, log=None) -> tuple[TrajectoryPredictor, dict]:
     """Fit a TrajectoryPredictor on ``data`` (agents with at least one valid future step)."""
     if len(data) == 0:

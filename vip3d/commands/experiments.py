@@ -7,10 +7,7 @@ from pathlib import Path
 from vip3d.commands import add_set_argument
 from vip3d.config import FRAME_HEADINGS
 from vip3d.errors import UserError
-from vip3d.experiments.grid import format_plan, run_experiments
 from vip3d.experiments.options import PRESETS, GridOptions
-from vip3d.experiments.ray_executor import check_ray_installed
-from vip3d.weights import SHIPPED_PERCEPTION
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -63,6 +60,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run or resume the grid; print where the tables are."""
+    # torch loads with these: here, `vip3d experiments --help` stays fast
+    from vip3d.experiments.grid import format_plan, run_experiments
+    from vip3d.experiments.ray_executor import check_ray_installed
+    from vip3d.weights import SHIPPED_PERCEPTION
+
     if args.threads < 1:
         raise UserError(f"--threads must be >= 1, got {args.threads}")
     if args.max_steps is not None and args.max_steps < 1:

@@ -4,7 +4,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from vip3d.baselines.predictor import PredictorConfig, PredictorTrainConfig
+from vip3d.baselines.predictor_config import PredictorConfig, PredictorTrainConfig
 
 # the ViP3D models beside the default (allocentric regression) and their rows' names (Tables 3 and 4)
 OTHER_MODELS = (("allocentric-goal", "goal"), ("allocentric-heatmap", "heatmap"), ("egocentric-regression", "egocentric"))
