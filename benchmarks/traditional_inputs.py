@@ -43,12 +43,8 @@ def main() -> int:
     import torch
 
     from vip3d.baselines.inputs import motion_yaws
-    from vip3d.baselines.pipelines import (
-        build_baseline_pipeline,
-        map_pieces,
-        predict_trajectories,
-        track_inputs,
-    )
+    from vip3d.baselines.pipelines import (build_baseline_pipeline, map_pieces, predict_trajectories,
+                                           track_inputs)
     from vip3d.checkpoint import load_checkpoint
     from vip3d.data.dataset import scene_frames
     from vip3d.data.ground_truth import GroundTruth

@@ -201,10 +201,8 @@ _PROCESS_SILHOUETTES = {}  # one silhouette counter (asset cache) per process, r
 
 def _visibility(cfg: GenerateConfig, frames, T_global_ego, visuals, hide_cues: bool) -> dict[int, float]:
     """Visible fraction per instance id from the instance masks, for agents the writer may annotate."""
-    from renderers.visibility import (  # trimesh: only where scenes are rendered
-        SilhouetteCounter,
-        visibility_fractions,
-    )
+    # trimesh: only where scenes are rendered
+    from renderers.visibility import SilhouetteCounter, visibility_fractions
 
     renderer = _renderer(cfg.rig_scale, cfg.cue_scale)
     key = (cfg.rig_scale, cfg.cue_scale)

@@ -14,13 +14,8 @@ import numpy as np
 from renderers.types import AgentKind, AgentVisual, LampState, StaticWorld
 from simscenes.agents.geometry import boxes_overlap
 from simscenes.agents.pedestrians import Pedestrian
-from simscenes.agents.population import (
-    StaticAgent,
-    draw_vehicle,
-    initial_vehicles,
-    pedestrians,
-    static_agents,
-)
+from simscenes.agents.population import (StaticAgent, draw_vehicle, initial_vehicles, pedestrians,
+                                         static_agents)
 from simscenes.agents.vehicles import CATEGORY, Vehicle, desired_speed
 from simscenes.agents.world import World
 from simscenes.config import WorldConfig

@@ -33,23 +33,12 @@ from tqdm import tqdm
 from vip3d.data.ground_truth import GroundTruth
 from vip3d.data.splits import nonempty_split
 from vip3d.errors import UserError
-from vip3d.metrics.detection import (
-    TP_ERRORS,
-    BoxAttributes,
-    DetectionSample,
-    mean_average_precision,
-    quaternion_yaws,
-    true_positive_errors,
-)
+from vip3d.metrics.detection import (TP_ERRORS, BoxAttributes, DetectionSample, mean_average_precision,
+                                     quaternion_yaws, true_positive_errors)
 from vip3d.metrics.epa import EPAConfig, EPACounts, epa_frame, mean_over_types
 from vip3d.metrics.results_file import CLASS_NAMES, ResultsFile, load_results, merge_results
-from vip3d.metrics.tracking import (
-    TrackingFrame,
-    average_track_scores,
-    interpolate_tracks,
-    on_agent_by_track_age,
-    tracking_metrics,
-)
+from vip3d.metrics.tracking import (TrackingFrame, average_track_scores, interpolate_tracks,
+                                    on_agent_by_track_age, tracking_metrics)
 
 SUBSETS = ("all", "ambiguous", "cued")
 

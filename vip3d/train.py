@@ -34,16 +34,8 @@ from torch.utils.data import DataLoader
 from tqdm import tqdm
 
 from vip3d import distributed
-from vip3d.checkpoint import (
-    CHECKPOINT,
-    RESUME_KEYS,
-    checkpoint_config,
-    load_model_state,
-    read_checkpoint,
-    rng_state,
-    save_checkpoint,
-    set_rng_state,
-)
+from vip3d.checkpoint import (CHECKPOINT, RESUME_KEYS, checkpoint_config, load_model_state, read_checkpoint,
+                              rng_state, save_checkpoint, set_rng_state)
 from vip3d.config import Stage, ViP3DConfig
 from vip3d.criterion import ViP3DCriterion, build_criterion
 from vip3d.data.batch import ClipBatch

@@ -14,15 +14,8 @@ from simscenes.agents.junction import JunctionManager
 from simscenes.agents.lane_change import lane_change_step
 from simscenes.agents.pedestrians import Pedestrian, step_pedestrian
 from simscenes.agents.population import VehicleExtras, draw_vehicle, free_at
-from simscenes.agents.vehicles import (
-    A_MAX,
-    A_MIN,
-    LOOKAHEAD_M,
-    Vehicle,
-    desired_speed,
-    idm_accel,
-    path_leaders,
-)
+from simscenes.agents.vehicles import (A_MAX, A_MIN, LOOKAHEAD_M, Vehicle, desired_speed, idm_accel,
+                                       path_leaders)
 from simscenes.config import WorldConfig
 from simscenes.town.town import Town
 

@@ -46,11 +46,8 @@ def _shard(text: str) -> tuple[int, int]:
 
 def run(args: argparse.Namespace) -> int:
     """Generate or resume the dataset and print a one-line summary."""
-    from simscenes.generate import (  # here: keeps `simscenes generate --help` fast
-        GenerateConfig,
-        generate_dataset,
-        keyframe_override,
-    )
+    # here: keeps `simscenes generate --help` fast
+    from simscenes.generate import GenerateConfig, generate_dataset, keyframe_override
 
     overrides = keyframe_override(args.preset, args.keyframes) if args.keyframes is not None else ()
     cfg = GenerateConfig(out_dir=args.out, scenes=args.scenes, seed=args.seed, preset=args.preset,

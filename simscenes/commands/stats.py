@@ -19,11 +19,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Read the dataset, fit the classifiers on train scenes, print the table (and JSON) for val."""
     root = dataset_root(args)
-    from simscenes.stats import (  # here: keeps `simscenes stats --help` fast
-        format_table,
-        intent_readability,
-        tracks_from_dataset,
-    )
+    # here: keeps `simscenes stats --help` fast
+    from simscenes.stats import format_table, intent_readability, tracks_from_dataset
 
     tracks, splits = tracks_from_dataset(root)
     if not isinstance(splits, dict):

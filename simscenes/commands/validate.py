@@ -20,10 +20,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Validate and print the problems (or a one-line OK)."""
     root = dataset_root(args)
-    from simscenes.validate import (  # here: keeps `simscenes validate --help` fast
-        find_table_dir,
-        validate_dataset,
-    )
+    # here: keeps `simscenes validate --help` fast
+    from simscenes.validate import find_table_dir, validate_dataset
 
     if args.max_problems < 0:
         raise UserError(f"--max-problems must be >= 0, got {args.max_problems}")

@@ -13,14 +13,8 @@ import shutil
 from pathlib import Path
 
 from simscenes.errors import UserError
-from simscenes.generate import (
-    GENERATOR_VERSION,
-    STATE_DIR,
-    GenerateConfig,
-    _commit,
-    config_record,
-    render_and_stage,
-)
+from simscenes.generate import (GENERATOR_VERSION, STATE_DIR, GenerateConfig, _commit, config_record,
+                                render_and_stage)
 from simscenes.writer.dataset import assemble_dataset
 
 

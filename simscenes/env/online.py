@@ -22,14 +22,8 @@ from simscenes.agents.vehicles import Vehicle
 from simscenes.agents.world import World
 from simscenes.config import WorldConfig
 from simscenes.cues import SIGNAL_SIDE, CueState, TurnSignal, blink_lit
-from simscenes.scene import (
-    AgentState,
-    IntentRecord,
-    pedestrian_state,
-    static_intent,
-    static_state,
-    vehicle_state,
-)
+from simscenes.scene import (AgentState, IntentRecord, pedestrian_state, static_intent, static_state,
+                             vehicle_state)
 
 EPS = 1e-6  # simulation times are sums of 0.1 s steps
 

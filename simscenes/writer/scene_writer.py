@@ -20,15 +20,8 @@ from simscenes.errors import naming
 from simscenes.lidar import T_ego_lidar, depth_to_cloud, points_in_boxes
 from simscenes.writer.config import WriterConfig
 from simscenes.writer.geometry import quaternion_from_matrix, quaternion_from_yaw
-from simscenes.writer.static_tables import (
-    ATTRIBUTES,
-    CATEGORIES,
-    LIDAR_CHANNEL,
-    attribute_token,
-    category_token,
-    sensor_token,
-    visibility_token,
-)
+from simscenes.writer.static_tables import (ATTRIBUTES, CATEGORIES, LIDAR_CHANNEL, attribute_token,
+                                            category_token, sensor_token, visibility_token)
 from simscenes.writer.tokens import make_token
 
 # Tables a scene contributes to (the static ones and `map` are global).

@@ -3,15 +3,8 @@ import numpy as np
 import pytest
 
 from simscenes.config import CueConfig
-from simscenes.cues import (
-    CueState,
-    TurnSignal,
-    blink_lit,
-    lamp_sides,
-    pedestrian_head_rel,
-    signal_window,
-    vehicle_cues,
-)
+from simscenes.cues import (CueState, TurnSignal, blink_lit, lamp_sides, pedestrian_head_rel, signal_window,
+                            vehicle_cues)
 
 CFG = CueConfig(blink_period_s=0.8, blink_duty=0.55, signal_lead_s=3.0, brake_decel_mps2=0.8,
                 stopped_speed_mps=0.3, wait_head_yaw_rad=1.3)

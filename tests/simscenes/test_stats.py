@@ -5,15 +5,8 @@ import numpy as np
 import pytest
 
 from simscenes.errors import UserError
-from simscenes.stats import (
-    AgentTrack,
-    balanced_accuracy,
-    cue_features,
-    decision_index,
-    intent_readability,
-    motion_features,
-    tracks_from_dataset,
-)
+from simscenes.stats import (AgentTrack, balanced_accuracy, cue_features, decision_index, intent_readability,
+                             motion_features, tracks_from_dataset)
 
 
 def _ped(scene, iid, intent, head_rel, n=8, decide=6):

@@ -10,12 +10,8 @@ from test_writer_fakes import write_fake_dataset
 
 from simscenes.lidar import T_ego_lidar, depth_to_cloud, points_in_boxes
 from simscenes.writer.dataset import split_scenes
-from simscenes.writer.geometry import (
-    matrix_from_quaternion,
-    pose_matrix,
-    quaternion_from_matrix,
-    quaternion_from_yaw,
-)
+from simscenes.writer.geometry import (matrix_from_quaternion, pose_matrix, quaternion_from_matrix,
+                                       quaternion_from_yaw)
 from simscenes.writer.static_tables import visibility_token
 
 VERSION = "v1.0-test"

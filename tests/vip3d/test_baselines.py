@@ -11,14 +11,8 @@ import torch
 sys.path.insert(0, str(Path(__file__).parent))
 
 from vip3d.baselines.inputs import build_agent_batch, to_agent, to_global  # noqa: E402
-from vip3d.baselines.predictor import (  # noqa: E402
-    AgentBatch,
-    PredictorConfig,
-    PredictorTrainConfig,
-    load_predictor,
-    save_predictor,
-    train_predictor,
-)
+from vip3d.baselines.predictor import (AgentBatch, PredictorConfig, PredictorTrainConfig,  # noqa: E402
+                                       load_predictor, save_predictor, train_predictor)
 from vip3d.baselines.trackers import CenterPointTracker, Detections, KalmanTracker, TrackerConfig  # noqa: E402
 
 

@@ -33,12 +33,8 @@ def _scene(rng, frames=40, agents=30, preds=40, k=6, t=12):
 def test_evaluation_time_by_metric(capsys):
     from vip3d.metrics.detection import DetectionSample, mean_average_precision
     from vip3d.metrics.epa import epa_frame
-    from vip3d.metrics.tracking import (
-        TrackingFrame,
-        average_track_scores,
-        interpolate_tracks,
-        tracking_metrics,
-    )
+    from vip3d.metrics.tracking import (TrackingFrame, average_track_scores, interpolate_tracks,
+                                        tracking_metrics)
 
     rng = np.random.default_rng(0)
     scenes = [_scene(rng) for _ in range(10)]

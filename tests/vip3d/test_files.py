@@ -4,14 +4,8 @@ import os
 
 import pytest
 
-from vip3d.files import (
-    TEMP_NAME,
-    atomic_path,
-    temp_path,
-    write_json_atomic,
-    write_many_atomic,
-    write_text_atomic,
-)
+from vip3d.files import (TEMP_NAME, atomic_path, temp_path, write_json_atomic, write_many_atomic,
+                         write_text_atomic)
 
 
 def test_writes_land_whole_and_leave_no_temp_file(tmp_path):

@@ -21,21 +21,9 @@ from vip3d.commands.probe import ProbeRun, run_probe  # noqa: E402
 from vip3d.data.cues import indicator_class  # noqa: E402
 from vip3d.data.ground_truth import GTAgent  # noqa: E402
 from vip3d.errors import UserError  # noqa: E402
-from vip3d.probe import (  # noqa: E402
-    BANDS,
-    BOX_FEATURES,
-    TASKS,
-    FrameBoxes,
-    agent_labels,
-    balanced_accuracy,
-    box_features,
-    fit_probe,
-    frame_samples,
-    head_class,
-    intent_task,
-    probe_task,
-    watch_traffic_rad,
-)
+from vip3d.probe import (BANDS, BOX_FEATURES, TASKS, FrameBoxes, agent_labels,  # noqa: E402
+                         balanced_accuracy, box_features, fit_probe, frame_samples, head_class, intent_task,
+                         probe_task, watch_traffic_rad)
 
 # ------------------------------------------------------------------------------ fitting and scoring
 

@@ -4,21 +4,8 @@ from dataclasses import replace
 
 import pytest
 
-from vip3d.config import (
-    CPU_SMALL,
-    CPU_TINY,
-    PAPER,
-    BirthPass,
-    BlockType,
-    PredictionFrame,
-    RuleScore,
-    TrainConfig,
-    apply_set,
-    changed_fields,
-    from_dict,
-    load_config,
-    to_dict,
-)
+from vip3d.config import (CPU_SMALL, CPU_TINY, PAPER, BirthPass, BlockType, PredictionFrame, RuleScore,
+                          TrainConfig, apply_set, changed_fields, from_dict, load_config, to_dict)
 from vip3d.errors import UserError
 
 

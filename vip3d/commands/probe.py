@@ -22,20 +22,8 @@ from vip3d.data.splits import split_scene_names
 from vip3d.errors import UserError
 from vip3d.files import write_text_atomic
 from vip3d.predict import DETECTION_MIN_SCORE, DetectionPipeline
-from vip3d.probe import (
-    BANDS,
-    BOX_FEATURES,
-    CLASS_NAMES,
-    COUNTS,
-    MATCH_THRESHOLD_M,
-    MAX_RANGE_M,
-    SOURCES,
-    FrameBoxes,
-    format_table,
-    frame_samples,
-    probe_report,
-    watch_traffic_rad,
-)
+from vip3d.probe import (BANDS, BOX_FEATURES, CLASS_NAMES, COUNTS, MATCH_THRESHOLD_M, MAX_RANGE_M, SOURCES,
+                         FrameBoxes, format_table, frame_samples, probe_report, watch_traffic_rad)
 
 
 @dataclass(frozen=True)

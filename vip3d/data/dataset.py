@@ -27,16 +27,8 @@ from vip3d.data.batch import ClipBatch, FrameBatch
 from vip3d.data.config import MEAN_RGB, STD_RGB, DataConfig
 from vip3d.data.cues import cue_classes, mirror_cues
 from vip3d.data.geometry import apply, apply_xy, invert
-from vip3d.data.images import (
-    MIRROR_CAMERA,
-    MIRROR_Y,
-    ego_to_image,
-    flip_camera,
-    load_image,
-    normalise,
-    scale_intrinsics,
-    to_channels_first,
-)
+from vip3d.data.images import (MIRROR_CAMERA, MIRROR_Y, ego_to_image, flip_camera, load_image, normalise,
+                               scale_intrinsics, to_channels_first)
 from vip3d.data.maps import cached_map_pieces, polylines_near
 from vip3d.data.nuscenes_reader import NuScenesReader
 from vip3d.data.splits import split_scene_names

@@ -5,17 +5,8 @@ import numpy as np
 import pytest
 
 from vip3d.data.config import DataConfig
-from vip3d.data.cues import (
-    BRAKE,
-    HEAD,
-    INDICATOR,
-    balanced_weights,
-    cue_class_counts,
-    cue_classes,
-    head_class,
-    indicator_class,
-    mirror_cues,
-)
+from vip3d.data.cues import (BRAKE, HEAD, INDICATOR, balanced_weights, cue_class_counts, cue_classes,
+                             head_class, indicator_class, mirror_cues)
 from vip3d.data.dataset import ClipDataset
 
 CFG = DataConfig(image_hw=(112, 200), max_agents=8, max_polylines=16, clip_len=1)

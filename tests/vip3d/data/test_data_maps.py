@@ -6,17 +6,8 @@ import numpy as np
 import pytest
 from fake_nuscenes import MAP_CURVE, MAP_STRAIGHT
 
-from vip3d.data.maps import (
-    CROSSWALK,
-    LANE,
-    LANE_CONNECTOR,
-    MAP_FEATURES,
-    cached_map_pieces,
-    discretize_arcline,
-    discretize_lane,
-    load_map_pieces,
-    polylines_near,
-)
+from vip3d.data.maps import (CROSSWALK, LANE, LANE_CONNECTOR, MAP_FEATURES, cached_map_pieces,
+                             discretize_arcline, discretize_lane, load_map_pieces, polylines_near)
 
 
 def _ego(x, y, yaw):

@@ -2,19 +2,9 @@
 import numpy as np
 import pytest
 
-from vip3d.metrics.detection import (
-    BoxAttributes,
-    DetectionSample,
-    aligned_iou,
-    average_precision,
-    calc_ap,
-    interpolated_precision,
-    match_greedy,
-    mean_average_precision,
-    quaternion_yaws,
-    true_positive_errors,
-    yaw_error,
-)
+from vip3d.metrics.detection import (BoxAttributes, DetectionSample, aligned_iou, average_precision, calc_ap,
+                                     interpolated_precision, match_greedy, mean_average_precision,
+                                     quaternion_yaws, true_positive_errors, yaw_error)
 
 
 def S(pred_xy, scores, gt_xy):

@@ -3,13 +3,8 @@
 import numpy as np
 import pytest
 
-from vip3d.metrics.detection import (
-    DIST_THRESHOLDS_M,
-    BoxAttributes,
-    DetectionSample,
-    average_precision,
-    true_positive_errors,
-)
+from vip3d.metrics.detection import (DIST_THRESHOLDS_M, BoxAttributes, DetectionSample, average_precision,
+                                     true_positive_errors)
 from vip3d.metrics.prediction import is_miss, min_ade_k, min_fde_k
 from vip3d.metrics.tracking import TrackingFrame, interpolate_tracks, tracking_metrics
 

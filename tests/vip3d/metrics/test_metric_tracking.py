@@ -2,15 +2,8 @@
 import numpy as np
 import pytest
 
-from vip3d.metrics.tracking import (
-    ClearMotAccumulator,
-    TrackingFrame,
-    accumulate,
-    average_track_scores,
-    interpolate_tracks,
-    recall_thresholds,
-    tracking_metrics,
-)
+from vip3d.metrics.tracking import (ClearMotAccumulator, TrackingFrame, accumulate, average_track_scores,
+                                    interpolate_tracks, recall_thresholds, tracking_metrics)
 
 
 def F(gt_ids, gt_x, pred_ids, pred_x, scores):

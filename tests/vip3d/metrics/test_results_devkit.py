@@ -5,13 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from vip3d.metrics.results_file import (
-    ResultsFile,
-    SamplePredictions,
-    attribute_of,
-    load_results,
-    save_results,
-)
+from vip3d.metrics.results_file import (ResultsFile, SamplePredictions, attribute_of, load_results,
+                                        save_results)
 
 loaders = pytest.importorskip("nuscenes.eval.common.loaders",
                               reason="nuscenes-devkit: scripts/setup.sh installs it (not .[test]: numpy<2 pin)")

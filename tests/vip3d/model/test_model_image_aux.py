@@ -5,13 +5,8 @@ import torch
 from vip3d_synthetic import RIG, make_frame
 
 from vip3d.model.detr3d_head import project_points
-from vip3d.model.image_aux import (
-    DEPTH_TARGET_MIN_HEAT,
-    HeatmapTargets,
-    ImageAuxOutput,
-    heatmap_loss,
-    heatmap_targets,
-)
+from vip3d.model.image_aux import (DEPTH_TARGET_MIN_HEAT, HeatmapTargets, ImageAuxOutput, heatmap_loss,
+                                   heatmap_targets)
 
 torch.set_num_threads(1)
 

@@ -26,14 +26,8 @@ from torch import nn
 
 from vip3d.config import GoalDecoderConfig, PredictionConfig, PredictionFrame
 from vip3d.distributed import active, batch_mean
-from vip3d.model.decoders.base import (
-    AgentContext,
-    TrajectoryDecoder,
-    TrajectoryOutput,
-    TrajectoryTarget,
-    to_agent,
-    to_ego,
-)
+from vip3d.model.decoders.base import (AgentContext, TrajectoryDecoder, TrajectoryOutput, TrajectoryTarget,
+                                       to_agent, to_ego)
 
 #: seed of the random goal candidates (fixed: part of the model)
 GOAL_SEED = 0

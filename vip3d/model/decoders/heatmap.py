@@ -18,22 +18,10 @@ from torch import nn
 
 from vip3d.config import HeatmapDecoderConfig, PredictionConfig
 from vip3d.distributed import active, batch_mean
-from vip3d.model.decoders.base import (
-    AgentContext,
-    TrajectoryDecoder,
-    TrajectoryOutput,
-    TrajectoryTarget,
-    to_agent,
-    to_ego,
-)
-from vip3d.model.decoders.goal import (
-    CompletionMLP,
-    GoalOutput,
-    PairMLP,
-    completion_loss,
-    greedy_nms,
-    last_valid_point,
-)
+from vip3d.model.decoders.base import (AgentContext, TrajectoryDecoder, TrajectoryOutput, TrajectoryTarget,
+                                       to_agent, to_ego)
+from vip3d.model.decoders.goal import (CompletionMLP, GoalOutput, PairMLP, completion_loss, greedy_nms,
+                                       last_valid_point)
 
 
 def goal_grid(cfg: HeatmapDecoderConfig) -> torch.Tensor:

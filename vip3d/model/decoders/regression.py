@@ -18,14 +18,8 @@ from torch import nn
 
 from vip3d.config import PredictionConfig
 from vip3d.distributed import active, batch_mean
-from vip3d.model.decoders.base import (
-    AgentContext,
-    TrajectoryDecoder,
-    TrajectoryOutput,
-    TrajectoryTarget,
-    to_agent,
-    to_ego,
-)
+from vip3d.model.decoders.base import (AgentContext, TrajectoryDecoder, TrajectoryOutput, TrajectoryTarget,
+                                       to_agent, to_ego)
 
 
 class RegressionDecoder(TrajectoryDecoder):
