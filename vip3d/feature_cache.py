@@ -20,15 +20,13 @@ overwritten) is computed again and replaced, with one warning line.
 from __future__ import annotations
 
 import hashlib
-import json
-import os
 import sys
-import tempfile
 from pathlib import Path
 
 import torch
 
 from vip3d.errors import UserError, naming
+from vip3d.files import atomic_path, write_json_atomic
 from vip3d.model.precision import resolve_precision
 from vip3d.safe_load import safe_torch_load
 
@@ -56,15 +54,8 @@ def images_key(images: torch.Tensor) -> str:
 
 
 def _write_atomic(path: Path, levels: list[torch.Tensor]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(levels, f)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_path(path) as tmp:  # a cache file is whole or absent (a damaged one is rebuilt anyway)
+        torch.save(levels, tmp)
 
 
 class FeatureCache:
@@ -81,11 +72,8 @@ class FeatureCache:
         with naming(self.dir):
             self.dir.mkdir(parents=True, exist_ok=True)
             if not manifest.is_file():
-                fd, tmp = tempfile.mkstemp(dir=self.dir, prefix=".cache.", suffix=".tmp")
-                with os.fdopen(fd, "w") as f:
-                    json.dump({"format": FORMAT, "weights_sha256": self.weights_sha256, "dtype": "float16",
-                               "image_precision": self.precision}, f)
-                os.replace(tmp, manifest)
+                write_json_atomic(manifest, {"format": FORMAT, "weights_sha256": self.weights_sha256,
+                                             "dtype": "float16", "image_precision": self.precision})
 
     def path(self, key: str) -> Path:
         """Where the features of images with digest ``key`` live."""

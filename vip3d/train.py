@@ -334,8 +334,8 @@ def _build(run: TrainRun, cfg: ViP3DConfig, seed: int, train_set: ClipDataset, r
         info = {**init_from_perception(model, run.init), "lr_scale": run.init_lr_scale}
         lr_scale = run.init_lr_scale
         if ranks.is_main:
-            with naming(out / INIT):
-                (out / INIT).write_text(json.dumps(info, indent=1) + "\n")
+            with naming(out / INIT):  # atomic: a resume reads its lr_scale
+                write_text_atomic(out / INIT, json.dumps(info, indent=1) + "\n")
     elif not fresh and (out / INIT).is_file():
         lr_scale = _init_lr_scale(out / INIT)
     cue_weights = None

@@ -42,7 +42,7 @@ def test_cache_returns_the_float16_features_and_reads_them_back(tmp_path, capsys
     assert (again.hits, again.misses) == (2, 0) and all(a.equal(b) for a, b in zip(second, first))
     assert json.loads((cache.dir / "cache.json").read_text())["weights_sha256"] == cache.weights_sha256
     files = sorted(cache.dir.glob("*/*.pt"))
-    assert len(files) == 2 and not list(cache.dir.glob("*/.*.tmp"))  # one per sample, no temporary left
+    assert len(files) == 2 and not list(cache.dir.glob("*/.*.tmp*"))  # one per sample, no temporary left
     # a flipped image set is another key
     again(images.flip(-1))
     assert again.misses == 2

@@ -79,7 +79,8 @@ def run(args: argparse.Namespace) -> int:
         summary = train(TrainRun(data_dir=args.data, cfg=cfg, out_dir=args.out, seed=args.seed, resume=args.resume,
                                  max_steps=args.max_steps, max_minutes=args.max_minutes, device=args.device,
                                  init=args.init, progress=not args.no_progress, feature_cache=args.feature_cache,
-                                 **({} if args.init_lr_scale is None else {"init_lr_scale": args.init_lr_scale})))
+                                 init_lr_scale=TrainRun.init_lr_scale if args.init_lr_scale is None
+                                 else args.init_lr_scale))
     except UserError:
         if rank != 0:  # rank 0 meets the same mistake, and torchrun stops this rank before it repeats the line
             time.sleep(5)
