@@ -26,6 +26,8 @@ MANIFEST = "SHA256SUMS"
 #: the perception weights the demo, the notebook and `vip3d experiments` start from by default, by
 #: model preset (a preset without shipped weights trains from scratch)
 SHIPPED_PERCEPTION = {"cpu-small": Path(__file__).resolve().parents[1] / "weights" / "perception-cpu-small-cues.pt"}
+#: the same run without cue supervision (the grid's "no-cue-init" model starts from it)
+SHIPPED_PERCEPTION_NO_CUES = {"cpu-small": Path(__file__).resolve().parents[1] / "weights" / "perception-cpu-small.pt"}
 #: state-dict keys of the perception part; everything else (tracker, map encoder, agent-map
 #: attention, trajectory decoder) starts from scratch in a model initialised from them.
 PERCEPTION_PREFIXES = ("backbone.", "fpn.", "head.", "image_aux.", "det_query", "det_ref_norm",

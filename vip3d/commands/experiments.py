@@ -43,6 +43,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="perception weights every ViP3D model starts from: 'shipped' (default: the preset's, "
                         "weights/perception-cpu-small-cues.pt for cpu-small; other presets have none and train from "
                         "scratch), a weights / checkpoint file, or 'none' (from scratch, as results/steps2400 was trained)")
+    p.add_argument("--init-no-cues", default="shipped",
+                   help="perception weights trained as --init's but without cue supervision, the start of the "
+                        "'ViP3D, no-cue perception' row: 'shipped' (default: weights/perception-cpu-small.pt for "
+                        "cpu-small), a file, or 'none' (that row is not run)")
     p.add_argument("--executor", choices=("local", "ray"), default="local",
                    help="local: every cell in this process, in order (default); ray: cells as Ray tasks as soon as "
                         "what they read is done (--out and the datasets on storage every node sees)")
@@ -58,12 +62,21 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "retrain, kept, replaces it)")
 
 
+def weights_option(flag: str, value: str, shipped: Path | None) -> Path | None:
+    """The weights file of a --init-like option: 'shipped' (``shipped``: None where the preset has none),
+    'none', or a file that must exist."""
+    path = None if value == "none" else shipped if value == "shipped" else Path(value)
+    if path is not None and not path.is_file():
+        raise UserError(f"{flag} {path}: perception weights not found (pass a file, or {flag} none)")
+    return path
+
+
 def run(args: argparse.Namespace) -> int:
     """Run or resume the grid; print where the tables are."""
     # torch loads with these: here, `vip3d experiments --help` stays fast
     from vip3d.experiments.grid import format_plan, run_experiments
     from vip3d.experiments.ray_executor import check_ray_installed
-    from vip3d.weights import SHIPPED_PERCEPTION
+    from vip3d.weights import SHIPPED_PERCEPTION, SHIPPED_PERCEPTION_NO_CUES
 
     if args.threads < 1:
         raise UserError(f"--threads must be >= 1, got {args.threads}")
@@ -73,11 +86,9 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("--address is the Ray cluster to join: give it with --executor ray")
     if args.executor == "ray":
         check_ray_installed()
-    init = None if args.init == "none" else SHIPPED_PERCEPTION.get(args.preset) if args.init == "shipped" \
-        else Path(args.init)
-    if init is not None and not init.is_file():
-        raise UserError(f"--init {init}: perception weights not found (pass a file, or --init none to train from scratch)")
-    report = run_experiments(GridOptions(preset=args.preset, data=args.data, out=args.out, init=init,
+    init = weights_option("--init", args.init, SHIPPED_PERCEPTION.get(args.preset))
+    init_no_cues = weights_option("--init-no-cues", args.init_no_cues, SHIPPED_PERCEPTION_NO_CUES.get(args.preset))
+    report = run_experiments(GridOptions(preset=args.preset, data=args.data, out=args.out, init=init, init_no_cues=init_no_cues,
                                          data_hidden=args.data_hidden, seeds=tuple(args.seeds),
                                          max_minutes=args.max_minutes, max_steps=args.max_steps,
                                          eval_future_steps=args.eval_future_steps,

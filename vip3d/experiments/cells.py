@@ -1,6 +1,14 @@
 """The kinds of cell of `vip3d experiments`: what each computes and the spec that names it.
 
-  model      ViP3D trained end to end (vip3d.train): a model variant on a dataset and seed
+  model      ViP3D trained end to end (vip3d.train): a model variant on a dataset and seed, optionally
+             of a flavour (MODEL_FLAVOURS: the cue-attribute loss kept on, or started from the
+             perception weights trained without cue supervision)
+  detector   the traditional pipelines' detector: the grid's perception weights fine-tuned as a
+             single-frame detector (`vip3d train --stage perception`) for the ViP3D models' steps at
+             their learning rates, with the detection losses alone (and the cue-attribute loss where
+             the weights have a cue head: the attributes are a detector output the cue-reading
+             predictor reads); a grid from scratch (no ``init``) runs its pipelines on the default
+             model's detector
   predictor  a trajectory-only predictor (vip3d.baselines.predictor) on GT trajectories of the train
              split ("gt-<frame>-<decoder>") or on a ViP3D model's tracks ("tracks", "tracks+queries")
   eval       `vip3d predict` + `vip3d eval` of a pipeline on val: all agents and the cue subsets
@@ -21,7 +29,7 @@ from vip3d.baselines.inputs import gt_training_batch
 from vip3d.baselines.predictor import save_predictor
 from vip3d.baselines.predictor import train_predictor as fit_predictor
 from vip3d.checkpoint import CHECKPOINT, load_checkpoint
-from vip3d.config import DecoderKind, PredictionFrame, ViP3DConfig, changed_fields
+from vip3d.config import DecoderKind, PredictionFrame, ViP3DConfig, changed_fields, perception_stage
 from vip3d.data.ground_truth import GroundTruth
 from vip3d.data.tables import find_version_dir
 from vip3d.errors import UserError
@@ -34,7 +42,14 @@ from vip3d.jsonable import jsonable
 from vip3d.metrics.results_file import load_results
 from vip3d.predict import PredictRun, predict
 from vip3d.train import TrainRun, train
-from vip3d.weights import file_sha256
+from vip3d.weights import file_sha256, read_weights
+
+
+#: flavour -> what it changes of a ViP3D model of the grid (a model cell "<variant>+<flavour>")
+MODEL_FLAVOURS = {
+    "cue-loss": "the cue-attribute head and its loss kept on while fine-tuning (HeadConfig.cue_head)",
+    "no-cue-init": "started from the perception weights trained without cue supervision (GridOptions.init_no_cues)",
+}
 
 
 class GridCells:
@@ -68,35 +83,67 @@ class GridCells:
         pred = replace(cfg.model.prediction, frame=PredictionFrame(frame), decoder=DecoderKind(decoder))
         return replace(cfg, model=replace(cfg.model, prediction=pred))
 
-    def train_model(self, variant: str, data: str, seed: int) -> dict:
-        """A trained ViP3D checkpoint (cell "model")."""
+    def train_model(self, variant: str, data: str, seed: int, flavour: str | None = None) -> dict:
+        """A trained ViP3D checkpoint (cell "model"); ``flavour``: one of MODEL_FLAVOURS, or None."""
         opts = self.opts
+        name = f"{variant}{'' if flavour is None else '+' + flavour}-{data}-s{seed}"
         try:
             cfg = self.model_cfg(variant)
         except UserError as err:
             result = {"status": "failed", "reason": str(err)}
-            self.cache.cells[f"model/{variant}-{data}-s{seed}"] = result
+            self.cache.cells[f"model/{name}"] = result
             return result
-        # the fields off their defaults: a field added later (at its default, the old behaviour) does
-        # not change the hash, so finished cells are found again by later versions
-        max_steps = self.max_steps
-        spec = {"config": changed_fields(cfg), "max_steps": max_steps, "max_minutes": opts.max_minutes,
+        init = opts.init
+        if flavour == "cue-loss":
+            cfg = replace(cfg, model=replace(cfg.model, head=replace(cfg.model.head, cue_head=True)))
+        elif flavour == "no-cue-init":
+            if opts.init is None or opts.init_no_cues is None:
+                return self.cache.skipped(f"model/{name}", "not-run",
+                                          "needs perception weights trained without cue supervision (--init-no-cues)")
+            init = opts.init_no_cues
+        elif flavour is not None:
+            raise ValueError(f"unknown model flavour {flavour!r}; one of {', '.join(MODEL_FLAVOURS)}")
+        return self.cache.cell("model", name, self.training_spec(cfg, data, seed, init),
+                               self.training(cfg, data, seed, init))
+
+    def train_detector(self, data: str, seed: int, base: dict) -> dict:
+        """The traditional pipelines' detector (cell "detector"); ``base``, the default model, where the
+        grid has no perception weights to start from (its pipelines run that model's detector)."""
+        if self.opts.init is None:
+            return base
+        cfg = self.model_cfg("allocentric-regression")
+        # the cue head where the weights have one (the cue-reading predictor reads it)
+        head = replace(cfg.model.head, cue_head=read_weights(self.opts.init)[1].model.head.cue_head)
+        cfg = perception_stage(replace(cfg, model=replace(cfg.model, head=head)))
+        return self.cache.cell("detector", f"{data}-s{seed}", self.training_spec(cfg, data, seed, self.opts.init),
+                               self.training(cfg, data, seed, self.opts.init))
+
+    def training_spec(self, cfg: ViP3DConfig, data: str, seed: int, init: Path | None) -> dict:
+        """The spec of a training cell: the config's fields off their defaults (a field added later, at
+        its default, the old behaviour, does not change the hash, so finished cells are found again by
+        later versions), its steps, data, seed and the perception weights it starts from."""
+        spec = {"config": changed_fields(cfg), "max_steps": self.max_steps, "max_minutes": self.opts.max_minutes,
                 "data": self.fingerprints[data], "seed": seed}
-        if opts.init is not None:
-            spec["init"] = file_sha256(opts.init)
+        if init is not None:
+            spec["init"] = file_sha256(init)
             spec["init_lr_scale"] = TrainRun.init_lr_scale  # the default of every --init run of the grid
+        return spec
+
+    def training(self, cfg: ViP3DConfig, data: str, seed: int, init: Path | None):
+        """The function of a training cell: train (or resume) in the cell's directory."""
+        max_steps, max_minutes = self.max_steps, self.opts.max_minutes
 
         def run(cell_dir: Path) -> dict:
             resume = (cell_dir / CHECKPOINT).is_file()
             summary = train(TrainRun(self.datasets[data], cfg, cell_dir, seed=seed, resume=resume,
-                                     max_steps=max_steps, max_minutes=opts.max_minutes,
-                                     init=None if resume else opts.init))
+                                     max_steps=max_steps, max_minutes=max_minutes,
+                                     init=None if resume else init, progress=self.opts.progress))
             return {"checkpoint": str(cell_dir / CHECKPOINT), "steps": summary["step"],
                     "last_loss": summary["last"].get("loss"), "threads": torch.get_num_threads(),
                     "train_seconds": summary["elapsed_s"],  # "seconds" is this run's: a resume's is short
                     "weights_sha256": weights_sha256(cell_dir / CHECKPOINT)}
 
-        return self.cache.cell("model", f"{variant}-{data}-s{seed}", spec, run)
+        return run
 
     def train_predictor(self, kind: str, data: str, seed: int, model: dict | None = None) -> dict:
         """A trajectory-predictor checkpoint. kind: "gt-<frame>-<decoder>" or "tracks" / "tracks+queries"."""

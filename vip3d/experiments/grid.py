@@ -44,7 +44,7 @@ from vip3d.data.tables import find_version_dir
 from vip3d.errors import UserError
 from vip3d.experiments.cache import CellCache
 from vip3d.experiments.cells import GridCells
-from vip3d.experiments.options import OTHER_MODELS, PRESETS, GridOptions
+from vip3d.experiments.options import FLAVOUR_ROWS, OTHER_MODELS, PRESETS, GridOptions
 from vip3d.experiments.ray_executor import RayCells
 from vip3d.experiments.tables import expected_outcomes, format_tables, summarise
 from vip3d.files import write_json_atomic
@@ -126,31 +126,40 @@ class Grid:
         for seed in seeds:
             self.cache.gathering = seed not in self.opts.seeds
             for data in self.datasets:
-                # every cell that reads the default model's checkpoint runs right after it: a checkpoint
-                # stays on the machine that trained it (git keeps the cells' records only), so a grid
-                # continued elsewhere could not compute them; each other model needs only its own evaluation
-                base = make.train_model("allocentric-regression", data, seed)
-                gt_alloc = make.train_predictor("gt-allocentric-regression", data, seed)
+                # every cell that reads a checkpoint runs right after it: a checkpoint stays on the
+                # machine that trained it (git keeps the cells' records only), so a grid continued
+                # elsewhere could not compute them; each other model needs only its own evaluation
                 suffix = "" if data == "cues" else "@hidden"
+                base = make.train_model("allocentric-regression", data, seed)
                 add("vip3d" + suffix, make.evaluate("vip3d", base, None, data, seed, "vip3d"))
-                add("traditional-kf" + suffix, make.evaluate("traditional-kf", base, gt_alloc, data, seed,
-                                                            "traditional-kf"))
-                add("traditional-centerpoint" + suffix, make.evaluate("traditional-centerpoint", base, gt_alloc,
-                                                                     data, seed, "traditional-centerpoint"))
+                if data == "cues":
+                    for kind, method in (("tracks", "trajectories"), ("tracks+queries", "trajectories+queries")):
+                        pred = make.train_predictor(kind, data, seed, model=base)
+                        add(method, make.evaluate(method, base, pred, data, seed, method))
+                self.traditional_rows(data, seed, make.train_detector(data, seed, base), add)
                 if data != "cues":
                     continue
                 for variant, row in OTHER_MODELS:
-                    pred = make.train_predictor(f"gt-{variant}", data, seed)
-                    add(f"traditional-{row}", make.evaluate("traditional-centerpoint", base, pred, data, seed,
-                                                            f"traditional-centerpoint-{row}"))
-                for kind, method in (("tracks", "trajectories"), ("tracks+queries", "trajectories+queries")):
-                    pred = make.train_predictor(kind, data, seed, model=base)
-                    add(method, make.evaluate(method, base, pred, data, seed, method))
-                for variant, row in OTHER_MODELS:
                     model = make.train_model(variant, data, seed)
                     add(f"vip3d-{row}", make.evaluate("vip3d", model, None, data, seed, f"vip3d-{row}"))
+                for flavour, row in FLAVOUR_ROWS if self.opts.init is not None else ():  # fine-tuning rows
+                    model = make.train_model("allocentric-regression", data, seed, flavour)
+                    add(row, make.evaluate("vip3d", model, None, data, seed, row))
         self.cache.gathering = False
         return seeds, rows
+
+    def traditional_rows(self, data: str, seed: int, detector: dict, add) -> None:
+        """The traditional pipelines on ``detector`` (Tables 1, 3 and 4; on the cues-hidden data Table 1's)."""
+        make, suffix = self.make, "" if data == "cues" else "@hidden"
+        gt_alloc = make.train_predictor("gt-allocentric-regression", data, seed)
+        for method in ("traditional-kf", "traditional-centerpoint"):
+            add(method + suffix, make.evaluate(method, detector, gt_alloc, data, seed, method))
+        if data != "cues":
+            return
+        for variant, row in OTHER_MODELS:
+            pred = make.train_predictor(f"gt-{variant}", data, seed)
+            add(f"traditional-{row}", make.evaluate("traditional-centerpoint", detector, pred, data, seed,
+                                                    f"traditional-centerpoint-{row}"))
 
     def tables(self, seeds: tuple[int, ...], rows: dict[str, dict[int, dict]]) -> dict:
         """Write experiments.json and tables.md from the eval cells of ``rows``; the report."""
@@ -158,6 +167,8 @@ class Grid:
         report = {"preset": self.opts.preset, "seeds": list(seeds), "run_seeds": list(self.opts.seeds),
                   "datasets": {t: str(r) for t, r in self.datasets.items()},
                   "max_steps": self.make.max_steps, "max_minutes": self.opts.max_minutes,
+                  "init": None if self.opts.init is None else str(self.opts.init),
+                  "init_no_cues": None if self.opts.init_no_cues is None else str(self.opts.init_no_cues),
                   "eval_future_steps": self.opts.eval_future_steps, "frame_heading": self.opts.frame_heading,
                   "config": None if self.opts.config is None and not self.opts.set_items else {
                       "path": None if self.opts.config is None else str(self.opts.config),

@@ -8,6 +8,8 @@ from vip3d.baselines.predictor_config import PredictorConfig, PredictorTrainConf
 
 # the ViP3D models beside the default (allocentric regression) and their rows' names (Tables 3 and 4)
 OTHER_MODELS = (("allocentric-goal", "goal"), ("allocentric-heatmap", "heatmap"), ("egocentric-regression", "egocentric"))
+# the default model's flavours (vip3d.experiments.cells.MODEL_FLAVOURS) and their rows' names
+FLAVOUR_ROWS = (("no-cue-init", "vip3d-no-cue-init"), ("cue-loss", "vip3d-cue-loss"))
 
 
 @dataclass(frozen=True)
@@ -73,6 +75,8 @@ class GridOptions:
         init: perception weights every ViP3D model of the grid starts from (``TrainRun.init``; their
             sha256 is in each model cell's spec); None: from random weights (the spec without it, so
             the grids trained from scratch keep their cells).
+        init_no_cues: perception weights trained like ``init`` but without cue supervision, the start of
+            the "no-cue-init" model (its row is not run without them, or without ``init``).
         dry_run: list each cell as done, to run, or blocked (it needs a file that a finished cell
             wrote and that is not here), run none, write nothing.
         reproduce_lost: a cell to run that needs a file a finished cell wrote and that is not here
@@ -105,5 +109,6 @@ class GridOptions:
     dry_run: bool = False
     reproduce_lost: bool = False
     init: Path | None = None
+    init_no_cues: Path | None = None
     executor: str = "local"
     address: str | None = None

@@ -148,6 +148,18 @@ def _table(title: str, rows: list[tuple[str, str]], summary: dict, metrics=METRI
     return "\n".join(lines) + "\n"
 
 
+def _footing(report: dict) -> str:
+    """Where the grid's models start from: a line for the tables' header."""
+    steps = report.get("max_steps") or "the preset's"
+    if not report.get("init"):
+        return (f"Every model trained from random weights for {steps} steps; the traditional pipelines run the "
+                "default ViP3D model's detector.\n\n")
+    return (f"Equal compute from the same start: every ViP3D model fine-tuned from `{report['init']}` for {steps} "
+            f"steps; the traditional pipelines' detector the same weights fine-tuned for {steps} steps with the "
+            "detection losses alone (single-frame, `vip3d train --stage perception`, the same learning rates); "
+            "their predictors trained on ground-truth trajectories.\n\n")
+
+
 def format_tables(summary: dict, report: dict) -> str:
     """The Markdown of Tables 1-4 and the cue ablation."""
     head = (f"# ViP3D on SimScenes: preset {report['preset']}, seeds {report['seeds']}\n\n"
@@ -156,10 +168,12 @@ def format_tables(summary: dict, report: dict) -> str:
             "thresholds; MR: minFDE > 2 m on matched agents. Agents counted (after the seeds, classes summed, mean "
             "over seeds): minADE over every matched GT agent with at least one annotated future step, as ViP3D's "
             "reference code; minADE_full, minFDE and MR over the matched agents with a full future; EPA over the GT "
-            "agents with a full future.\n\n")
+            "agents with a full future.\n\n" + _footing(report))
     t1 = _table("Table 1: traditional pipeline vs ViP3D",
                 [("Traditional (detector -> Kalman filter -> predictor)", "traditional-kf"),
                  ("Traditional (detector -> CenterPoint tracker -> predictor)", "traditional-centerpoint"),
+                 ("Traditional (detector + its cue attributes -> Kalman filter -> predictor reading them)",
+                  "traditional-kf+cues"),
                  ("ViP3D (queries)", "vip3d")], summary, (*METRICS, "AMOTA", "mAP"))
     t2 = _table("Table 2: prediction inputs",
                 [("Agent trajectories (not differentiable)", "trajectories"),
@@ -179,6 +193,10 @@ def format_tables(summary: dict, report: dict) -> str:
     where += ("\nmatch: matched agents / GT agents with a full future (detection and tracking); hit: of those, "
               "the share whose best mode ends within 2 m (1 - MR: the trajectories); FP penalty: alpha x unmatched "
               "predictions / GT agents.\n")
+    sup = _table("Cue supervision: does telling the backbone where to look matter (ViP3D, cues shown)",
+                 [("perception trained with cue supervision (the default)", "vip3d"),
+                  ("perception trained without cue supervision", "vip3d-no-cue-init"),
+                  ("with cue supervision, its loss kept on while fine-tuning", "vip3d-cue-loss")], summary)
     cue_rows = [("cues shown: traditional", "traditional-centerpoint"), ("cues shown: ViP3D", "vip3d"),
                 ("cues hidden: traditional", "traditional-centerpoint@hidden"), ("cues hidden: ViP3D", "vip3d@hidden")]
     cues = _table("Cue ablation: all agents", cue_rows, summary)
@@ -187,7 +205,7 @@ def format_tables(summary: dict, report: dict) -> str:
                   summary, subset="cued")
     failed = sorted({f"- {k}: {v.get('reason')}" for k, v in report["cells"].items() if v.get("status") == "failed"})
     tail = ("\n### Cells that did not finish\n\n" + "\n".join(failed) + "\n") if failed else ""
-    parts = [t1 + "\n" + where, t2, t3, t4, cues, amb, cued]
+    parts = [t1 + "\n" + where, t2, t3, t4, cues, amb, cued, sup]
     if report.get("outcomes"):
         parts.append(_outcomes_table(report["outcomes"]))
     return head + "\n".join(parts) + tail

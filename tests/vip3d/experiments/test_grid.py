@@ -555,3 +555,43 @@ def test_tables_name_how_many_agents_each_figure_averages():
     assert [s["all"][m]["agents"] for m in ("minADE", "minADE_full", "minFDE", "MR", "EPA")] == [15, 11, 11, 11, 14]
     assert _cell(s, "minADE") == "1.00 ± 0.00 (2; 15 agents)" and _cell(s, "EPA") == "0.100 ± 0.000 (2; 14 agents)"
     assert _cell(s, "AMOTA") == "–"  # no population, no AMOTA in these cells
+
+
+def test_a_grid_from_perception_weights_fine_tunes_a_detector_for_the_traditional_pipelines(tmp_path, capsys):
+    """With --init, the traditional pipelines read their own detector cell (the same weights fine-tuned
+    as a single-frame detector for the same steps), not the default ViP3D model, and the two
+    fine-tuning rows appear: the no-cue start (its spec holds --init-no-cues' sha256) and the cue loss
+    kept on; a grid from scratch has neither (its plan: test_dry_run_plan_lists_every_cell_of_the_grid_once)."""
+    from vip3d.checkpoint import load_checkpoint
+    from vip3d.cli import main
+    from vip3d.config import Stage
+    from vip3d.weights import file_sha256
+
+    data = make_fake_nuscenes(tmp_path / "cues")
+    for seed, run in enumerate(("perc", "perc-no-cues")):
+        assert main(["train", "--data", str(data), "--preset", "cpu-tiny", "--stage", "perception", "--seed",
+                     str(seed), "--out", str(tmp_path / run), "--max-steps", "1", "--no-progress"]) == 0
+    weights, no_cues = tmp_path / "perc" / "checkpoint.pt", tmp_path / "perc-no-cues" / "checkpoint.pt"
+    assert file_sha256(weights) != file_sha256(no_cues)
+    out = tmp_path / "r"
+    args = ["experiments", "--preset", "cpu-tiny", "--data", str(data), "--out", str(out), "--seeds", "0",
+            "--no-progress", "--max-steps", "1", "--eval-future-steps", "2", "--init", str(weights),
+            "--init-no-cues", str(no_cues)]
+    capsys.readouterr()
+    assert main(args + ["--dry-run"]) == 0
+    plan = capsys.readouterr().out
+    for cell in ("detector/cues-s0", "model/allocentric-regression+no-cue-init-cues-s0",
+                 "model/allocentric-regression+cue-loss-cues-s0", "eval/vip3d-no-cue-init-cues-s0"):
+        assert f"to run   {cell}" in plan, cell
+    assert main(args + ["--only", "detector/", "eval/traditional-kf-cues", "predictor/gt-allocentric-regression-cues",
+                        "model/allocentric-regression+no-cue-init"]) == 0
+    report = json.loads((out / "experiments.json").read_text())
+    detector = report["cells"]["detector/cues-s0"]
+    _, cfg = load_checkpoint(detector["checkpoint"])
+    assert cfg.train.stage is Stage.PERCEPTION and detector["steps"] == 1
+    assert json.loads((Path(detector["dir"]) / "init.json").read_text())["sha256"] == file_sha256(weights)
+    kf = json.loads((Path(report["cells"]["eval/traditional-kf-cues-s0"]["dir"]) / "cell.json").read_text())
+    assert kf["spec"]["model"] == detector["dir"]
+    no_cue = Path(report["cells"]["model/allocentric-regression+no-cue-init-cues-s0"]["dir"])
+    assert json.loads((no_cue / "cell.json").read_text())["spec"]["init"] == file_sha256(no_cues)
+    assert "equal compute from the same start" in (out / "tables.md").read_text().lower()
