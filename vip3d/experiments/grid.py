@@ -5,7 +5,12 @@ of everything that defines it, so a finished cell is found again and never recom
 
   models      ViP3D trained end to end (`vip3d.train`): allocentric regression (the default), egocentric
               regression, allocentric goal-based and heatmap decoders (when vip3d.config.DecoderKind has
-              them), and the default on the cues-hidden dataset (--data-hidden)
+              them), and the default on the cues-hidden dataset (--data-hidden); from perception weights
+              (--init) also the default started from the weights trained without cue supervision
+              (--init-no-cues) and the default with the cue-attribute loss kept on
+  detector    from perception weights only: the traditional pipelines' detector, the same weights
+              fine-tuned as a single-frame detector for the same steps (equal compute from the same
+              start); a grid from scratch runs its pipelines on the default model's detector
   predictors  trajectory-only predictors (vip3d.baselines.predictor): on GT trajectories of the train
               split (traditional pipeline; regression / goal / heatmap decoders, allocentric / egocentric)
               and on ViP3D's own tracks of the train split (Table 2: trajectories, trajectories + queries)
@@ -13,10 +18,10 @@ of everything that defines it, so a finished cell is found again and never recom
               has cue records, agents whose intent was ambiguous from motion and those of them showing a
               cue (a finished cell from before a subset existed gets it from its results file, if here)
 
-Order, per seed and dataset: the default model, then every cell that reads its checkpoint (the
-traditional pipelines on its detector for Tables 1, 3 and 4, Table 2 on its tracks), then each other
-model with its own evaluation. Cell records travel in git, checkpoints stay on the machine that
-trained them, so a model's readers must run beside it.
+Order, per seed and dataset: the default model, then every cell that reads its checkpoint (its
+evaluation, Table 2 on its tracks), the detector and every cell that reads it (the traditional
+pipelines of Tables 1, 3 and 4), then each other model with its own evaluation. Cell records travel
+in git, checkpoints stay on the machine that trained them, so a checkpoint's readers must run beside it.
 
 Tables (vip3d.experiments.tables; numbered in the order of the seed's source, vip3d.tex), each metric
 averaged over vehicle and pedestrian, "mean ± std over seeds (n)":
@@ -27,6 +32,8 @@ averaged over vehicle and pedestrian, "mean ± std over seeds (n)":
   Cues     cues shown vs hidden, on all / ambiguous / cued agents (vip3d.evaluate.SUBSETS), traditional
            (CenterPoint) vs ViP3D
   Outcomes the issue's expected outcomes as EPA differences paired within a seed (expected_outcomes)
+  Cue supervision  the default against its no-cue-start and cue-loss flavours (from perception weights)
+  Wall time by kind of cell
 Outputs: <out>/tables.md and <out>/experiments.json (every cell's metrics behind the tables), and one
 directory per cell under <out>/cells/ (vip3d.experiments.cache; the kinds of cell: vip3d.experiments.cells).
 """

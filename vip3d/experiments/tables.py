@@ -148,6 +148,29 @@ def _table(title: str, rows: list[tuple[str, str]], summary: dict, metrics=METRI
     return "\n".join(lines) + "\n"
 
 
+def wall_time_by_kind(cells: dict[str, dict]) -> dict[str, dict]:
+    """Per kind of cell (model, detector, predictor, eval): how many finished and their wall time [h] in
+    all; a resumed training counts its whole run (``train_seconds``: the time up to its last checkpoint
+    plus the resume's), every other cell its ``seconds``."""
+    out: dict[str, dict] = {}
+    for key, cell in cells.items():
+        if cell.get("status") != "done":
+            continue
+        seconds = cell.get("train_seconds") or cell.get("seconds") or 0.0
+        row = out.setdefault(key.split("/")[0], {"cells": 0, "hours": 0.0})
+        row["cells"] += 1
+        row["hours"] += seconds / 3600
+    return out
+
+
+def _wall_time_table(cells: dict[str, dict]) -> str:
+    lines = ["### Wall time by kind of cell (the finished cells of these tables, on the machines that ran them)", "",
+             "| kind | cells | hours | hours per cell |", "|---|---:|---:|---:|"]
+    for kind, row in sorted(wall_time_by_kind(cells).items()):
+        lines.append(f"| {kind} | {row['cells']} | {row['hours']:.2f} | {row['hours'] / row['cells']:.2f} |")
+    return "\n".join(lines) + "\n"
+
+
 def _footing(report: dict) -> str:
     """Where the grid's models start from: a line for the tables' header."""
     steps = report.get("max_steps") or "the preset's"
@@ -208,4 +231,5 @@ def format_tables(summary: dict, report: dict) -> str:
     parts = [t1 + "\n" + where, t2, t3, t4, cues, amb, cued, sup]
     if report.get("outcomes"):
         parts.append(_outcomes_table(report["outcomes"]))
+    parts.append(_wall_time_table(report["cells"]))
     return head + "\n".join(parts) + tail

@@ -595,3 +595,13 @@ def test_a_grid_from_perception_weights_fine_tunes_a_detector_for_the_traditiona
     no_cue = Path(report["cells"]["model/allocentric-regression+no-cue-init-cues-s0"]["dir"])
     assert json.loads((no_cue / "cell.json").read_text())["spec"]["init"] == file_sha256(no_cues)
     assert "equal compute from the same start" in (out / "tables.md").read_text().lower()
+
+
+def test_wall_time_by_kind_sums_finished_cells_and_a_resumed_trainings_whole_run():
+    from vip3d.experiments.tables import wall_time_by_kind
+
+    cells = {"model/a-cues-s0": {"status": "done", "seconds": 600.0, "train_seconds": 7200.0},  # resumed: its whole run
+             "model/b-cues-s0": {"status": "done", "seconds": 3600.0},
+             "model/c-cues-s0": {"status": "failed", "seconds": 99.0},
+             "eval/vip3d-cues-s0": {"status": "done", "seconds": 180.0}}
+    assert wall_time_by_kind(cells) == {"model": {"cells": 2, "hours": 3.0}, "eval": {"cells": 1, "hours": 0.05}}
