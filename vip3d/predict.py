@@ -181,7 +181,7 @@ def build_pipeline(run: PredictRun, model, cfg, reader) -> Pipeline:
         build_baseline_pipeline,  # torch at import: keeps `vip3d predict --help` fast
     )
     return build_baseline_pipeline(run.method, model, cfg, run.predictor, run.device, reader, run.track_scores,
-                                   run.frame_heading, run.detections)
+                                   run.frame_heading, run.detections, run.checkpoint)
 
 
 def predict(run: PredictRun) -> dict:

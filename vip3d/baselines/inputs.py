@@ -10,6 +10,8 @@ import numpy as np
 import torch
 
 from vip3d.baselines.predictor import AgentBatch, PredictorConfig
+from vip3d.data.cues import NUM_CUE_LOGITS, cue_classes, cue_one_hot, mean_cues
+from vip3d.data.geometry import quat_yaw
 from vip3d.data.maps import MapPieces, cached_map_pieces, polylines_near
 from vip3d.errors import UserError
 
@@ -72,7 +74,8 @@ def frame_yaws(cfg: PredictorConfig, agent_yaw: np.ndarray, ego_yaw: float) -> n
 def build_agent_batch(cfg: PredictorConfig, pieces: MapPieces | None, xy: np.ndarray, yaw: np.ndarray,
                       labels: np.ndarray, size_wlh: np.ndarray, velocity: np.ndarray, past_xy: np.ndarray,
                       queries: np.ndarray | None = None, future_xy: np.ndarray | None = None,
-                      future_valid: np.ndarray | None = None, ego_yaw: float = 0.0) -> AgentBatch:
+                      future_valid: np.ndarray | None = None, ego_yaw: float = 0.0,
+                      cues: np.ndarray | None = None) -> AgentBatch:
     """AgentBatch of A agents from global-frame arrays, in the predictor's frame.
 
     The frame's origin is each agent's centre; its x axis the agent's heading (cfg.frame
@@ -81,7 +84,8 @@ def build_agent_batch(cfg: PredictorConfig, pieces: MapPieces | None, xy: np.nda
     Args:
         xy: (A, 2) current centres; yaw: (A,) headings; labels: (A,); size_wlh: (A, 3);
         velocity: (A, 2) global [m/s]; past_xy: (A, Tp, 2) global, oldest first, NaN where unknown;
-        queries: (A, C) or None; future_xy: (A, T, 2) global or None; future_valid: (A, T) or None.
+        queries: (A, C) or None; future_xy: (A, T, 2) global or None; future_valid: (A, T) or None;
+        cues: (A, NUM_CUE_LOGITS) cue vectors (``mean_cues``) or None.
     """
     a, tp = len(xy), cfg.past_steps
     yaw = frame_yaws(cfg, yaw, ego_yaw)
@@ -109,7 +113,7 @@ def build_agent_batch(cfg: PredictorConfig, pieces: MapPieces | None, xy: np.nda
                   * future_valid[..., None])
         fut_ok = torch.from_numpy(np.asarray(future_valid, dtype=bool))
     return AgentBatch(f32(past), torch.from_numpy(past_valid), f32(attrs), f32(maps), torch.from_numpy(map_valid),
-                      None if queries is None else f32(queries), fut, fut_ok)
+                      None if queries is None else f32(queries), fut, fut_ok, None if cues is None else f32(cues))
 
 
 def concat_batches(batches: list[AgentBatch]) -> AgentBatch:
@@ -127,10 +131,26 @@ def gt_past_xy(reader, agents, steps: int) -> np.ndarray:
     return np.array(pasts).reshape(-1, steps, 2)
 
 
+def gt_cue_vectors(reader, agents, frames: int) -> np.ndarray:
+    """(A, NUM_CUE_LOGITS) GT cue vectors of ``agents`` (GTAgent): ``mean_cues`` of the one-hot cue
+    classes of each agent's boxes at its last ``frames`` keyframes, this one included (fewer where
+    it is younger or was not annotated), from the dataset's cue records (simscenes_cues.json)."""
+    out = np.zeros((len(agents), NUM_CUE_LOGITS))
+    for i, a in enumerate(agents):
+        anns = [(a.annotation_token, a.yaw)] + [(r["token"], quat_yaw(r["rotation"]))
+                                                for _, r in reader.chain(a.annotation_token, frames - 1, forward=False)]
+        out[i] = mean_cues(np.array([cue_one_hot(*cue_classes(reader.cues.get(tok), a.label, yaw))
+                                     for tok, yaw in anns]))
+    return out
+
+
 def gt_training_batch(gt, split: str, cfg: PredictorConfig, resolution_m: float = 1.0,
                       vectors: int = 10) -> AgentBatch:
-    """Predictor training data from the GT trajectories of a split (the traditional pipeline's)."""
-
+    """Predictor training data from the GT trajectories of a split (the traditional pipeline's); with
+    ``cfg.cue_frames``, each agent's GT cue vector (``gt_cue_vectors``)."""
+    if cfg.cue_frames and not gt.has_cues:
+        raise UserError(f"{gt.reader.meta_dir / 'simscenes_cues.json'}: not found; a predictor with cue_frames "
+                        f"{cfg.cue_frames} trains on the cue records of a SimScenes dataset")
     batches = []
     for token in gt.sample_tokens(split):
         agents = [a for a in gt.agents(token) if a.future_valid[:cfg.future_steps].any()]
@@ -145,7 +165,8 @@ def gt_training_batch(gt, split: str, cfg: PredictorConfig, resolution_m: float 
             np.array([a.label for a in agents]), np.array([a.size_wlh for a in agents]),
             np.nan_to_num(np.array([a.velocity for a in agents])), gt_past_xy(gt.reader, agents, cfg.past_steps),  # unknown (NaN): 0, as the detector is taught
             future_xy=np.array([a.future_xy[:cfg.future_steps] for a in agents]),
-            future_valid=np.array([a.future_valid[:cfg.future_steps] for a in agents]), ego_yaw=ego_yaw))
+            future_valid=np.array([a.future_valid[:cfg.future_steps] for a in agents]), ego_yaw=ego_yaw,
+            cues=gt_cue_vectors(gt.reader, agents, cfg.cue_frames) if cfg.cue_frames else None))
     if not batches:
         raise UserError(f"split {split!r} has no agent with a future to train the trajectory predictor on")
     return concat_batches(batches)

@@ -4,7 +4,9 @@ traditional-kf / traditional-centerpoint (the paper's "Traditional" column):
     ViP3D checkpoint's detector, run as a single-frame DETR3D (no track queries carried: every frame
     starts from an empty tracker state, so only the newborn detection queries fire)
     -> boxes in the global frame -> KalmanTracker or CenterPointTracker -> tracked past centres
-    -> TrajectoryPredictor (trained on GT trajectories of the train split) with the map.
+    -> TrajectoryPredictor (trained on GT trajectories of the train split) with the map; a predictor
+    with ``cue_frames`` k > 0 also reads each track's cue-head probabilities averaged over its last
+    k frames (the hand-picked cue interface; the checkpoint needs ``HeadConfig.cue_head``).
 trajectories / trajectories+queries (the paper's Table 2, prediction inputs): ViP3D's own query-based tracks, whose
     past centres (and detached agent queries) feed a separately trained TrajectoryPredictor instead of
     ViP3D's trajectory decoder: the non-differentiable interfaces.
@@ -20,6 +22,7 @@ from tqdm import tqdm
 from vip3d.baselines.inputs import build_agent_batch, concat_batches, frame_yaws, motion_yaws, to_global
 from vip3d.baselines.predictor import TrajectoryPredictor, load_predictor
 from vip3d.baselines.trackers import CenterPointTracker, Detections, KalmanTracker, Track, TrackerConfig
+from vip3d.data.cues import NUM_CUE_LOGITS, cue_probabilities, mean_cues
 from vip3d.data.dataset import scene_frames
 from vip3d.data.geometry import matrix_to_quat
 from vip3d.data.maps import cached_map_pieces
@@ -40,7 +43,7 @@ def map_pieces(frame_reader, token: str, data_cfg):
 
 def detect(model, frame, T_global_ego: np.ndarray, with_features: bool = False) -> Detections:
     """Single-frame detections of the ViP3D detector (empty track state, HeadConfig.nms_radius_m's
-    circle NMS), global frame."""
+    circle NMS), global frame; with the cue head, each box's cue class probabilities."""
 
     state = model.tracker.initial_state(1, frame.images.device)
     out = model.forward_frame(frame, state)
@@ -52,7 +55,8 @@ def detect(model, frame, T_global_ego: np.ndarray, with_features: bool = False) 
     tr, size, rot, vel, _ = ego_to_global(boxes, np.zeros((len(boxes), 0, 0, 2)), T_global_ego)
     yaw_ego = np.arctan2(T_global_ego[1, 0], T_global_ego[0, 0])
     feats = out.query[0, sel].detach().cpu().numpy() if with_features else None
-    return Detections(tr, size, boxes[:, 6] + yaw_ego, vel, labels, scores, feats)
+    cues = None if out.cues is None else cue_probabilities(out.cues[0, sel].double().cpu().numpy(), labels)
+    return Detections(tr, size, boxes[:, 6] + yaw_ego, vel, labels, scores, feats, cues)
 
 
 def _past(history: list, steps: int) -> np.ndarray:
@@ -76,6 +80,7 @@ class TrackInputs:
         xy: (A, 2) current centres [m]. heading: (A,) heading of each predictor frame [rad]
         (allocentric). labels: (A,). size_wlh: (A, 3) [m]. velocity: (A, 2) [m/s].
         past_xy: (A, Tp, 2) past centres, oldest first, NaN where unknown.
+        cues: (A, NUM_CUE_LOGITS) each track's mean cue vector over its last k frames, or None.
     """
 
     xy: np.ndarray
@@ -84,10 +89,13 @@ class TrackInputs:
     size_wlh: np.ndarray
     velocity: np.ndarray
     past_xy: np.ndarray
+    cues: np.ndarray | None = None
 
 
-def track_inputs(tracks: list[Track], past_steps: int, frame_heading: str = "box", step_s: float = 0.5) -> TrackInputs:
-    """The predictor's inputs of ``tracks``: each track's box, velocity and reported past centres.
+def track_inputs(tracks: list[Track], past_steps: int, frame_heading: str = "box", step_s: float = 0.5,
+                 cue_frames: int = 0) -> TrackInputs:
+    """The predictor's inputs of ``tracks``: each track's box, velocity and reported past centres
+    (and with ``cue_frames`` k > 0, ``mean_cues`` of its last k cue vectors).
 
     ``frame_heading``: the heading of an agent's predictor frame (allocentric): "box", the box's yaw;
     "motion", the direction of its track's motion over its past (``motion_yaws``; ``step_s``: seconds
@@ -96,8 +104,9 @@ def track_inputs(tracks: list[Track], past_steps: int, frame_heading: str = "box
     yaw = np.array([t.yaw for t in tracks], dtype=np.float64)
     past = np.array([_past(t.history, past_steps) for t in tracks]).reshape(-1, past_steps, 2)
     heading = motion_yaws(xy, past, yaw, step_s) if frame_heading == "motion" else yaw
+    cues = np.array([mean_cues(t.cues[-cue_frames:]) for t in tracks]).reshape(-1, NUM_CUE_LOGITS) if cue_frames else None
     return TrackInputs(xy, heading, np.array([t.label for t in tracks]), np.array([t.size_wlh for t in tracks]),
-                       np.array([t.velocity for t in tracks]), past)
+                       np.array([t.velocity for t in tracks]), past, cues)
 
 
 def predict_trajectories(predictor: TrajectoryPredictor, inputs: TrackInputs, pieces, ego_yaw: float,
@@ -105,7 +114,7 @@ def predict_trajectories(predictor: TrajectoryPredictor, inputs: TrackInputs, pi
     """(A, K, T, 2) global trajectories and (A, K) mode logits of the predictor on ``inputs``."""
     cfg = predictor.cfg
     batch = build_agent_batch(cfg, pieces, inputs.xy, inputs.heading, inputs.labels, inputs.size_wlh,
-                              inputs.velocity, inputs.past_xy, queries=queries, ego_yaw=ego_yaw)
+                              inputs.velocity, inputs.past_xy, queries=queries, ego_yaw=ego_yaw, cues=inputs.cues)
     with torch.no_grad():
         local, logits = predictor(batch)
     return to_global(local.double().numpy(), inputs.xy, frame_yaws(cfg, inputs.heading, ego_yaw)), logits
@@ -117,7 +126,7 @@ def _predictions(tracks: list[Track], predictor: TrajectoryPredictor, pieces, us
     predictor frames' heading as ``track_inputs``. The reported box keeps its yaw either way."""
     if not tracks:
         return SamplePredictions.empty()
-    inputs = track_inputs(tracks, predictor.cfg.past_steps, frame_heading, step_s)
+    inputs = track_inputs(tracks, predictor.cfg.past_steps, frame_heading, step_s, predictor.cfg.cue_frames)
     trajs, logits = predict_trajectories(predictor, inputs, pieces, ego_yaw,
                                          np.array([t.feature for t in tracks]) if use_queries else None)
     ids = np.empty(len(tracks), dtype=object)
@@ -212,18 +221,26 @@ class QueryTrackPipeline:
 
 def build_baseline_pipeline(method: str, model, cfg, predictor_path, device: str = "cpu", reader=None,
                             track_scores: tuple[float, float] | None = None, frame_heading: str = "box",
-                            detections: dict[str, Detections] | None = None):
+                            detections: dict[str, Detections] | None = None, checkpoint=None):
     """The pipeline of ``method`` (see vip3d.predict.METHODS); ``track_scores`` (birth, min) of the
     traditional trackers (None: the checkpoint's tracker birth_score and miss_score); ``frame_heading``
     of the traditional pipelines' predictor frame (``track_inputs``); ``detections``: their detector's
-    boxes per sample token, shared across runs (``TraditionalPipeline``)."""
+    boxes per sample token, shared across runs (``TraditionalPipeline``); ``checkpoint``: the path of
+    ``model``, named in errors."""
 
     predictor = load_predictor(predictor_path, device)
     if reader is None:
         raise UserError("baseline pipelines need the dataset reader")
+    cue_frames = predictor.cfg.cue_frames
+    if cue_frames and method not in ("traditional-kf", "traditional-centerpoint"):
+        raise UserError(f"{predictor_path}: method {method!r} reads no cues; this predictor reads them "
+                        f"(cue_frames {cue_frames}): use a traditional method")
+    if cue_frames and not cfg.model.head.cue_head:
+        raise UserError(f"{predictor_path}: the predictor reads cues (cue_frames {cue_frames}) but the head of "
+                        f"{checkpoint or 'the checkpoint'} has no cue head (HeadConfig.cue_head)")
     birth, low = track_scores or (cfg.model.track_rules.birth_score, cfg.model.track_rules.miss_score)
     tcfg = TrackerConfig(birth_score=birth, min_score=low, max_misses=cfg.model.track_rules.max_misses,
-                         history_frames=predictor.cfg.past_steps)
+                         history_frames=predictor.cfg.past_steps, cue_frames=cue_frames)
     if method == "traditional-kf":
         return TraditionalPipeline(model, cfg, KalmanTracker(tcfg), predictor, reader, frame_heading, detections)
     if method == "traditional-centerpoint":

@@ -6,8 +6,11 @@ the paper's baselines):
     attributes class one-hot (2), size (w, l) [m], velocity (2) [m/s]
     map       (P, S, F) the P lane / crosswalk pieces nearest to the agent (vip3d.data.maps)
     query     (C,) the agent's (detached) ViP3D query, only for "trajectories + agent queries"
+    cues      (9,) the agent's cue-attribute class probabilities (indicator 4 | brake 2 | head 3)
+              averaged over its last ``cue_frames`` keyframes, only with ``cue_frames`` > 0 (a
+              hand-picked interface: GT one-hots in training, the detector's cue head at inference)
 Architecture: a GRU over the past (x, y, valid) + an MLP of the attributes (+ a projection of the
-query) -> agent vector; a VectorNet-style polyline encoder (per-vector MLP, max-pool) and one
+query, + an MLP of the cues) -> agent vector; a VectorNet-style polyline encoder (per-vector MLP, max-pool) and one
 attention of the agent over the polylines; then a decoder: "regression", an MLP -> K x T step
 displacements (summed over time) and K mode logits, trained with min-of-K smooth L1 over the valid
 future steps + mode cross entropy (the regression decoder's loss, vip3d/model/decoders/regression.py),
@@ -27,6 +30,7 @@ from torch import nn
 
 from vip3d.baselines.predictor_config import PredictorConfig, PredictorTrainConfig  # noqa: F401 (re-exported)
 from vip3d.config import PredictionConfig, PredictionFrame
+from vip3d.data.cues import NUM_CUE_LOGITS
 from vip3d.errors import UserError
 from vip3d.files import atomic_path
 from vip3d.model.decoders.base import AgentContext, TrajectoryTarget
@@ -45,6 +49,7 @@ class AgentBatch:
         map: (A, P, S, F); map_valid: (A, P, S) bool.
         query: (A, C) or None.
         future: (A, T, 2) [m, agent frame] or None; future_valid: (A, T) bool or None.
+        cues: (A, NUM_CUE_LOGITS) cue vectors (vip3d.data.cues.mean_cues) or None.
     """
 
     past: torch.Tensor
@@ -55,6 +60,7 @@ class AgentBatch:
     query: torch.Tensor | None = None
     future: torch.Tensor | None = None
     future_valid: torch.Tensor | None = None
+    cues: torch.Tensor | None = None
 
     def __len__(self) -> int:
         return self.past.shape[0]
@@ -75,6 +81,7 @@ class TrajectoryPredictor(nn.Module):
         self.past_gru = nn.GRU(3, c, batch_first=True)
         self.attr_mlp = nn.Sequential(nn.Linear(6, c), nn.ReLU(), nn.Linear(c, c))
         self.query_proj = nn.Linear(cfg.query_dim, c) if cfg.query_dim else None
+        self.cue_mlp = nn.Sequential(nn.Linear(NUM_CUE_LOGITS, c), nn.ReLU(), nn.Linear(c, c)) if cfg.cue_frames else None
         self.vec_mlp = nn.Sequential(nn.Linear(cfg.map_features, c), nn.ReLU(), nn.Linear(c, c))
         self.attn = nn.MultiheadAttention(c, 4, batch_first=True)
         self.no_map = nn.Parameter(torch.zeros(1, 1, c))
@@ -97,7 +104,7 @@ class TrajectoryPredictor(nn.Module):
                             b.map, b.map_valid)
 
     def encode(self, b: AgentBatch) -> torch.Tensor:
-        """(A, 2C) agent vector: past + attributes (+ query) and its map context."""
+        """(A, 2C) agent vector: past + attributes (+ query, + cues) and its map context."""
         a = len(b)
         past_in = torch.cat([b.past * b.past_valid[..., None], b.past_valid[..., None].float()], dim=-1)
         _, h = self.past_gru(past_in)
@@ -106,6 +113,10 @@ class TrajectoryPredictor(nn.Module):
             if b.query is None:
                 raise ValueError("this predictor was built with query inputs; AgentBatch.query is None")
             agent = agent + self.query_proj(b.query)
+        if self.cue_mlp is not None:
+            if b.cues is None:
+                raise ValueError("this predictor was built with cue inputs; AgentBatch.cues is None")
+            agent = agent + self.cue_mlp(b.cues)
         vec = self.vec_mlp(b.map[..., :self.cfg.map_features])  # (A, P, S, C)
         vec = vec.masked_fill(~b.map_valid[..., None], -1e4)
         poly = vec.max(dim=2).values  # (A, P, C)
@@ -153,6 +164,9 @@ def train_predictor(data: AgentBatch, cfg: PredictorConfig,
     """Fit a TrajectoryPredictor on ``data`` (agents with at least one valid future step)."""
     if len(data) == 0:
         raise UserError("no training agents for the trajectory predictor (empty train split?)")
+    if cfg.cue_frames and data.cues is None:
+        raise UserError(f"a predictor with cue_frames {cfg.cue_frames} needs training agents with cue vectors "
+                        "(gt_training_batch of a SimScenes dataset)")
     torch.manual_seed(seed)
     model = TrajectoryPredictor(cfg)
     opt = torch.optim.AdamW(model.parameters(), lr=train.lr, weight_decay=train.weight_decay)

@@ -16,6 +16,8 @@ class PredictorConfig:
             the model's decoders (vip3d/model/decoders/) run in the predictor's frame.
         frame: "allocentric" (x along the agent's heading) or "egocentric" (axes of the ego vehicle,
             origin still at the agent), the paper's Table 4 switch.
+        cue_frames: k, an agent's cue input is its cue-attribute class probabilities averaged over its
+            last k keyframes (vip3d.data.cues.mean_cues; 0: no cue input).
     """
 
     past_steps: int = 4
@@ -28,12 +30,15 @@ class PredictorConfig:
     query_dim: int = 0
     decoder: str = "regression"
     frame: str = "allocentric"
+    cue_frames: int = 0
 
     def __post_init__(self):
         if self.decoder not in ("regression", "goal", "heatmap"):
             raise ValueError(f"PredictorConfig.decoder must be regression, goal or heatmap, got {self.decoder!r}")
         if self.frame not in ("allocentric", "egocentric"):
             raise ValueError(f"PredictorConfig.frame must be allocentric or egocentric, got {self.frame!r}")
+        if self.cue_frames < 0:
+            raise ValueError(f"PredictorConfig.cue_frames must be >= 0, got {self.cue_frames}")
 
 
 @dataclass(frozen=True)

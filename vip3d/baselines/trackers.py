@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from vip3d.data.cues import NUM_CUE_LOGITS
 from vip3d.metrics.assignment import match_with_gating
 
 
@@ -32,6 +33,8 @@ class Detections:
         xyz: (N, 3) centres [m]. size_wlh: (N, 3). yaw: (N,) [rad]. velocity: (N, 2) [m/s].
         labels: (N,) int. scores: (N,).
         features: (N, C) optional per-detection features (e.g. agent queries), or None.
+        cues: (N, NUM_CUE_LOGITS) optional per-attribute cue class probabilities, zeros for the
+            attributes a class lacks (vip3d.data.cues.cue_probabilities), or None.
     """
 
     xyz: np.ndarray
@@ -41,6 +44,7 @@ class Detections:
     labels: np.ndarray
     scores: np.ndarray
     features: np.ndarray | None = None
+    cues: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.scores)
@@ -58,6 +62,7 @@ class TrackerConfig:
         process_noise_mps2: q, white-acceleration noise of the Kalman filter [m/s^2].
         measurement_noise_m: r, position noise of a detection [m].
         history_frames: past positions kept per track (what the predictor sees).
+        cue_frames: per-frame cue vectors kept per track (the predictor's cue_frames; 0: none kept).
     """
 
     birth_score: float = 0.4
@@ -67,11 +72,13 @@ class TrackerConfig:
     process_noise_mps2: float = 2.0
     measurement_noise_m: float = 0.5
     history_frames: int = 4
+    cue_frames: int = 0
 
 
 @dataclass
 class Track:
-    """A live track: id, class, latest box and its past centres (one per frame, NaN when missed)."""
+    """A live track: id, class, latest box and its past centres (one per frame, NaN when missed) and
+    cue vectors (one per frame, this one included, zeros when missed or unknown)."""
 
     track_id: int
     label: int
@@ -85,6 +92,7 @@ class Track:
     state: np.ndarray | None = None  # Kalman filter mean (4,)
     cov: np.ndarray | None = None  # Kalman filter covariance (4, 4)
     feature: np.ndarray | None = None
+    cues: list = field(default_factory=list)  # (NUM_CUE_LOGITS,) per frame, oldest first; zeros = unknown
 
 
 class _BaseTracker:
@@ -120,6 +128,7 @@ class _BaseTracker:
         for ti, t in enumerate(self.tracks):
             if ti not in matched_t:
                 t.misses += 1
+                self._keep_cue(t, None)
         self.tracks = [t for t in self.tracks if t.misses < self.cfg.max_misses]
         born = []
         for di in idx:
@@ -133,14 +142,22 @@ class _BaseTracker:
                   det.velocity[i].copy(), float(det.scores[i]),
                   feature=None if det.features is None else det.features[i])
         self.next_id += 1
+        self._keep_cue(t, None if det.cues is None else det.cues[i])
         self._init_state(t)
         return t
+
+    def _keep_cue(self, t: Track, cue: np.ndarray | None) -> None:
+        """Append this frame's cue vector (None: unknown, zeros) to the track's last ``cue_frames``."""
+        if self.cfg.cue_frames:
+            t.cues = (t.cues + [np.zeros(NUM_CUE_LOGITS) if cue is None else np.asarray(cue, dtype=np.float64)]
+                      )[-self.cfg.cue_frames:]
 
     def _copy_box(self, t: Track, det: Detections, i: int) -> None:
         t.size_wlh, t.yaw, t.score, t.misses = det.size_wlh[i].copy(), float(det.yaw[i]), float(det.scores[i]), 0
         t.xyz = np.array([t.xyz[0], t.xyz[1], det.xyz[i, 2]])
         if det.features is not None:
             t.feature = det.features[i]
+        self._keep_cue(t, None if det.cues is None else det.cues[i])
 
     def _gate(self, label: int) -> float:
         return self.cfg.gate_m[min(int(label), len(self.cfg.gate_m) - 1)]

@@ -117,3 +117,40 @@ def balanced_weights(counts: np.ndarray, max_weight: float = 10.0) -> np.ndarray
     with np.errstate(divide="ignore"):
         w = np.where(counts > 0, total / (len(counts) * np.maximum(counts, 1)), max_weight)
     return np.minimum(w, max_weight) if total > 0 else np.ones_like(counts)
+
+
+def cue_one_hot(classes: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """(..., NUM_CUE_LOGITS) one-hot per attribute of (..., 3) cue classes, zeros where not ``valid`` (..., 3)."""
+    classes, valid = np.asarray(classes), np.asarray(valid, dtype=bool)
+    out = np.zeros(classes.shape[:-1] + (NUM_CUE_LOGITS,))
+    for a, sl in enumerate(cue_logit_slices()):
+        out[..., sl] = np.eye(sl.stop - sl.start)[classes[..., a]] * valid[..., a, None]
+    return out
+
+
+def cue_probabilities(logits: np.ndarray, labels: np.ndarray) -> np.ndarray:
+    """(N, NUM_CUE_LOGITS) per-attribute softmax of cue-head logits (N, NUM_CUE_LOGITS), zeros for the
+    attributes a box's class ``labels`` (N,) does not have (``CLASS_ATTRIBUTES``)."""
+    logits = np.asarray(logits, dtype=np.float64).reshape(-1, NUM_CUE_LOGITS)
+    out = np.zeros_like(logits)
+    for a, sl in enumerate(cue_logit_slices()):
+        z = np.exp(logits[:, sl] - logits[:, sl].max(axis=1, keepdims=True))
+        applies = np.array([a in CLASS_ATTRIBUTES[int(lbl)] for lbl in np.asarray(labels).reshape(-1)], dtype=bool)
+        out[:, sl] = z / z.sum(axis=1, keepdims=True) * applies[:, None]
+    return out
+
+
+def mean_cues(vectors: np.ndarray) -> np.ndarray:
+    """(NUM_CUE_LOGITS,) per attribute, the mean of (F, NUM_CUE_LOGITS) per-frame cue vectors (class
+    probabilities or one-hots) over the frames where that attribute is known (its slice not all
+    zero); zeros where no frame knows it.
+
+    An indicator blinks: one keyframe often catches the dark phase (class none), a few of them the
+    lit share."""
+    vectors = np.asarray(vectors, dtype=np.float64).reshape(-1, NUM_CUE_LOGITS)
+    out = np.zeros(NUM_CUE_LOGITS)
+    for sl in cue_logit_slices():
+        known = vectors[:, sl].sum(axis=1) > 0
+        if known.any():
+            out[sl] = vectors[known, sl].mean(axis=0)
+    return out

@@ -270,6 +270,15 @@ class NuScenesReader:
         xy (steps, 2) [m] and valid (steps,) bool; slot i is keyframe +-(i + 1), nearest first.
         """
         xy, valid = np.zeros((steps, 2)), np.zeros(steps, dtype=bool)
+        for offset, ann in self.chain(annotation_token, steps, forward):
+            xy[offset - 1] = ann["translation"][:2]
+            valid[offset - 1] = True
+        return xy, valid
+
+    def chain(self, annotation_token: str, steps: int, forward: bool = True) -> list[tuple[int, dict]]:
+        """(keyframe offset 1..steps, sample_annotation record) of an instance's boxes at the next (or
+        previous) ``steps`` keyframes, nearest first, following its next (prev) chain."""
+        out = []
         ann = self.annotations_by_token.get(annotation_token, "trajectory query")
         scene, k0 = self.position(ann["sample_token"])
         link = "next" if forward else "prev"
@@ -281,6 +290,5 @@ class NuScenesReader:
                 raise UserError(f"sample_annotation {ann['token']}: {link} chain leaves its scene or goes back in time")
             if offset > steps:
                 break
-            xy[offset - 1] = ann["translation"][:2]
-            valid[offset - 1] = True
-        return xy, valid
+            out.append((offset, ann))
+        return out
