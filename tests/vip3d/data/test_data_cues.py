@@ -6,7 +6,8 @@ import pytest
 
 from vip3d.data.config import DataConfig
 from vip3d.data.cues import (BRAKE, HEAD, INDICATOR, balanced_weights, cue_class_counts, cue_classes,
-                             head_class, indicator_class, mirror_cues)
+                             cue_one_hot, cue_probabilities, head_class, indicator_class, mean_cues,
+                             mirror_cues)
 from vip3d.data.dataset import ClipDataset
 
 CFG = DataConfig(image_hw=(112, 200), max_agents=8, max_polylines=16, clip_len=1)
@@ -40,6 +41,27 @@ def test_cue_classes_apply_by_class():
 def test_mirror_swaps_left_and_right():
     classes = np.array([[1, 1, 2], [3, 0, 0], [0, 1, 1]])
     assert mirror_cues(classes).tolist() == [[2, 1, 1], [3, 0, 0], [0, 1, 2]]
+
+
+def test_cue_one_hot_per_attribute_zeros_where_not_valid():
+    np.testing.assert_array_equal(cue_one_hot(np.array([1, 0, 2]), np.array([True, True, False])),
+                                  [0, 1, 0, 0, 1, 0, 0, 0, 0])
+    np.testing.assert_array_equal(cue_one_hot(np.array([0, 0, 2]), np.array([False, False, True])),
+                                  [0, 0, 0, 0, 0, 0, 0, 0, 1])
+
+
+def test_cue_probabilities_softmax_per_attribute_of_the_class():
+    logits = np.zeros((2, 9))
+    logits[0, 1] = np.log(3.0)  # vehicle: indicator "left" 3x as likely as each other class
+    p = cue_probabilities(logits, np.array([0, 1]))
+    np.testing.assert_allclose(p[0], [1 / 6, 1 / 2, 1 / 6, 1 / 6, 0.5, 0.5, 0, 0, 0])
+    np.testing.assert_allclose(p[1], [0, 0, 0, 0, 0, 0, 1 / 3, 1 / 3, 1 / 3])
+
+
+def test_mean_cues_averages_each_attribute_over_the_frames_that_know_it():
+    rows = np.array([[0, 1, 0, 0, 1, 0, 0, 0, 0], [0, 0, 0, 0, 0, 0, 0, 0, 0], [1, 0, 0, 0, 0, 1, 0, 0, 0]])
+    np.testing.assert_allclose(mean_cues(rows), [0.5, 0.5, 0, 0, 0.5, 0.5, 0, 0, 0])
+    np.testing.assert_array_equal(mean_cues(np.zeros((0, 9))), np.zeros(9))
 
 
 def test_balanced_weights_by_hand():
