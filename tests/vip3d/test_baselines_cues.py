@@ -86,7 +86,8 @@ def test_trackers_average_the_last_k_cue_vectors_skipping_misses(tracker_cls):
 
 def _agents(n: int = 4, cues: bool = True) -> AgentBatch:
     g = torch.Generator().manual_seed(0)
-    return AgentBatch(torch.randn(n, 4, 2, generator=g), torch.ones(n, 4, dtype=torch.bool), torch.randn(n, 6, generator=g),
+    return AgentBatch(torch.randn(n, 4, 2, generator=g), torch.ones(n, 4, dtype=torch.bool),
+                      torch.randn(n, 6, generator=g),
                       torch.zeros(n, 4, 10, 8), torch.zeros(n, 4, 10, dtype=torch.bool), None,
                       torch.randn(n, 12, 2, generator=g), torch.ones(n, 12, dtype=torch.bool),
                       torch.tensor([V[0]] * n, dtype=torch.float32) if cues else None)

@@ -137,8 +137,8 @@ def gt_cue_vectors(reader, agents, frames: int) -> np.ndarray:
     it is younger or was not annotated), from the dataset's cue records (simscenes_cues.json)."""
     out = np.zeros((len(agents), NUM_CUE_LOGITS))
     for i, a in enumerate(agents):
-        anns = [(a.annotation_token, a.yaw)] + [(r["token"], quat_yaw(r["rotation"]))
-                                                for _, r in reader.chain(a.annotation_token, frames - 1, forward=False)]
+        past = reader.chain(a.annotation_token, frames - 1, forward=False)
+        anns = [(a.annotation_token, a.yaw)] + [(r["token"], quat_yaw(r["rotation"])) for _, r in past]
         out[i] = mean_cues(np.array([cue_one_hot(*cue_classes(reader.cues.get(tok), a.label, yaw))
                                      for tok, yaw in anns]))
     return out

@@ -104,7 +104,9 @@ def track_inputs(tracks: list[Track], past_steps: int, frame_heading: str = "box
     yaw = np.array([t.yaw for t in tracks], dtype=np.float64)
     past = np.array([_past(t.history, past_steps) for t in tracks]).reshape(-1, past_steps, 2)
     heading = motion_yaws(xy, past, yaw, step_s) if frame_heading == "motion" else yaw
-    cues = np.array([mean_cues(t.cues[-cue_frames:]) for t in tracks]).reshape(-1, NUM_CUE_LOGITS) if cue_frames else None
+    cues = None
+    if cue_frames:
+        cues = np.array([mean_cues(t.cues[-cue_frames:]) for t in tracks]).reshape(-1, NUM_CUE_LOGITS)
     return TrackInputs(xy, heading, np.array([t.label for t in tracks]), np.array([t.size_wlh for t in tracks]),
                        np.array([t.velocity for t in tracks]), past, cues)
 

@@ -10,8 +10,8 @@ the paper's baselines):
               averaged over its last ``cue_frames`` keyframes, only with ``cue_frames`` > 0 (a
               hand-picked interface: GT one-hots in training, the detector's cue head at inference)
 Architecture: a GRU over the past (x, y, valid) + an MLP of the attributes (+ a projection of the
-query, + an MLP of the cues) -> agent vector; a VectorNet-style polyline encoder (per-vector MLP, max-pool) and one
-attention of the agent over the polylines; then a decoder: "regression", an MLP -> K x T step
+query, + an MLP of the cues) -> agent vector; a VectorNet-style polyline encoder (per-vector MLP,
+max-pool) and one attention of the agent over the polylines; then a decoder: "regression", an MLP -> K x T step
 displacements (summed over time) and K mode logits, trained with min-of-K smooth L1 over the valid
 future steps + mode cross entropy (the regression decoder's loss, vip3d/model/decoders/regression.py),
 or the model's goal-based / heatmap decoders (Table 3 of the paper: traditional with TNT / HOME).
@@ -81,7 +81,8 @@ class TrajectoryPredictor(nn.Module):
         self.past_gru = nn.GRU(3, c, batch_first=True)
         self.attr_mlp = nn.Sequential(nn.Linear(6, c), nn.ReLU(), nn.Linear(c, c))
         self.query_proj = nn.Linear(cfg.query_dim, c) if cfg.query_dim else None
-        self.cue_mlp = nn.Sequential(nn.Linear(NUM_CUE_LOGITS, c), nn.ReLU(), nn.Linear(c, c)) if cfg.cue_frames else None
+        self.cue_mlp = (nn.Sequential(nn.Linear(NUM_CUE_LOGITS, c), nn.ReLU(), nn.Linear(c, c))
+                        if cfg.cue_frames else None)
         self.vec_mlp = nn.Sequential(nn.Linear(cfg.map_features, c), nn.ReLU(), nn.Linear(c, c))
         self.attn = nn.MultiheadAttention(c, 4, batch_first=True)
         self.no_map = nn.Parameter(torch.zeros(1, 1, c))

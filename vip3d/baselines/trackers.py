@@ -149,8 +149,8 @@ class _BaseTracker:
     def _keep_cue(self, t: Track, cue: np.ndarray | None) -> None:
         """Append this frame's cue vector (None: unknown, zeros) to the track's last ``cue_frames``."""
         if self.cfg.cue_frames:
-            t.cues = (t.cues + [np.zeros(NUM_CUE_LOGITS) if cue is None else np.asarray(cue, dtype=np.float64)]
-                      )[-self.cfg.cue_frames:]
+            t.cues.append(np.zeros(NUM_CUE_LOGITS) if cue is None else np.asarray(cue, dtype=np.float64))
+            t.cues = t.cues[-self.cfg.cue_frames:]
 
     def _copy_box(self, t: Track, det: Detections, i: int) -> None:
         t.size_wlh, t.yaw, t.score, t.misses = det.size_wlh[i].copy(), float(det.yaw[i]), float(det.scores[i]), 0
