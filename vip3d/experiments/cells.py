@@ -45,6 +45,11 @@ from vip3d.train import TrainRun, train
 from vip3d.weights import file_sha256, read_weights
 
 
+#: keyframes of cue attributes the cue-reading predictor averages (PredictorConfig.cue_frames): with
+#: SimScenes' blink (0.8 s period, 0.55 duty) and 2 Hz keyframes any 3 in a row hold a lit one; 4 is
+#: the predictor's past
+CUE_FRAMES = 4
+
 #: flavour -> what it changes of a ViP3D model of the grid (a model cell "<variant>+<flavour>")
 MODEL_FLAVOURS = {
     "cue-loss": "the cue-attribute head and its loss kept on while fine-tuning (HeadConfig.cue_head)",
@@ -150,15 +155,19 @@ class GridCells:
         key = f"predictor/{kind}-{data}-s{seed}"
         pcfg = self.preset.predictor
         if kind.startswith("gt-"):
-            _, frame, decoder = kind.split("-")
-            pcfg = replace(pcfg, frame=frame, decoder=decoder)
+            variant, _, cues = kind.removeprefix("gt-").partition("+")  # "+cues": the cue-reading predictor
+            frame, decoder = variant.split("-")
+            pcfg = replace(pcfg, frame=frame, decoder=decoder, cue_frames=CUE_FRAMES if cues else 0)
         elif model is None or model.get("status") == "not-run":
             return self.cache.skipped(key, "not-run", "needs the ViP3D model, which is not run")
         elif model.get("status") == "pending":  # a Ray task trains it
             return self.cache.skipped(key, "pending", None)
         elif model.get("status") not in ("done", "to-run"):
             return self.cache.skipped(key, "failed", f"needs the ViP3D model, which did not train: {model.get('reason')}")
-        spec = {"kind": kind, "predictor": asdict(pcfg), "train": asdict(self.preset.predictor_train),
+        predictor = asdict(pcfg)
+        if not predictor["cue_frames"]:  # a field added later, at its default: the cells from before it are found
+            del predictor["cue_frames"]
+        spec = {"kind": kind, "predictor": predictor, "train": asdict(self.preset.predictor_train),
                 "data": self.fingerprints[data], "seed": seed, "match_m": self.preset.track_match_threshold_m,
                 "model": None if model is None else model["dir"]}
 

@@ -163,6 +163,9 @@ class Grid:
             add(method + suffix, make.evaluate(method, detector, gt_alloc, data, seed, method))
         if data != "cues":
             return
+        if self.opts.init is not None:  # the hand-picked interface with the cue: its detector's cue head
+            cues = make.train_predictor("gt-allocentric-regression+cues", data, seed)
+            add("traditional-kf+cues", make.evaluate("traditional-kf", detector, cues, data, seed, "traditional-kf+cues"))
         for variant, row in OTHER_MODELS:
             pred = make.train_predictor(f"gt-{variant}", data, seed)
             add(f"traditional-{row}", make.evaluate("traditional-centerpoint", detector, pred, data, seed,

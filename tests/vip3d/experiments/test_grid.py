@@ -581,7 +581,8 @@ def test_a_grid_from_perception_weights_fine_tunes_a_detector_for_the_traditiona
     assert main(args + ["--dry-run"]) == 0
     plan = capsys.readouterr().out
     for cell in ("detector/cues-s0", "model/allocentric-regression+no-cue-init-cues-s0",
-                 "model/allocentric-regression+cue-loss-cues-s0", "eval/vip3d-no-cue-init-cues-s0"):
+                 "model/allocentric-regression+cue-loss-cues-s0", "eval/vip3d-no-cue-init-cues-s0",
+                 "predictor/gt-allocentric-regression+cues-cues-s0", "eval/traditional-kf+cues-cues-s0"):
         assert f"to run   {cell}" in plan, cell
     assert main(args + ["--only", "detector/", "eval/traditional-kf-cues", "predictor/gt-allocentric-regression-cues",
                         "model/allocentric-regression+no-cue-init"]) == 0
