@@ -99,10 +99,11 @@ def gt_arrays(gt, token: str, label: int, ego_xy: np.ndarray, max_range_m: float
 
 
 def evaluate(results: ResultsFile, gt, split: str = "val", config: EvalConfig = EvalConfig(),
-             progress: bool = False) -> dict:
-    """All metrics of ``results`` on ``split`` of the dataset behind ``gt`` (a vip3d.data.GroundTruth)."""
+             progress: bool = False, scenes: list[str] | None = None) -> dict:
+    """All metrics of ``results`` on ``split`` of the dataset behind ``gt`` (a vip3d.data.GroundTruth),
+    or on its scenes named in ``scenes`` only (as `vip3d predict --scenes` ran)."""
     cfg, t_total = config, time.perf_counter()
-    scenes, tokens = _scenes_scored(results, gt, split, cfg)
+    scenes, tokens = _scenes_scored(results, gt, split, cfg, scenes)
     timing = {"ground_truth_s": 0.0, "prediction_metrics_s": 0.0}
     data = {c: _ClassData() for c in CLASS_NAMES}
     num_pred_samples = 0
@@ -122,11 +123,19 @@ def evaluate(results: ResultsFile, gt, split: str = "val", config: EvalConfig = 
     }
 
 
-def _scenes_scored(results: ResultsFile, gt, split: str, cfg: EvalConfig) -> tuple[list, list[str]]:
-    """The scenes of ``split`` and their sample tokens; UserError unless ``results`` has exactly those samples."""
+def _scenes_scored(results: ResultsFile, gt, split: str, cfg: EvalConfig,
+                   names: list[str] | None = None) -> tuple[list, list[str]]:
+    """The scenes of ``split`` (those of it in ``names`` where given) and their sample tokens;
+    UserError unless ``results`` has exactly those samples."""
     if cfg.subset != "all" and not gt.has_cues:
         raise UserError(f"{gt.reader.meta_dir}: --subset {cfg.subset} needs simscenes_cues.json (a SimScenes dataset)")
-    scenes = [gt.reader.scene(n) for n in _split_scenes(gt, split)]
+    in_split = _split_scenes(gt, split)
+    if names is not None:
+        outside = [n for n in names if n not in in_split]
+        if outside:
+            raise UserError(f"scene {outside[0]!r} is not in split {split!r} of {gt.reader.root}")
+        in_split = [n for n in in_split if n in names]
+    scenes = [gt.reader.scene(n) for n in in_split]
     tokens = [t for sc in scenes for t in sc.sample_tokens]
     missing = [t for t in tokens if t not in results.samples]
     if missing:

@@ -30,7 +30,7 @@ from typing import Protocol
 import numpy as np
 from tqdm import tqdm
 
-from vip3d.config import FRAME_HEADINGS, Stage
+from vip3d.config import FRAME_HEADINGS, Stage, apply_set, parse_set
 from vip3d.data.nuscenes_reader import NuScenesReader
 from vip3d.data.splits import nonempty_split
 from vip3d.errors import UserError
@@ -41,6 +41,7 @@ from vip3d.output_paths import check_output_file
 METHODS = ("vip3d", "traditional-kf", "traditional-centerpoint", "trajectories", "trajectories+queries", "detections")
 NEEDS_PREDICTOR = ("traditional-kf", "traditional-centerpoint", "trajectories", "trajectories+queries")
 DETECTION_MIN_SCORE = 0.05  # like nuScenes detection submissions: low-score boxes only add to the PR curve
+RULES_PREFIX = "model.track_rules."  # the only config keys `vip3d predict --set` may change
 
 
 @dataclass(frozen=True)
@@ -71,6 +72,10 @@ class PredictRun:
         detections: traditional-* only: a dict (sample token -> the detector's boxes) shared by runs
             of the same checkpoint on the same dataset, so its single-frame detector runs once per
             frame across them (``vip3d.baselines.pipelines.TraditionalPipeline``); None: not kept.
+        rule_overrides: ``model.track_rules.FIELD=VALUE`` items (`--set`) over the checkpoint's
+            config: the inference-time track rules to run with instead of the trained ones
+            (``snap_radius_m`` also ran in training, so switching it off measures the rule on a model
+            trained with it). The results' meta records them as ``track_rules_set``.
     """
 
     checkpoint: Path
@@ -86,8 +91,10 @@ class PredictRun:
     frame_heading: str = "box"
     detections: dict | None = field(default=None, compare=False, repr=False)
     shard: tuple[int, int] | None = None
+    rule_overrides: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
+        check_rule_overrides(self.rule_overrides)
         if self.method not in METHODS:
             raise UserError(f"unknown method {self.method!r}; choose one of {', '.join(METHODS)}")
         if self.track_scores is not None:
@@ -105,6 +112,31 @@ class PredictRun:
             raise UserError(f"--shard I/N needs 0 <= I < N, got {self.shard[0]}/{self.shard[1]}")
         if self.method in NEEDS_PREDICTOR and self.predictor is None:
             raise UserError(f"method {self.method!r} needs --predictor (a trajectory-predictor checkpoint)")
+
+
+def check_rule_overrides(items) -> None:
+    """UserError unless every `--set` item of ``items`` is KEY=VALUE with KEY under RULES_PREFIX."""
+    for item in items:
+        key = item.partition("=")[0].strip()
+        if not key.startswith(RULES_PREFIX) or key == RULES_PREFIX:
+            raise UserError(f"--set {item!r}: only model.track_rules.* can change at inference (the rest is "
+                            f"the trained model's); e.g. --set model.track_rules.birth_score=0.5")
+    parse_set(list(items))  # KEY=VALUE or one line saying how
+
+
+def load_model(run: PredictRun):
+    """The checkpoint's model and config, with ``run.rule_overrides`` applied to both."""
+    from vip3d.checkpoint import load_checkpoint  # torch at import: keeps `vip3d predict --help` fast
+
+    model, cfg = load_checkpoint(run.checkpoint, run.device)
+    if cfg.train.stage is Stage.PERCEPTION and run.method in ("vip3d", "trajectories", "trajectories+queries"):
+        raise UserError(f"{run.checkpoint}: a perception-stage detector has no trained tracker or trajectory "
+                        f"head, so method {run.method!r} means nothing; use --method detections or a traditional "
+                        f"pipeline, or fine-tune it first (vip3d train --init {run.checkpoint})")
+    if run.rule_overrides:
+        cfg = apply_set(cfg, list(run.rule_overrides))  # a bad value: one line naming the key
+        model.cfg = cfg.model  # the track rules read model.cfg.track_rules at every frame
+    return model, cfg
 
 
 class Pipeline(Protocol):
@@ -186,18 +218,13 @@ def build_pipeline(run: PredictRun, model, cfg, reader) -> Pipeline:
 
 def predict(run: PredictRun) -> dict:
     """Run ``run.method`` over the split and write ``run.out``; returns a small summary."""
-    import torch  # these three load torch: here, `vip3d predict --help` stays fast
+    import torch  # these two load torch: here, `vip3d predict --help` stays fast
 
-    from vip3d.checkpoint import load_checkpoint  # (torch)
     from vip3d.data.dataset import scene_frames  # (torch)
 
     t_start = time.perf_counter()
     check_output_file(run.out)  # before the run, not after it
-    model, cfg = load_checkpoint(run.checkpoint, run.device)
-    if cfg.train.stage is Stage.PERCEPTION and run.method in ("vip3d", "trajectories", "trajectories+queries"):
-        raise UserError(f"{run.checkpoint}: a perception-stage detector has no trained tracker or trajectory "
-                        f"head, so method {run.method!r} means nothing; use --method detections or a traditional "
-                        f"pipeline, or fine-tune it first (vip3d train --init {run.checkpoint})")
+    model, cfg = load_model(run)
     reader = NuScenesReader(run.data_dir)
     scenes = list(run.scenes) if run.scenes is not None else nonempty_split(reader, run.split, "predict")
     if run.shard is not None:
@@ -227,6 +254,8 @@ def predict(run: PredictRun) -> dict:
             "version": _version(), "predictor": None if run.predictor is None else str(run.predictor)}
     if run.frame_heading != "box":
         meta["frame_heading"] = run.frame_heading
+    if run.rule_overrides:
+        meta["track_rules_set"] = list(run.rule_overrides)
     if run.shard is not None:
         meta["shard"] = {"index": run.shard[0], "count": run.shard[1], "scenes": scenes}
     save_results(run.out, ResultsFile(meta, samples))

@@ -220,3 +220,47 @@ def test_predict_on_an_empty_split_is_one_line(tiny_run, tmp_path, capsys):
         f"vip3d predict: error: {data}: split 'val' has no samples (0 of its 1 scene(s) are in it), nothing to "
         "predict; choose another --split, or generate 2 or more scenes so that val gets one"]
     assert not out.exists()
+
+
+def test_set_track_rule_changes_the_results_and_the_meta_records_it(tiny_run):
+    from vip3d.cli import main
+    from vip3d.data.nuscenes_reader import NuScenesReader
+
+    root, ckpt, tmp = tiny_run
+    runs = {}
+    for name, extra in (("trained", []), ("strict", ["--set", "model.track_rules.birth_score=0.9"])):
+        out = tmp / f"results_{name}.json"
+        assert main(["predict", "--checkpoint", str(ckpt), "--data", str(root), "--out", str(out), "--no-progress",
+                     *extra]) == 0
+        runs[name] = json.loads(out.read_text())
+    first = NuScenesReader(root).scene("scene-0001").sample_tokens[0]
+    # birth 0 reports every newborn query of the first frame; an untrained model's class scores stay far below 0.9
+    assert len(runs["trained"]["results"][first]) == CPU_TINY.model.head.num_newborn
+    assert len(runs["strict"]["results"][first]) < CPU_TINY.model.head.num_newborn
+    count = {name: sum(len(recs) for recs in r["results"].values()) for name, r in runs.items()}
+    assert count["strict"] < count["trained"]
+    assert runs["strict"]["meta"]["track_rules_set"] == ["model.track_rules.birth_score=0.9"]
+    assert "track_rules_set" not in runs["trained"]["meta"]
+
+
+@pytest.mark.parametrize("item, message", [
+    ("train.lr=1e-4", "--set 'train.lr=1e-4': only model.track_rules.* can change at inference (the rest is the "
+                      "trained model's); e.g. --set model.track_rules.birth_score=0.5"),
+    ("model.track_rules=1", "--set 'model.track_rules=1': only model.track_rules.* can change at inference"),
+    ("model.track_rules.birth_score", "--set 'model.track_rules.birth_score': give KEY=VALUE"),
+    ("model.track_rules.birth_score=2", "--set: model.track_rules.: TrackRulesConfig: need 0 <= miss_score <= "
+                                        "birth_score <= 1 and max_misses >= 1, got 0.0, 2.0, 5"),
+    ("model.track_rules.miss_unsnapped=true", "--set: model.track_rules.: TrackRulesConfig.miss_unsnapped needs "
+                                              "snap_radius_m > 0"),
+    ("model.track_rules.bogus=1", "--set: unknown config key 'model.track_rules.bogus'"),
+])
+def test_set_outside_the_track_rules_or_a_bad_value_is_one_line(tiny_run, tmp_path, capsys, item, message):
+    from vip3d.cli import main
+
+    root, ckpt, _ = tiny_run
+    out = tmp_path / "r.json"
+    assert main(["predict", "--checkpoint", str(ckpt), "--data", str(root), "--out", str(out), "--no-progress",
+                 "--set", item]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith(f"vip3d predict: error: {message}"), err
+    assert not out.exists()

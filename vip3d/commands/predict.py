@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from vip3d.commands import add_set_argument
 from vip3d.predict import FRAME_HEADINGS, METHODS, PredictRun, predict
 
 
@@ -24,6 +25,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="traditional-* only: heading of each agent's predictor frame: its box's yaw (default) or "
                         "its track's direction of motion where it moves faster than 0.5 m/s (the frame its "
                         "GT-trained predictor learned in)")
+    add_set_argument(p, "run with one inference-time track rule changed over the checkpoint's config, e.g. --set "
+                        "model.track_rules.birth_score=0.5 (repeatable; only model.track_rules.*; snap_radius_m "
+                        "also ran in training, so 0 measures the rule on a model trained with it)")
     p.add_argument("--device", default="cpu", help="torch device (default: cpu)")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
     p.add_argument("--scenes", nargs="*", default=None, help="only these scene names")
@@ -52,7 +56,8 @@ def run(args: argparse.Namespace) -> int:
                                  scenes=None if args.scenes is None else tuple(args.scenes),
                                  progress=not args.no_progress,
                                  track_scores=None if args.track_scores is None else tuple(args.track_scores),
-                                 frame_heading=args.frame_heading, shard=args.shard))
+                                 frame_heading=args.frame_heading, shard=args.shard,
+                                 rule_overrides=tuple(args.set_items)))
     print(f"wrote {summary['out']}: {summary['samples']} samples of {summary['scenes']} scenes in "
           f"{summary['seconds']:.1f} s ({summary['seconds_per_frame'] * 1000:.0f} ms per frame)")
     return 0
