@@ -344,3 +344,16 @@ def test_cli_full_disk_is_one_line_and_keeps_the_old_metrics(gt, tmp_path, capsy
         "command again; what was finished is kept)"]
     assert sorted(p.name for p in out.parent.iterdir()) == ["m.json", "m.md"]
     assert out.read_text() == "old json" and out.with_suffix(".md").read_text() == "old md"
+
+
+def test_scenes_scores_those_scenes_of_the_split_only(tmp_path):
+    gt3 = GroundTruth(make_fake_nuscenes(tmp_path / "ds3", num_scenes=3), future_steps=T)  # val: scenes 1 and 2
+    r = results_from_gt(gt3)
+    for token in gt3.reader.scene("scene-0002").sample_tokens:
+        del r.samples[token]
+    with pytest.raises(UserError, match="lack 6 of the 12 samples"):
+        evaluate(r, gt3, "val", CFG)
+    m = evaluate(r, gt3, "val", CFG, scenes=["scene-0001"])
+    assert (m["meta"]["num_scenes"], m["meta"]["num_samples"], m["mean"]["EPA"]) == (1, 6, 1.0)
+    with pytest.raises(UserError, match="scene 'scene-0000' is not in split 'val'"):
+        evaluate(r, gt3, "val", CFG, scenes=["scene-0000"])
