@@ -91,7 +91,7 @@ def override(cfg, values: dict, prefix: str = ""):
     try:
         return replace(cfg, **changes)
     except ValueError as err:
-        raise ValueError(f"{prefix or 'config'}: {err}") from None
+        raise ValueError(f"{prefix.rstrip('.') or 'config'}: {err}") from None
 
 
 def _coerce(value, hint, path: str):

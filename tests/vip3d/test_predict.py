@@ -248,9 +248,9 @@ def test_set_track_rule_changes_the_results_and_the_meta_records_it(tiny_run):
                       "trained model's); e.g. --set model.track_rules.birth_score=0.5"),
     ("model.track_rules=1", "--set 'model.track_rules=1': only model.track_rules.* can change at inference"),
     ("model.track_rules.birth_score", "--set 'model.track_rules.birth_score': give KEY=VALUE"),
-    ("model.track_rules.birth_score=2", "--set: model.track_rules.: TrackRulesConfig: need 0 <= miss_score <= "
+    ("model.track_rules.birth_score=2", "--set: model.track_rules: TrackRulesConfig: need 0 <= miss_score <= "
                                         "birth_score <= 1 and max_misses >= 1, got 0.0, 2.0, 5"),
-    ("model.track_rules.miss_unsnapped=true", "--set: model.track_rules.: TrackRulesConfig.miss_unsnapped needs "
+    ("model.track_rules.miss_unsnapped=true", "--set: model.track_rules: TrackRulesConfig.miss_unsnapped needs "
                                               "snap_radius_m > 0"),
     ("model.track_rules.bogus=1", "--set: unknown config key 'model.track_rules.bogus'"),
 ])
