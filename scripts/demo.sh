@@ -59,10 +59,14 @@ if ! done_already train; then
   [ "$INIT" != none ] && start=(--init "$INIT")
   [ -f "$RUN/checkpoint.pt" ] && start=(--resume)
   # The presets' warm-up (200 steps for cpu-small) is sized for long runs; no validation passes.
-  # A few minutes' model scores below cpu-small's birth score (0.45 on sqrt(class x quality); the
-  # demo's model peaks near 0.3): lower birth / miss scores let its tracks into the recording.
+  # From the perception weights the preset's birth / miss scores serve (measured on the demo's model:
+  # val EPA +0.109 at cpu-small's 0.45 / 0.35 against -0.076 at 0.25 / 0.2, results/settings.md
+  # #rules-on-pretrained). From scratch, a few minutes' model scores below them (it peaks near 0.3 on
+  # sqrt(class x quality)): lower scores let its tracks into the recording.
+  rules=()
+  [ "$INIT" = none ] && rules=(--set model.track_rules.birth_score=0.25 --set model.track_rules.miss_score=0.2)
   vip3d train --data "$DATA" --preset "$PRESET" --out "$RUN" --set train.warmup_steps=$(( STEPS / 10 )) \
-    --set train.val_every=0 --set model.track_rules.birth_score=0.25 --set model.track_rules.miss_score=0.2 \
+    --set train.val_every=0 "${rules[@]}" \
     --seed "$SEED" --max-steps "$STEPS" --max-minutes "$MINUTES" --threads "$THREADS" "${start[@]}"
   finished train
 fi
