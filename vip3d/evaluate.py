@@ -35,12 +35,14 @@ from vip3d.data.splits import nonempty_split
 from vip3d.errors import UserError
 from vip3d.metrics.detection import (TP_ERRORS, BoxAttributes, DetectionSample, mean_average_precision,
                                      quaternion_yaws, true_positive_errors)
-from vip3d.metrics.epa import EPAConfig, EPACounts, epa_frame, mean_over_types
+from vip3d.metrics.epa import EPAConfig, EPACounts, epa_frame_by_range, mean_over_types
 from vip3d.metrics.results_file import CLASS_NAMES, ResultsFile, load_results, merge_results
 from vip3d.metrics.tracking import (TrackingFrame, average_track_scores, interpolate_tracks,
                                     on_agent_by_track_age, tracking_metrics)
 
 SUBSETS = ("all", "ambiguous", "cued")
+#: the range bands [m] from the ego of the EPA decomposition (``by_range``; the last ends at the class range)
+RANGE_EDGES_M = (0.0, 20.0, 30.0, np.inf)
 
 
 @dataclass(frozen=True)
@@ -81,6 +83,7 @@ class _ClassData:
     tracking: list = field(default_factory=list)  # per scene: list of TrackingFrame
     raw_tracks: list = field(default_factory=list)  # the same before score averaging / interpolation
     epa: EPACounts = field(default_factory=EPACounts)
+    epa_by_range: list = field(default_factory=lambda: [EPACounts()] * (len(RANGE_EDGES_M) - 1))
 
 
 def gt_arrays(gt, token: str, label: int, ego_xy: np.ndarray, max_range_m: float, cfg: EvalConfig):
@@ -176,7 +179,9 @@ def _add_scene(data: dict, sc, results: ResultsFile, gt, cfg: EvalConfig, timing
             frames[name].append(TrackingFrame.build([a.instance_token for a in agents], gt_xy,
                                                     p.tracking_ids, p.translation[:, :2], p.tracking_scores))
             if has_horizon:
-                data[name].epa += _epa_sample(p, agents, gt_xy, cfg, token)
+                bands = _epa_sample(p, agents, gt_xy, ego_xy, cfg, token)
+                data[name].epa += sum(bands, EPACounts())
+                data[name].epa_by_range = [a + b for a, b in zip(data[name].epa_by_range, bands, strict=True)]
             timing["prediction_metrics_s"] += time.perf_counter() - t0
             t0 = time.perf_counter()
     for name in CLASS_NAMES:
@@ -204,6 +209,7 @@ def _per_class(data: dict, cfg: EvalConfig, timing: dict) -> dict:
             "recall": tr.recall, "mAP": det["AP"][c], "AP_by_threshold": det["AP_by_threshold"][c],
             **tp_errors[c],
             "counts": asdict(e),
+            "by_range": by_range(data[c].epa_by_range, cfg.epa.fp_penalty, dict(cfg.class_range_m)[c]),
             "on_agent_by_track_age": on_agent_by_track_age(data[c].raw_tracks, cfg.epa.match_threshold_m),
         }
     return per_class
@@ -236,8 +242,20 @@ def _split_scenes(gt, split: str) -> list[str]:
     return nonempty_split(gt.reader, split, "evaluate")
 
 
-def _epa_sample(p, agents, gt_xy, cfg: EvalConfig, token: str) -> EPACounts:
-    """EPA counts of one class at one sample with a full horizon."""
+def by_range(bands: list[EPACounts], fp_penalty: float, max_range_m: float) -> dict:
+    """Per range band (``RANGE_EDGES_M``, and "0-30" for the first two together): EPA = match x hit -
+    FP penalty (``EPACounts.decomposition``) with the band's GT agents (by their distance from the ego)
+    and its unmatched predictions (by theirs), and the counts."""
+    edges = [f"{e:g}" for e in RANGE_EDGES_M[:-1]] + [f"{max_range_m:g}"]
+    named = {f"{lo}-{hi}": c for lo, hi, c in zip(edges[:-1], edges[1:], bands, strict=True)}
+    named[f"0-{edges[2]}"] = bands[0] + bands[1]
+    return {name: {"EPA": c.epa(fp_penalty), **c.decomposition(fp_penalty), "counts": asdict(c)}
+            for name, c in named.items()}
+
+
+def _epa_sample(p, agents, gt_xy, ego_xy, cfg: EvalConfig, token: str) -> list[EPACounts]:
+    """EPA counts of one class at one sample with a full horizon, per range band (they sum to the
+    sample's counts)."""
     t = cfg.future_steps
     keep = p.scores >= cfg.min_pred_score
     p = p.select(keep)
@@ -250,7 +268,8 @@ def _epa_sample(p, agents, gt_xy, cfg: EvalConfig, token: str) -> EPACounts:
     selected = None
     if cfg.subset != "all":
         selected = np.array([bool(getattr(a, cfg.subset)) for a in agents], dtype=bool)  # GTAgent.ambiguous | .cued
-    return epa_frame(p.translation[:, :2], trajs, gt_xy, fut, valid, cfg.epa, selected)
+    return epa_frame_by_range(p.translation[:, :2], trajs, gt_xy, fut, valid, ego_xy, RANGE_EDGES_M, cfg.epa,
+                              selected)
 
 
 def evaluate_files(results_path: Path | str | list, data_dir: Path | str, split: str = "val",
@@ -315,6 +334,13 @@ def format_markdown(metrics: dict) -> str:
     lines += ["", POPULATIONS_NOTE, "EPA counts: " + "; ".join(
         f"{c}: N_GT {counts[c]['num_gt']}, hits {counts[c]['num_hit']}, FP {counts[c]['num_fp']}, "
         f"predicted {counts[c]['num_pred']}" for c in CLASS_NAMES)]
+    if all("by_range" in metrics["per_class"][c] for c in CLASS_NAMES):
+        lines.append("EPA by range from the ego [m] (EPA = match x hit - FP penalty; N_GT): " + "; ".join(
+            f"{c}: " + ", ".join(f"{band} {_fmt(v['EPA'], '{:.3f}')} = {_fmt(v['match'], '{:.2f}')} x "
+                                 f"{_fmt(v['hit'], '{:.2f}')} - {_fmt(v['FP penalty'], '{:.2f}')} "
+                                 f"({v['counts']['num_gt']})"
+                                 for band, v in metrics["per_class"][c]["by_range"].items())
+            for c in CLASS_NAMES))
     ages = {c: metrics["per_class"][c].get("on_agent_by_track_age") for c in CLASS_NAMES}
     if all(ages.values()):
         within = m["config"]["epa"]["match_threshold_m"]

@@ -134,6 +134,12 @@ def test_false_positives_and_misses(gt):
     assert "| minADE [m] ↓ | 0.46 (13) | 0.00 (4) | 0.23 |" in md
     assert "| minADE (full) [m] ↓ | 0.60 (10) | 0.00 (4) | 0.30 |" in md and "| MR ↓ | 0.400 (10) |" in md
     assert v["mAP"] == pytest.approx(1.0)  # boxes untouched
+    bands = v["by_range"]  # every band's counts sum to the class's; "0-30" is the first two together
+    assert list(bands) == ["0-20", "20-30", "30-50", "0-30"]
+    for k in ("num_gt", "num_hit", "num_fp", "fde_count", "num_gt_all"):
+        assert sum(bands[b]["counts"][k] for b in ("0-20", "20-30", "30-50")) == v["counts"][k]
+        assert bands["0-30"]["counts"][k] == bands["0-20"]["counts"][k] + bands["20-30"]["counts"][k]
+    assert "EPA by range from the ego [m]" in md
 
 
 def test_ambiguous_subset(gt):

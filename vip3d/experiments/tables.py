@@ -5,11 +5,15 @@ from __future__ import annotations
 import numpy as np
 
 from vip3d.evaluate import POPULATION, SUBSETS
+from vip3d.metrics.epa import EPACounts
 
 METRICS = ("minADE", "minADE_full", "minFDE", "MR", "EPA")
 
 DECOMPOSITION = tuple(f"{c} {part}" for c in ("vehicle", "pedestrian")
                       for part in ("EPA", "match", "hit", "FP penalty"))
+#: the range bands of `vip3d eval`'s by_range ("30+": to the class range, 50 m / 40 m)
+RANGE_BANDS = ("0-20", "20-30", "30+")
+RANGE_DECOMPOSITION = tuple(f"{m} {band}" for m in DECOMPOSITION for band in RANGE_BANDS)
 
 
 def epa_decomposition(metrics: dict) -> dict:
@@ -18,15 +22,17 @@ def epa_decomposition(metrics: dict) -> dict:
     match: matched GT agents with a full future / GT agents with a full future (detection and
     tracking); hit: of those, the share whose best mode ends within the hit threshold (1 - MR: the
     trajectories); FP penalty: alpha x unmatched predictions / all GT agents. None where undefined.
+    The same per range band ("vehicle match 0-20", ...) where the output has ``by_range``.
     """
     alpha = metrics["meta"]["config"]["epa"]["fp_penalty"]
     out = {}
     for c, x in metrics["per_class"].items():
-        k = x["counts"]
         out[f"{c} EPA"] = x["EPA"]
-        out[f"{c} match"] = k["fde_count"] / k["num_gt"] if k["num_gt"] else None
-        out[f"{c} hit"] = k["num_hit"] / k["fde_count"] if k["fde_count"] else None
-        out[f"{c} FP penalty"] = alpha * k["num_fp"] / k["num_gt_all"] if k["num_gt_all"] else None
+        for part, v in EPACounts(**x["counts"]).decomposition(alpha).items():
+            out[f"{c} {part}"] = None if np.isnan(v) else v
+        for band, b in zip(RANGE_BANDS, x.get("by_range", {}).values()):  # "0-20", "20-30", "30-50|40"
+            for part, v in (("EPA", b["EPA"]), *EPACounts(**b["counts"]).decomposition(alpha).items()):
+                out[f"{c} {part} {band}"] = None if v is None or np.isnan(v) else v
     return out
 
 
@@ -39,7 +45,7 @@ def summarise(results: list[dict]) -> dict:
         scored = [r[subset] for r in done if subset in r]
         vals = {m: [x["mean"][m] for x in scored if x["mean"].get(m) is not None] for m in (*METRICS, "AMOTA", "mAP")}
         parts = [epa_decomposition(x) for x in scored if "per_class" in x]
-        vals.update({m: [d[m] for d in parts if d.get(m) is not None] for m in DECOMPOSITION})
+        vals.update({m: [d[m] for d in parts if d.get(m) is not None] for m in (*DECOMPOSITION, *RANGE_DECOMPOSITION)})
         out[subset] = {m: {"mean": float(np.mean(v)) if v else None,
                            "std": float(np.std(v, ddof=1)) if len(v) > 1 else (0.0 if v else None), "n": len(v)}
                        for m, v in vals.items()}
@@ -148,6 +154,17 @@ def _table(title: str, rows: list[tuple[str, str]], summary: dict, metrics=METRI
     return "\n".join(lines) + "\n"
 
 
+def _range_table(title: str, rows: list[tuple[str, str]], summary: dict) -> str:
+    """One row per pipeline and range band, the decomposition of each class as columns."""
+    lines = [f"### {title}", "", "| pipeline | range [m] | " + " | ".join(DECOMPOSITION) + " |",
+             "|---|---|" + "---:|" * len(DECOMPOSITION)]
+    for label, key in rows:
+        for band in RANGE_BANDS:
+            lines.append(f"| {label} | {band} | "
+                         + " | ".join(_cell(summary.get(key), f"{m} {band}") for m in DECOMPOSITION) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def wall_time_by_kind(cells: dict[str, dict]) -> dict[str, dict]:
     """Per kind of cell (model, detector, predictor, eval): how many finished and their wall time [h] in
     all; a resumed training counts its whole run (``train_seconds``: the time up to its last checkpoint
@@ -216,6 +233,9 @@ def format_tables(summary: dict, report: dict) -> str:
     where += ("\nmatch: matched agents / GT agents with a full future (detection and tracking); hit: of those, "
               "the share whose best mode ends within 2 m (1 - MR: the trajectories); FP penalty: alpha x unmatched "
               "predictions / GT agents.\n")
+    where += "\n" + _range_table("Where EPA comes from, by distance from the ego (GT agents and unmatched predictions "
+                                 "each in the band of its own distance; the FP penalty over the band's GT agents)",
+                                 [("Traditional (Kalman filter)", "traditional-kf"), ("ViP3D", "vip3d")], summary)
     sup = _table("Cue supervision: does telling the backbone where to look matter (ViP3D, cues shown)",
                  [("perception trained with cue supervision (the default)", "vip3d"),
                   ("perception trained without cue supervision", "vip3d-no-cue-init"),

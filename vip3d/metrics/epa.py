@@ -91,6 +91,16 @@ class EPACounts:
             return float("nan")
         return self.num_hit / self.num_gt - fp_penalty * self.num_fp / self.num_gt_all
 
+    def decomposition(self, fp_penalty: float = 0.5) -> dict:
+        """EPA = match x hit - FP penalty: "match", the matched share of the GT agents with a full
+        future (detection and tracking); "hit", of those, the share whose best mode ends within the hit
+        threshold (1 - MR: the trajectories); "FP penalty", alpha x unmatched predictions / all GT
+        agents with a full future. NaN where undefined."""
+        nan = float("nan")
+        return {"match": self.fde_count / self.num_gt if self.num_gt else nan,
+                "hit": self.num_hit / self.fde_count if self.fde_count else nan,
+                "FP penalty": fp_penalty * self.num_fp / self.num_gt_all if self.num_gt_all else nan}
+
     @property
     def min_ade(self) -> float:
         """Mean minADE [m] of matched agents; NaN when none."""
@@ -146,37 +156,94 @@ def epa_frame(pred_xy: np.ndarray, pred_trajs: np.ndarray, gt_xy: np.ndarray, gt
         config: thresholds and alpha.
         gt_selected: (G,) bool subset to score (all agents when None).
     """
-    pred_xy = np.asarray(pred_xy, dtype=np.float64).reshape(-1, 2)
-    gt_xy = np.asarray(gt_xy, dtype=np.float64).reshape(-1, 2)
-    gt_future_valid = np.asarray(gt_future_valid, dtype=bool)
-    if gt_future_valid.ndim != 2 or len(gt_future_valid) != len(gt_xy):
-        raise ValueError(f"gt_future_valid must be (G, T) with G = {len(gt_xy)}, got {gt_future_valid.shape}")
-    selected = np.ones(len(gt_xy), bool) if gt_selected is None else np.asarray(gt_selected, bool)
-    if selected.shape != (len(gt_xy),):
-        raise ValueError(f"gt_selected must be (G,) = ({len(gt_xy)},), got {selected.shape}")
-    full = full_future(gt_future_valid)
-    matched = match_agents(pred_xy, gt_xy, config.match_threshold_m)
-    num_fp = len(pred_xy) - int((matched >= 0).sum())
-    scored = (matched >= 0) & selected & gt_future_valid.any(axis=1)
-    ade_sum = ade_full_sum = fde_sum = 0.0
-    ade_count = fde_count = num_hit = miss_count = 0
-    if scored.any():
-        g = np.flatnonzero(scored)
-        trajs = np.asarray(pred_trajs, dtype=np.float64)[matched[g]]  # (n, K, T, 2)
-        gt_f = np.asarray(gt_future, dtype=np.float64)[g]
-        valid = gt_future_valid[g]
-        ade = min_ade_k(trajs, gt_f, valid)
-        ade_sum, ade_count = float(ade.sum()), len(g)
-        with_full = full[g]
-        if with_full.any():
-            fde = min_fde_k(trajs[with_full], gt_f[with_full], valid[with_full])
-            fde_sum, fde_count = float(fde.sum()), int(with_full.sum())
-            ade_full_sum = float(ade[with_full].sum())
-            num_hit = int((fde <= config.hit_threshold_m).sum())
-            miss_count = fde_count - num_hit
-    return EPACounts(num_gt=int((full & selected).sum()), num_gt_all=int(full.sum()), num_hit=num_hit,
-                     num_fp=num_fp, num_pred=len(pred_xy), ade_sum=ade_sum, ade_count=ade_count,
-                     ade_full_sum=ade_full_sum, fde_sum=fde_sum, fde_count=fde_count, miss_count=miss_count)
+    frame = FrameMatch.build(pred_xy, pred_trajs, gt_xy, gt_future, gt_future_valid, config)
+    return frame.counts(config, frame.gt_mask(gt_selected, "gt_selected"))
+
+
+def epa_frame_by_range(pred_xy: np.ndarray, pred_trajs: np.ndarray, gt_xy: np.ndarray, gt_future: np.ndarray,
+                       gt_future_valid: np.ndarray, centre_xy: np.ndarray, edges_m: tuple[float, ...],
+                       config: EPAConfig = EPAConfig(), gt_selected: np.ndarray | None = None) -> list[EPACounts]:
+    """EPA counts of one frame and one agent type per range band [edges_m[i], edges_m[i + 1]) from
+    ``centre_xy`` (the ego): matching over all agents as in ``epa_frame``, then each GT agent counts in
+    the band of its own distance and each unmatched prediction in the band of its own, and the FP
+    penalty is normalised by the band's GT agents. The bands' counts sum to ``epa_frame``'s."""
+    frame = FrameMatch.build(pred_xy, pred_trajs, gt_xy, gt_future, gt_future_valid, config)
+    selected = frame.gt_mask(gt_selected, "gt_selected")
+    gt_r = np.linalg.norm(frame.gt_xy - np.asarray(centre_xy, dtype=np.float64)[:2], axis=1)
+    pred_r = np.linalg.norm(frame.pred_xy - np.asarray(centre_xy, dtype=np.float64)[:2], axis=1)
+    out = []
+    for lo, hi in zip(edges_m[:-1], edges_m[1:], strict=True):
+        gt_in, pred_in = (gt_r >= lo) & (gt_r < hi), (pred_r >= lo) & (pred_r < hi)
+        out.append(frame.counts(config, selected & gt_in, gt_in, pred_in))
+    return out
+
+
+@dataclass(frozen=True)
+class FrameMatch:
+    """One frame's matching of predicted to GT agents and each matched agent's displacement errors.
+
+    Attributes:
+        pred_xy: (P, 2) predicted agents' current positions; gt_xy: (G, 2) the GT agents'.
+        matched: (G,) index of the prediction matched to each GT agent, -1 when unmatched.
+        full: (G,) GT agents with a full annotated future.
+        scorable: (G,) GT agents with at least one annotated future step.
+        ade / fde: (G,) minADE / minFDE [m] of matched agents (fde only with a full future), NaN elsewhere.
+    """
+
+    pred_xy: np.ndarray
+    gt_xy: np.ndarray
+    matched: np.ndarray
+    full: np.ndarray
+    scorable: np.ndarray
+    ade: np.ndarray
+    fde: np.ndarray
+
+    @classmethod
+    def build(cls, pred_xy, pred_trajs, gt_xy, gt_future, gt_future_valid, config: EPAConfig) -> FrameMatch:
+        pred_xy = np.asarray(pred_xy, dtype=np.float64).reshape(-1, 2)
+        gt_xy = np.asarray(gt_xy, dtype=np.float64).reshape(-1, 2)
+        valid = np.asarray(gt_future_valid, dtype=bool)
+        if valid.ndim != 2 or len(valid) != len(gt_xy):
+            raise ValueError(f"gt_future_valid must be (G, T) with G = {len(gt_xy)}, got {valid.shape}")
+        full, scorable = full_future(valid), valid.any(axis=1)
+        matched = match_agents(pred_xy, gt_xy, config.match_threshold_m)
+        ade, fde = np.full(len(gt_xy), np.nan), np.full(len(gt_xy), np.nan)
+        g = np.flatnonzero((matched >= 0) & scorable)
+        if len(g):
+            trajs = np.asarray(pred_trajs, dtype=np.float64)[matched[g]]  # (n, K, T, 2)
+            gt_f = np.asarray(gt_future, dtype=np.float64)[g]
+            ade[g] = min_ade_k(trajs, gt_f, valid[g])
+            with_full = full[g]
+            if with_full.any():
+                fde[g[with_full]] = min_fde_k(trajs[with_full], gt_f[with_full], valid[g][with_full])
+        return cls(pred_xy, gt_xy, matched, full, scorable, ade, fde)
+
+    def gt_mask(self, mask: np.ndarray | None, name: str) -> np.ndarray:
+        """(G,) bool of ``mask`` (every GT agent when None); ValueError on a wrong shape."""
+        if mask is None:
+            return np.ones(len(self.gt_xy), bool)
+        mask = np.asarray(mask, bool)
+        if mask.shape != (len(self.gt_xy),):
+            raise ValueError(f"{name} must be (G,) = ({len(self.gt_xy)},), got {mask.shape}")
+        return mask
+
+    def counts(self, config: EPAConfig, selected: np.ndarray, normalise: np.ndarray | None = None,
+               preds: np.ndarray | None = None) -> EPACounts:
+        """The counts of the ``selected`` GT agents, the FP penalty over the unmatched ones of ``preds``
+        (every prediction when None) normalised by the full-future agents of ``normalise`` (all)."""
+        normalise = np.ones(len(self.gt_xy), bool) if normalise is None else normalise
+        preds = np.ones(len(self.pred_xy), bool) if preds is None else preds
+        is_matched = np.zeros(len(self.pred_xy), bool)
+        is_matched[self.matched[self.matched >= 0]] = True
+        scored = (self.matched >= 0) & selected & self.scorable
+        with_full = scored & self.full
+        fde = self.fde[with_full]
+        num_hit = int((fde <= config.hit_threshold_m).sum())
+        return EPACounts(num_gt=int((self.full & selected).sum()), num_gt_all=int((self.full & normalise).sum()),
+                         num_hit=num_hit, num_fp=int((preds & ~is_matched).sum()), num_pred=int(preds.sum()),
+                         ade_sum=float(self.ade[scored].sum()), ade_count=int(scored.sum()),
+                         ade_full_sum=float(self.ade[with_full].sum()), fde_sum=float(fde.sum()),
+                         fde_count=int(with_full.sum()), miss_count=int(with_full.sum()) - num_hit)
 
 
 def mean_over_types(values: dict[str, float]) -> float:

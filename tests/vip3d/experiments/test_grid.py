@@ -10,7 +10,8 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # fake_nuscenes
 from fake_nuscenes import make_fake_nuscenes  # noqa: E402
 
-from vip3d.experiments.tables import _outcomes_table, epa_decomposition, expected_outcomes, summarise  # noqa: E402
+from vip3d.experiments.tables import (_outcomes_table, epa_decomposition, expected_outcomes, format_tables,  # noqa: E402
+                                      summarise)
 
 
 def test_summarise_mean_and_std_over_seeds():
@@ -36,6 +37,26 @@ def test_epa_decomposition_multiplies_back_to_epa():
     assert d["pedestrian match"] is None and d["pedestrian hit"] is None  # no GT with a full future
     s = summarise([{"status": "done", "all": {"mean": {"EPA": 0.1}, **metrics}}])
     assert s["all"]["vehicle hit"]["mean"] == pytest.approx(0.4) and s["all"]["pedestrian hit"]["n"] == 0
+
+
+def test_epa_decomposition_by_range_band_and_its_table():
+    near = {"num_gt": 8, "num_gt_all": 10, "num_hit": 3, "num_fp": 2, "fde_count": 6}
+    empty = {"num_gt": 0, "num_gt_all": 0, "num_hit": 0, "num_fp": 0, "fde_count": 0}
+    by_range = {"0-20": {"EPA": 3 / 8 - 0.5 * 2 / 10, "counts": near}, "20-30": {"EPA": None, "counts": empty},
+                "30-50": {"EPA": None, "counts": {**empty, "num_fp": 4}}, "0-30": {"EPA": 0.275, "counts": near}}
+    metrics = {"meta": {"config": {"epa": {"fp_penalty": 0.5}}},
+               "per_class": {"vehicle": {"EPA": 0.1, "counts": near, "by_range": by_range},
+                             "pedestrian": {"EPA": None, "counts": empty}}}
+    d = epa_decomposition(metrics)
+    assert (d["vehicle match 0-20"], d["vehicle hit 0-20"], d["vehicle FP penalty 0-20"]) == pytest.approx((0.75, 0.5, 0.1))
+    assert d["vehicle EPA 0-20"] == pytest.approx(0.275) and d["vehicle match 20-30"] is None
+    assert d["vehicle FP penalty 30+"] is None  # four FPs but no GT agent there: undefined, not infinite
+    assert "pedestrian match 0-20" not in d  # an output without by_range has no band entries
+    s = summarise([{"status": "done", "all": {"mean": {"EPA": 0.1}, **metrics}}])
+    assert s["all"]["vehicle match 0-20"]["mean"] == pytest.approx(0.75)
+    md = format_tables({"vip3d": s}, {"preset": "p", "seeds": [0], "eval_future_steps": 12, "cells": {}})
+    row = next(line for line in md.splitlines() if line.startswith("| ViP3D | 0-20 |"))
+    assert "0.750 ± 0.000 (1)" in row and "0.275 ± 0.000 (1)" in row
 
 
 def test_expected_outcomes_are_paired_within_seeds():

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from vip3d.metrics.epa import EPAConfig, EPACounts, epa_frame, match_agents, mean_over_types
+from vip3d.metrics.epa import EPAConfig, EPACounts, epa_frame, epa_frame_by_range, match_agents, mean_over_types
 
 
 def _scenario():
@@ -122,3 +122,30 @@ def test_config_rejects_nonsense():
     with pytest.raises(ValueError):
         EPAConfig(match_threshold_m=0.0)
     assert EPACounts().num_gt == 0
+
+
+def test_by_range_bands_by_hand_and_their_sum_is_the_frame():
+    """Ego at the origin, bands [0, 20), [20, 30), [30, inf); futures of two steps, +1 m in x per step.
+
+    A (10, 0): p (10.5, 0) ends on it (hit). E (20.5, 0): p (19.6, 0), in the first band, ends on it
+    (a hit of the second band, and no FP of the first). B (25, 0): p (25, 1) ends 5 m off (miss).
+    C (35, 0): unmatched. FPs: (5, 5) in the first band, (40, 0) in the last.
+    """
+    gt_xy = np.array([[10.0, 0.0], [20.5, 0.0], [25.0, 0.0], [35.0, 0.0]])
+    gt_future = gt_xy[:, None] + np.array([[1.0, 0.0], [2.0, 0.0]])[None]
+    pred_xy = np.array([[10.5, 0.0], [19.6, 0.0], [25.0, 1.0], [5.0, 5.0], [40.0, 0.0]])
+    ends = np.stack([gt_future[0], gt_future[1], gt_future[2] + [5.0, 0.0], np.full((2, 2), 5.0),
+                     np.full((2, 2), 40.0)])
+    trajs = ends[:, None]  # (5, 1, 2, 2)
+    valid = np.ones((4, 2), bool)
+    bands = epa_frame_by_range(pred_xy, trajs, gt_xy, gt_future, valid, np.zeros(2), (0.0, 20.0, 30.0, np.inf))
+    got = [(c.num_gt, c.num_hit, c.num_fp, c.fde_count, c.num_gt_all) for c in bands]
+    assert got == [(1, 1, 1, 1, 1), (2, 1, 0, 2, 2), (1, 0, 1, 0, 1)]
+    assert [c.epa() for c in bands] == pytest.approx([1 - 0.5, 0.5, -0.5])
+    near = bands[1].decomposition()
+    assert (near["match"], near["hit"], near["FP penalty"]) == pytest.approx((1.0, 0.5, 0.0))
+    d = bands[0].decomposition()
+    assert d["match"] * d["hit"] - d["FP penalty"] == pytest.approx(bands[0].epa())
+    assert np.isnan(bands[2].decomposition()["hit"])  # nothing matched there
+    whole = epa_frame(pred_xy, trajs, gt_xy, gt_future, valid)
+    assert sum(bands, EPACounts()) == whole and whole.epa() == pytest.approx((2 - 0.5 * 2) / 4)
