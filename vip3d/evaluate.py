@@ -82,8 +82,12 @@ class _ClassData:
     detection: list = field(default_factory=list)  # DetectionSample per sample
     tracking: list = field(default_factory=list)  # per scene: list of TrackingFrame
     raw_tracks: list = field(default_factory=list)  # the same before score averaging / interpolation
-    epa: EPACounts = field(default_factory=EPACounts)
     epa_by_range: list = field(default_factory=lambda: [EPACounts()] * (len(RANGE_EDGES_M) - 1))
+
+    @property
+    def epa(self) -> EPACounts:
+        """The class's EPA counts: its range bands' together."""
+        return sum(self.epa_by_range, EPACounts())
 
 
 def gt_arrays(gt, token: str, label: int, ego_xy: np.ndarray, max_range_m: float, cfg: EvalConfig):
@@ -180,7 +184,6 @@ def _add_scene(data: dict, sc, results: ResultsFile, gt, cfg: EvalConfig, timing
                                                     p.tracking_ids, p.translation[:, :2], p.tracking_scores))
             if has_horizon:
                 bands = _epa_sample(p, agents, gt_xy, ego_xy, cfg, token)
-                data[name].epa += sum(bands, EPACounts())
                 data[name].epa_by_range = [a + b for a, b in zip(data[name].epa_by_range, bands, strict=True)]
             timing["prediction_metrics_s"] += time.perf_counter() - t0
             t0 = time.perf_counter()

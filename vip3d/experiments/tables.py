@@ -30,7 +30,10 @@ def epa_decomposition(metrics: dict) -> dict:
         out[f"{c} EPA"] = x["EPA"]
         for part, v in EPACounts(**x["counts"]).decomposition(alpha).items():
             out[f"{c} {part}"] = None if np.isnan(v) else v
-        for band, b in zip(RANGE_BANDS, x.get("by_range", {}).values()):  # "0-20", "20-30", "30-50|40"
+        for key, b in x.get("by_range", {}).items():  # "0-20", "20-30", "30-50" (or "30-40"), "0-30"
+            band = "30+" if key.startswith("30-") else key
+            if band not in RANGE_BANDS:
+                continue
             for part, v in (("EPA", b["EPA"]), *EPACounts(**b["counts"]).decomposition(alpha).items()):
                 out[f"{c} {part} {band}"] = None if v is None or np.isnan(v) else v
     return out

@@ -185,6 +185,7 @@ class FrameMatch:
     Attributes:
         pred_xy: (P, 2) predicted agents' current positions; gt_xy: (G, 2) the GT agents'.
         matched: (G,) index of the prediction matched to each GT agent, -1 when unmatched.
+        pred_matched: (P,) whether each prediction is matched to a GT agent.
         full: (G,) GT agents with a full annotated future.
         scorable: (G,) GT agents with at least one annotated future step.
         ade / fde: (G,) minADE / minFDE [m] of matched agents (fde only with a full future), NaN elsewhere.
@@ -193,6 +194,7 @@ class FrameMatch:
     pred_xy: np.ndarray
     gt_xy: np.ndarray
     matched: np.ndarray
+    pred_matched: np.ndarray
     full: np.ndarray
     scorable: np.ndarray
     ade: np.ndarray
@@ -216,7 +218,9 @@ class FrameMatch:
             with_full = full[g]
             if with_full.any():
                 fde[g[with_full]] = min_fde_k(trajs[with_full], gt_f[with_full], valid[g][with_full])
-        return cls(pred_xy, gt_xy, matched, full, scorable, ade, fde)
+        pred_matched = np.zeros(len(pred_xy), bool)
+        pred_matched[matched[matched >= 0]] = True
+        return cls(pred_xy, gt_xy, matched, pred_matched, full, scorable, ade, fde)
 
     def gt_mask(self, mask: np.ndarray | None, name: str) -> np.ndarray:
         """(G,) bool of ``mask`` (every GT agent when None); ValueError on a wrong shape."""
@@ -233,14 +237,12 @@ class FrameMatch:
         (every prediction when None) normalised by the full-future agents of ``normalise`` (all)."""
         normalise = np.ones(len(self.gt_xy), bool) if normalise is None else normalise
         preds = np.ones(len(self.pred_xy), bool) if preds is None else preds
-        is_matched = np.zeros(len(self.pred_xy), bool)
-        is_matched[self.matched[self.matched >= 0]] = True
         scored = (self.matched >= 0) & selected & self.scorable
         with_full = scored & self.full
         fde = self.fde[with_full]
         num_hit = int((fde <= config.hit_threshold_m).sum())
         return EPACounts(num_gt=int((self.full & selected).sum()), num_gt_all=int((self.full & normalise).sum()),
-                         num_hit=num_hit, num_fp=int((preds & ~is_matched).sum()), num_pred=int(preds.sum()),
+                         num_hit=num_hit, num_fp=int((preds & ~self.pred_matched).sum()), num_pred=int(preds.sum()),
                          ade_sum=float(self.ade[scored].sum()), ade_count=int(scored.sum()),
                          ade_full_sum=float(self.ade[with_full].sum()), fde_sum=float(fde.sum()),
                          fde_count=int(with_full.sum()), miss_count=int(with_full.sum()) - num_hit)
