@@ -35,7 +35,7 @@ from vip3d.data.splits import nonempty_split
 from vip3d.errors import UserError
 from vip3d.metrics.detection import (TP_ERRORS, BoxAttributes, DetectionSample, mean_average_precision,
                                      quaternion_yaws, true_positive_errors)
-from vip3d.metrics.epa import EPAConfig, EPACounts, epa_frame_by_range, mean_over_types
+from vip3d.metrics.epa import EPAConfig, EPACounts, FrameMatch, mean_over_types
 from vip3d.metrics.results_file import CLASS_NAMES, ResultsFile, load_results, merge_results
 from vip3d.metrics.tracking import (TrackingFrame, average_track_scores, interpolate_tracks,
                                     on_agent_by_track_age, tracking_metrics)
@@ -43,6 +43,11 @@ from vip3d.metrics.tracking import (TrackingFrame, average_track_scores, interpo
 SUBSETS = ("all", "ambiguous", "cued")
 #: the range bands [m] from the ego of the EPA decomposition (``by_range``; the last ends at the class range)
 RANGE_EDGES_M = (0.0, 20.0, 30.0, np.inf)
+#: raised whenever ``evaluate`` adds or changes a metric (1: by_motion); `vip3d experiments` scores an
+#: eval cell written by an older version again from its results file, without predicting again
+METRICS_VERSION = 1
+#: the bands [m] of how far a GT agent moves over the horizon (``by_motion``: where the trajectories miss)
+MOTION_EDGES_M = (0.0, 1.0, 4.0, 10.0, np.inf)
 
 
 @dataclass(frozen=True)
@@ -83,6 +88,7 @@ class _ClassData:
     tracking: list = field(default_factory=list)  # per scene: list of TrackingFrame
     raw_tracks: list = field(default_factory=list)  # the same before score averaging / interpolation
     epa_by_range: list = field(default_factory=lambda: [EPACounts()] * (len(RANGE_EDGES_M) - 1))
+    epa_by_motion: list = field(default_factory=lambda: [EPACounts()] * (len(MOTION_EDGES_M) - 1))
 
     @property
     def epa(self) -> EPACounts:
@@ -120,7 +126,7 @@ def evaluate(results: ResultsFile, gt, split: str = "val", config: EvalConfig = 
     mean = _mean(per_class, data)
     timing["total_s"] = time.perf_counter() - t_total
     return {
-        "meta": {"results_meta": results.meta, "split": split, "num_scenes": len(scenes),
+        "meta": {"metrics_version": METRICS_VERSION, "results_meta": results.meta, "split": split, "num_scenes": len(scenes),
                  "num_samples": len(tokens), "num_samples_prediction": num_pred_samples,
                  "subset": cfg.subset,
                  "config": {"future_steps": cfg.future_steps, "class_range_m": dict(cfg.class_range_m),
@@ -183,8 +189,10 @@ def _add_scene(data: dict, sc, results: ResultsFile, gt, cfg: EvalConfig, timing
             frames[name].append(TrackingFrame.build([a.instance_token for a in agents], gt_xy,
                                                     p.tracking_ids, p.translation[:, :2], p.tracking_scores))
             if has_horizon:
-                bands = _epa_sample(p, agents, gt_xy, ego_xy, cfg, token)
-                data[name].epa_by_range = [a + b for a, b in zip(data[name].epa_by_range, bands, strict=True)]
+                by_distance, by_moved = _epa_sample(p, agents, gt_xy, ego_xy, cfg, token)
+                d = data[name]
+                d.epa_by_range = [a + b for a, b in zip(d.epa_by_range, by_distance, strict=True)]
+                d.epa_by_motion = [a + b for a, b in zip(d.epa_by_motion, by_moved, strict=True)]
             timing["prediction_metrics_s"] += time.perf_counter() - t0
             t0 = time.perf_counter()
     for name in CLASS_NAMES:
@@ -213,6 +221,7 @@ def _per_class(data: dict, cfg: EvalConfig, timing: dict) -> dict:
             **tp_errors[c],
             "counts": asdict(e),
             "by_range": by_range(data[c].epa_by_range, cfg.epa.fp_penalty, dict(cfg.class_range_m)[c]),
+            "by_motion": by_motion(data[c].epa_by_motion),
             "on_agent_by_track_age": on_agent_by_track_age(data[c].raw_tracks, cfg.epa.match_threshold_m),
         }
     return per_class
@@ -256,9 +265,23 @@ def by_range(bands: list[EPACounts], fp_penalty: float, max_range_m: float) -> d
             for name, c in named.items()}
 
 
-def _epa_sample(p, agents, gt_xy, ego_xy, cfg: EvalConfig, token: str) -> list[EPACounts]:
+def by_motion(bands: list[EPACounts]) -> dict:
+    """Per band of how far the GT agent moves over the horizon (``MOTION_EDGES_M``: "0-1", "1-4",
+    "4-10", "10+"): the match and hit of its GT agents with a full future, their minFDE and the counts
+    (no false positives: an unmatched prediction has no GT motion)."""
+    names = [f"{lo:g}-{hi:g}" for lo, hi in zip(MOTION_EDGES_M[:-2], MOTION_EDGES_M[1:-1])]
+    names.append(f"{MOTION_EDGES_M[-2]:g}+")
+    out = {}
+    for name, c in zip(names, bands, strict=True):
+        parts = c.decomposition()
+        out[name] = {"match": parts["match"], "hit": parts["hit"], "minFDE": c.min_fde, "counts": asdict(c)}
+    return out
+
+
+def _epa_sample(p, agents, gt_xy, ego_xy, cfg: EvalConfig, token: str) -> tuple[list[EPACounts], list[EPACounts]]:
     """EPA counts of one class at one sample with a full horizon, per range band (they sum to the
-    sample's counts)."""
+    sample's counts) and per band of the GT agents' motion (``epa_frame_by_range`` and
+    ``epa_frame_by_motion`` from one matching)."""
     t = cfg.future_steps
     keep = p.scores >= cfg.min_pred_score
     p = p.select(keep)
@@ -271,8 +294,10 @@ def _epa_sample(p, agents, gt_xy, ego_xy, cfg: EvalConfig, token: str) -> list[E
     selected = None
     if cfg.subset != "all":
         selected = np.array([bool(getattr(a, cfg.subset)) for a in agents], dtype=bool)  # GTAgent.ambiguous | .cued
-    return epa_frame_by_range(p.translation[:, :2], trajs, gt_xy, fut, valid, ego_xy, RANGE_EDGES_M, cfg.epa,
-                              selected)
+    frame = FrameMatch.build(p.translation[:, :2], trajs, gt_xy, fut, valid, cfg.epa)
+    selected = frame.gt_mask(selected, "selected")
+    return (frame.range_bands(ego_xy, RANGE_EDGES_M, cfg.epa, selected),
+            frame.motion_bands(fut, MOTION_EDGES_M, cfg.epa, selected))
 
 
 def evaluate_files(results_path: Path | str | list, data_dir: Path | str, split: str = "val",
@@ -343,6 +368,12 @@ def format_markdown(metrics: dict) -> str:
                                  f"{_fmt(v['hit'], '{:.2f}')} - {_fmt(v['FP penalty'], '{:.2f}')} "
                                  f"({v['counts']['num_gt']})"
                                  for band, v in metrics["per_class"][c]["by_range"].items())
+            for c in CLASS_NAMES))
+    if all("by_motion" in metrics["per_class"][c] for c in CLASS_NAMES):
+        lines.append("Hit by how far the GT agent moves over the horizon [m] (match, hit; N_GT): " + "; ".join(
+            f"{c}: " + ", ".join(f"{band} {_fmt(v['match'], '{:.2f}')}, {_fmt(v['hit'], '{:.2f}')} "
+                                 f"({v['counts']['num_gt']})"
+                                 for band, v in metrics["per_class"][c]["by_motion"].items())
             for c in CLASS_NAMES))
     ages = {c: metrics["per_class"][c].get("on_agent_by_track_age") for c in CLASS_NAMES}
     if all(ages.values()):

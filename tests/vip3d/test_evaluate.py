@@ -140,6 +140,13 @@ def test_false_positives_and_misses(gt):
         assert sum(bands[b]["counts"][k] for b in ("0-20", "20-30", "30-50")) == v["counts"][k]
         assert bands["0-30"]["counts"][k] == bands["0-20"]["counts"][k] + bands["20-30"]["counts"][k]
     assert "EPA by range from the ego [m]" in md
+    moved = v["by_motion"]  # every GT agent with a full future in one motion band; no band has a false positive
+    assert list(moved) == ["0-1", "1-4", "4-10", "10+"]
+    for k in ("num_gt", "num_hit", "fde_count"):
+        assert sum(b["counts"][k] for b in moved.values()) == v["counts"][k]
+    assert all(b["counts"]["num_fp"] == 0 for b in moved.values())
+    assert sum(b["counts"]["num_gt"] - b["counts"]["num_hit"] for b in moved.values()) == 4  # car_ahead's misses
+    assert "Hit by how far the GT agent moves over the horizon [m]" in md
 
 
 def test_ambiguous_subset(gt):

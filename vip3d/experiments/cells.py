@@ -33,7 +33,7 @@ from vip3d.config import DecoderKind, PredictionFrame, ViP3DConfig, changed_fiel
 from vip3d.data.ground_truth import GroundTruth
 from vip3d.data.tables import find_version_dir
 from vip3d.errors import UserError
-from vip3d.evaluate import SUBSETS, EvalConfig, evaluate
+from vip3d.evaluate import METRICS_VERSION, SUBSETS, EvalConfig, evaluate
 from vip3d.experiments.cache import CellCache
 from vip3d.experiments.lost import weights_sha256
 from vip3d.experiments.options import ExperimentPreset, GridOptions
@@ -227,12 +227,14 @@ class GridCells:
             return out
 
         result = self.cache.cell("eval", f"{label}-{data}-s{seed}", spec, run, needs=(model, predictor))
-        return self.add_subsets(result, key, data, subsets)
+        return self.rescore(result, key, data, subsets)
 
-    def add_subsets(self, result: dict, key: str, data: str, subsets: tuple[str, ...]) -> dict:
-        """An eval cell finished before some of ``subsets`` existed, with them: scoring its results file
-        again takes a second (its done.json and metrics.json rewritten)."""
-        missing = [s for s in subsets if s not in result]
+    def rescore(self, result: dict, key: str, data: str, subsets: tuple[str, ...]) -> dict:
+        """An eval cell finished before some of ``subsets`` existed, or scored by an older evaluator
+        (``METRICS_VERSION``), with them scored by this one: scoring its results file again takes
+        seconds, not a prediction (its done.json and metrics.json rewritten)."""
+        missing = [s for s in subsets if s not in result
+                   or result[s].get("meta", {}).get("metrics_version", 0) < METRICS_VERSION]
         results = Path(result.get("dir", "")) / "results.json"
         if result.get("status") != "done" or not missing or not results.is_file() or self.opts.dry_run:
             return result

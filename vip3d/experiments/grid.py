@@ -56,6 +56,7 @@ from vip3d.experiments.ray_executor import RayCells
 from vip3d.experiments.tables import expected_outcomes, format_tables, summarise
 from vip3d.files import write_json_atomic
 from vip3d.jsonable import jsonable
+from vip3d.weights import file_sha256
 
 
 def dataset_fingerprint(root: Path) -> dict:
@@ -177,8 +178,9 @@ class Grid:
         report = {"preset": self.opts.preset, "seeds": list(seeds), "run_seeds": list(self.opts.seeds),
                   "datasets": {t: str(r) for t, r in self.datasets.items()},
                   "max_steps": self.make.max_steps, "max_minutes": self.opts.max_minutes,
-                  "init": None if self.opts.init is None else str(self.opts.init),
-                  "init_no_cues": None if self.opts.init_no_cues is None else str(self.opts.init_no_cues),
+                  **{key: None if path is None else shown_path(path) for key, path in
+                     (("init", self.opts.init), ("init_no_cues", self.opts.init_no_cues))},
+                  "init_sha256": None if self.opts.init is None else file_sha256(self.opts.init),
                   "eval_future_steps": self.opts.eval_future_steps, "frame_heading": self.opts.frame_heading,
                   "config": None if self.opts.config is None and not self.opts.set_items else {
                       "path": None if self.opts.config is None else str(self.opts.config),
@@ -190,6 +192,15 @@ class Grid:
         tables = format_tables(summary, report)
         (self.opts.out / "tables.md").write_text(tables)
         return report
+
+
+def shown_path(path: Path) -> str:
+    """``path`` as the tables name it: relative to the working directory where it lies under it (the
+    shipped weights read ``weights/...``, not one machine's checkout), else as given."""
+    try:
+        return str(Path(path).resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
 
 
 def format_plan(cells: dict[str, dict]) -> str:

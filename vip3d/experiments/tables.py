@@ -14,6 +14,11 @@ DECOMPOSITION = tuple(f"{c} {part}" for c in ("vehicle", "pedestrian")
 #: the range bands of `vip3d eval`'s by_range ("30+": to the class range, 50 m / 40 m)
 RANGE_BANDS = ("0-20", "20-30", "30+")
 RANGE_DECOMPOSITION = tuple(f"{m} {band}" for m in DECOMPOSITION for band in RANGE_BANDS)
+#: the bands [m] of how far a GT agent moves over the horizon (`vip3d eval`'s by_motion)
+MOTION_BANDS = ("0-1", "1-4", "4-10", "10+")
+MOTION_HIT = tuple(f"{c} hit moved {band}" for c in ("vehicle", "pedestrian") for band in MOTION_BANDS)
+MOTION_DECOMPOSITION = tuple(f"{c} {part} moved {band}" for c in ("vehicle", "pedestrian")
+                             for part in ("match", "hit") for band in MOTION_BANDS)
 
 
 def epa_decomposition(metrics: dict) -> dict:
@@ -22,7 +27,8 @@ def epa_decomposition(metrics: dict) -> dict:
     match: matched GT agents with a full future / GT agents with a full future (detection and
     tracking); hit: of those, the share whose best mode ends within the hit threshold (1 - MR: the
     trajectories); FP penalty: alpha x unmatched predictions / all GT agents. None where undefined.
-    The same per range band ("vehicle match 0-20", ...) where the output has ``by_range``.
+    The same per range band ("vehicle match 0-20", ...) where the output has ``by_range``, and match
+    and hit by how far the GT agent moves ("vehicle hit moved 4-10", ...) where it has ``by_motion``.
     """
     alpha = metrics["meta"]["config"]["epa"]["fp_penalty"]
     out = {}
@@ -36,6 +42,9 @@ def epa_decomposition(metrics: dict) -> dict:
                 continue
             for part, v in (("EPA", b["EPA"]), *EPACounts(**b["counts"]).decomposition(alpha).items()):
                 out[f"{c} {part} {band}"] = None if v is None or np.isnan(v) else v
+        for band, b in x.get("by_motion", {}).items():
+            for part in ("match", "hit"):
+                out[f"{c} {part} moved {band}"] = None if b[part] is None or np.isnan(b[part]) else b[part]
     return out
 
 
@@ -48,7 +57,8 @@ def summarise(results: list[dict]) -> dict:
         scored = [r[subset] for r in done if subset in r]
         vals = {m: [x["mean"][m] for x in scored if x["mean"].get(m) is not None] for m in (*METRICS, "AMOTA", "mAP")}
         parts = [epa_decomposition(x) for x in scored if "per_class" in x]
-        vals.update({m: [d[m] for d in parts if d.get(m) is not None] for m in (*DECOMPOSITION, *RANGE_DECOMPOSITION)})
+        parted = (*DECOMPOSITION, *RANGE_DECOMPOSITION, *MOTION_DECOMPOSITION)
+        vals.update({m: [d[m] for d in parts if d.get(m) is not None] for m in parted})
         out[subset] = {m: {"mean": float(np.mean(v)) if v else None,
                            "std": float(np.std(v, ddof=1)) if len(v) > 1 else (0.0 if v else None), "n": len(v)}
                        for m, v in vals.items()}
@@ -197,7 +207,8 @@ def _footing(report: dict) -> str:
     if not report.get("init"):
         return (f"Every model trained from random weights for {steps} steps; the traditional pipelines run the "
                 "default ViP3D model's detector.\n\n")
-    return (f"Equal compute from the same start: every ViP3D model fine-tuned from `{report['init']}` for {steps} "
+    sha = f" (sha256 {report['init_sha256'][:12]})" if report.get("init_sha256") else ""
+    return (f"Equal compute from the same start: every ViP3D model fine-tuned from `{report['init']}`{sha} for {steps} "
             f"steps; the traditional pipelines' detector the same weights fine-tuned for {steps} steps with the "
             "detection losses alone (single-frame, `vip3d train --stage perception`, the same learning rates); "
             "their predictors trained on ground-truth trajectories.\n\n")
@@ -222,6 +233,12 @@ def format_tables(summary: dict, report: dict) -> str:
                 [("Agent trajectories (not differentiable)", "trajectories"),
                  ("Agent trajectories + agent queries (not differentiable)", "trajectories+queries"),
                  ("ViP3D: agent queries (differentiable)", "vip3d")], summary)
+    t2 += "\n" + _table("Where the trajectories miss: hit by how far the GT agent moves over the horizon [m] "
+                        "(the same tracks in Table 2's rows; the Kalman filter pipeline's for comparison)",
+                        [("Agent trajectories", "trajectories"), ("Agent trajectories + agent queries",
+                                                                  "trajectories+queries"),
+                         ("ViP3D: agent queries", "vip3d"), ("Traditional (Kalman filter)", "traditional-kf")],
+                        summary, MOTION_HIT)
     t3 = _table("Table 3: trajectory decoders",
                 [("Goal (TNT): traditional", "traditional-goal"), ("Goal (TNT): ViP3D", "vip3d-goal"),
                  ("Heatmap (HOME): traditional", "traditional-heatmap"), ("Heatmap (HOME): ViP3D", "vip3d-heatmap")],

@@ -168,14 +168,18 @@ def epa_frame_by_range(pred_xy: np.ndarray, pred_trajs: np.ndarray, gt_xy: np.nd
     the band of its own distance and each unmatched prediction in the band of its own, and the FP
     penalty is normalised by the band's GT agents. The bands' counts sum to ``epa_frame``'s."""
     frame = FrameMatch.build(pred_xy, pred_trajs, gt_xy, gt_future, gt_future_valid, config)
-    selected = frame.gt_mask(gt_selected, "gt_selected")
-    gt_r = np.linalg.norm(frame.gt_xy - np.asarray(centre_xy, dtype=np.float64)[:2], axis=1)
-    pred_r = np.linalg.norm(frame.pred_xy - np.asarray(centre_xy, dtype=np.float64)[:2], axis=1)
-    out = []
-    for lo, hi in zip(edges_m[:-1], edges_m[1:], strict=True):
-        gt_in, pred_in = (gt_r >= lo) & (gt_r < hi), (pred_r >= lo) & (pred_r < hi)
-        out.append(frame.counts(config, selected & gt_in, gt_in, pred_in))
-    return out
+    return frame.range_bands(centre_xy, edges_m, config, frame.gt_mask(gt_selected, "gt_selected"))
+
+
+def epa_frame_by_motion(pred_xy: np.ndarray, pred_trajs: np.ndarray, gt_xy: np.ndarray, gt_future: np.ndarray,
+                        gt_future_valid: np.ndarray, edges_m: tuple[float, ...], config: EPAConfig = EPAConfig(),
+                        gt_selected: np.ndarray | None = None) -> list[EPACounts]:
+    """EPA counts of one frame and one agent type per band [edges_m[i], edges_m[i + 1]) of how far each
+    GT agent with a full future moves over the horizon (its last future position from its current one):
+    matching over all agents as in ``epa_frame``, then match and hit of each band's GT agents. An
+    unmatched prediction has no GT motion, so no band counts false positives (num_fp and num_pred 0)."""
+    frame = FrameMatch.build(pred_xy, pred_trajs, gt_xy, gt_future, gt_future_valid, config)
+    return frame.motion_bands(gt_future, edges_m, config, frame.gt_mask(gt_selected, "gt_selected"))
 
 
 @dataclass(frozen=True)
@@ -230,6 +234,33 @@ class FrameMatch:
         if mask.shape != (len(self.gt_xy),):
             raise ValueError(f"{name} must be (G,) = ({len(self.gt_xy)},), got {mask.shape}")
         return mask
+
+    def range_bands(self, centre_xy: np.ndarray, edges_m: tuple[float, ...], config: EPAConfig,
+                    selected: np.ndarray) -> list[EPACounts]:
+        """``epa_frame_by_range``'s counts: each GT agent and each unmatched prediction in the band of its
+        own distance from ``centre_xy``, the FP penalty over the band's GT agents."""
+        centre = np.asarray(centre_xy, dtype=np.float64)[:2]
+        gt_r, pred_r = np.linalg.norm(self.gt_xy - centre, axis=1), np.linalg.norm(self.pred_xy - centre, axis=1)
+        out = []
+        for lo, hi in zip(edges_m[:-1], edges_m[1:], strict=True):
+            gt_in, pred_in = (gt_r >= lo) & (gt_r < hi), (pred_r >= lo) & (pred_r < hi)
+            out.append(self.counts(config, selected & gt_in, gt_in, pred_in))
+        return out
+
+    def motion_bands(self, gt_future: np.ndarray, edges_m: tuple[float, ...], config: EPAConfig,
+                     selected: np.ndarray) -> list[EPACounts]:
+        """``epa_frame_by_motion``'s counts: the full-future GT agents by how far they move over the
+        horizon, no predictions."""
+        moved = np.full(len(self.gt_xy), np.nan)
+        if self.full.any():
+            last = np.asarray(gt_future, dtype=np.float64).reshape(len(self.gt_xy), -1, 2)[self.full, -1]
+            moved[self.full] = np.linalg.norm(last - self.gt_xy[self.full], axis=1)
+        none = np.zeros(len(self.pred_xy), bool)
+        out = []
+        for lo, hi in zip(edges_m[:-1], edges_m[1:], strict=True):
+            band = self.full & (moved >= lo) & (moved < hi)
+            out.append(self.counts(config, selected & band, band, none))
+        return out
 
     def counts(self, config: EPAConfig, selected: np.ndarray, normalise: np.ndarray | None = None,
                preds: np.ndarray | None = None) -> EPACounts:

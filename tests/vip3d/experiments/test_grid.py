@@ -10,6 +10,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # fake_nuscenes
 from fake_nuscenes import make_fake_nuscenes  # noqa: E402
 
+from vip3d.evaluate import METRICS_VERSION  # noqa: E402
 from vip3d.experiments.tables import (_outcomes_table, epa_decomposition, expected_outcomes, format_tables,  # noqa: E402
                                       summarise)
 
@@ -57,6 +58,30 @@ def test_epa_decomposition_by_range_band_and_its_table():
     md = format_tables({"vip3d": s}, {"preset": "p", "seeds": [0], "eval_future_steps": 12, "cells": {}})
     row = next(line for line in md.splitlines() if line.startswith("| ViP3D | 0-20 |"))
     assert "0.750 ± 0.000 (1)" in row and "0.275 ± 0.000 (1)" in row
+
+
+def test_hit_by_how_far_the_agent_moves_is_summarised_over_seeds_and_tabled():
+    """by_motion's match and hit per band, mean over seeds; a band without matched agents (hit None in
+    the JSON) is left out of its mean, not counted as 0."""
+    def result(hit_moving):
+        band = {"match": 0.5, "hit": hit_moving, "minFDE": 3.0, "counts": {}}
+        still = {"match": 1.0, "hit": 1.0, "minFDE": 0.2, "counts": {}}
+        per_class = {"vehicle": {"EPA": 0.1, "counts": {"num_gt": 4, "num_gt_all": 4, "num_hit": 2, "num_fp": 0,
+                                                        "fde_count": 3},
+                                 "by_motion": {"0-1": still, "1-4": {**band, "hit": None}, "4-10": band,
+                                               "10+": band}}}
+        return {"status": "done", "all": {"mean": {"EPA": 0.1}, "per_class": per_class,
+                                          "meta": {"config": {"epa": {"fp_penalty": 0.5}}}}}
+    s = summarise([result(0.25), result(0.75)])
+    assert s["all"]["vehicle hit moved 4-10"]["mean"] == pytest.approx(0.5)
+    assert s["all"]["vehicle hit moved 4-10"]["n"] == 2 and s["all"]["vehicle hit moved 1-4"]["n"] == 0
+    assert s["all"]["vehicle match moved 0-1"]["mean"] == 1.0
+    md = format_tables({"vip3d": s}, {"preset": "p", "seeds": [0, 1], "eval_future_steps": 12, "cells": {}})
+    lines = md.splitlines()
+    head = lines.index(next(line for line in lines if line.startswith("### Where the trajectories miss")))
+    assert lines[head + 2].startswith("| pipeline | vehicle hit moved 0-1 | vehicle hit moved 1-4 |")
+    row = next(line for line in lines[head:] if line.startswith("| ViP3D: agent queries |"))
+    assert row.split(" | ")[1:4] == ["1.000 ± 0.000 (2)", "–", "0.500 ± 0.354 (2)"]
 
 
 def test_expected_outcomes_are_paired_within_seeds():
@@ -178,6 +203,15 @@ def test_tiny_grid_runs_and_resumes(tmp_path, capsys, monkeypatch):
         return {k: v for k, v in metrics.items() if k != "time_s"}
     assert scores(json.loads(done.read_text())["cued"]) == scores(cued)
     assert scores(json.loads((Path(cell["dir"]) / "metrics.json").read_text())["cued"]) == scores(cued)
+    # one scored by an older evaluator (no metrics_version, no by_motion) is scored again the same way
+    record = json.loads(done.read_text())
+    del record["all"]["meta"]["metrics_version"], record["all"]["per_class"]["vehicle"]["by_motion"]
+    done.write_text(json.dumps(record))
+    assert main(args) == 0
+    assert "[experiments] eval/vip3d-cues-s0 ..." not in capsys.readouterr().out
+    again = json.loads(done.read_text())["all"]
+    assert again["meta"]["metrics_version"] == METRICS_VERSION and "by_motion" in again["per_class"]["vehicle"]
+    assert scores(again) == scores(json.loads((Path(cell["dir"]) / "metrics.json").read_text())["all"])
     # a cell whose done marker is gone is resumed from its checkpoint
     model_dir = Path(report["cells"]["model/allocentric-regression-cues-s0"]["dir"])
     (model_dir / "done.json").unlink()
@@ -616,7 +650,20 @@ def test_a_grid_from_perception_weights_fine_tunes_a_detector_for_the_traditiona
     assert kf["spec"]["model"] == detector["dir"]
     no_cue = Path(report["cells"]["model/allocentric-regression+no-cue-init-cues-s0"]["dir"])
     assert json.loads((no_cue / "cell.json").read_text())["spec"]["init"] == file_sha256(no_cues)
-    assert "equal compute from the same start" in (out / "tables.md").read_text().lower()
+    tables = (out / "tables.md").read_text()
+    assert "equal compute from the same start" in tables.lower() and f"(sha256 {file_sha256(weights)[:12]})" in tables
+
+
+def test_the_tables_name_weights_under_the_working_directory_by_a_relative_path(tmp_path, monkeypatch):
+    """The shipped weights read `weights/...` in a committed tables.md, not one machine's checkout path;
+    a file elsewhere keeps the path it was given."""
+    from vip3d.experiments.grid import shown_path
+
+    (tmp_path / "repo" / "weights").mkdir(parents=True)
+    monkeypatch.chdir(tmp_path / "repo")
+    assert shown_path(tmp_path / "repo" / "weights" / "w.pt") == "weights/w.pt"
+    assert shown_path(Path("weights/w.pt")) == "weights/w.pt"
+    assert shown_path(tmp_path / "elsewhere.pt") == str(tmp_path / "elsewhere.pt")
 
 
 def test_wall_time_by_kind_sums_finished_cells_and_a_resumed_trainings_whole_run():

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from vip3d.metrics.epa import EPAConfig, EPACounts, epa_frame, epa_frame_by_range, match_agents, mean_over_types
+from vip3d.metrics.epa import EPAConfig, EPACounts, epa_frame, epa_frame_by_motion, epa_frame_by_range, match_agents, mean_over_types
 
 
 def _scenario():
@@ -149,3 +149,27 @@ def test_by_range_bands_by_hand_and_their_sum_is_the_frame():
     assert np.isnan(bands[2].decomposition()["hit"])  # nothing matched there
     whole = epa_frame(pred_xy, trajs, gt_xy, gt_future, valid)
     assert sum(bands, EPACounts()) == whole and whole.epa() == pytest.approx((2 - 0.5 * 2) / 4)
+
+
+def test_by_motion_bands_by_hand_count_each_full_future_agent_once_and_no_false_positive():
+    """Bands [0, 1), [1, 4), [4, inf) of how far a GT agent moves over two steps.
+
+    S (0, 0) stands still, its prediction ends on it (hit, band 0). W (10, 0) moves 2 m, its
+    prediction ends 3 m off (miss, band 1). R (20, 0) moves 6 m, matched, ends on it (hit, band 2).
+    F (30, 0) moves 6 m, unmatched (band 2). H (40, 0) has half a future: in no band. One FP at (5, 5).
+    """
+    gt_xy = np.array([[0.0, 0.0], [10.0, 0.0], [20.0, 0.0], [30.0, 0.0], [40.0, 0.0]])
+    gt_future = np.array([[[0.0, 0.0], [0.0, 0.0]], [[11.0, 0.0], [12.0, 0.0]], [[23.0, 0.0], [26.0, 0.0]],
+                          [[33.0, 0.0], [36.0, 0.0]], [[41.0, 0.0], [0.0, 0.0]]])
+    valid = np.ones((5, 2), bool)
+    valid[4, 1] = False
+    pred_xy = np.array([[0.2, 0.0], [10.0, 0.5], [20.5, 0.0], [40.0, 0.0], [5.0, 5.0]])
+    ends = np.stack([gt_future[0], gt_future[1] + [0.0, 3.0], gt_future[2], gt_future[4], np.full((2, 2), 5.0)])
+    bands = epa_frame_by_motion(pred_xy, ends[:, None], gt_xy, gt_future, valid, (0.0, 1.0, 4.0, np.inf))
+    got = [(c.num_gt, c.fde_count, c.num_hit, c.num_fp, c.num_pred) for c in bands]
+    assert got == [(1, 1, 1, 0, 0), (1, 1, 0, 0, 0), (2, 1, 1, 0, 0)]
+    assert bands[2].decomposition()["match"] == pytest.approx(0.5) and bands[2].decomposition()["hit"] == 1.0
+    assert bands[1].min_fde == pytest.approx(3.0)
+    whole = epa_frame(pred_xy, ends[:, None], gt_xy, gt_future, valid)  # the bands hold every full-future agent
+    summed = sum(bands, EPACounts())
+    assert (summed.num_gt, summed.num_hit, summed.fde_count) == (whole.num_gt, whole.num_hit, whole.fde_count) == (4, 2, 3)
