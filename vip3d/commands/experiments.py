@@ -47,6 +47,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="perception weights trained as --init's but without cue supervision, the start of the "
                         "'ViP3D, no-cue perception' row: 'shipped' (default: weights/perception-cpu-small.pt for "
                         "cpu-small), a file, or 'none' (that row is not run)")
+    p.add_argument("--feature-cache", type=Path, default=None, metavar="DIR",
+                   help="freeze the backbone and FPN of every fine-tuned model and detector (needs --init weights) "
+                        "and read their features from DIR, computed the first time a frame is seen (as `vip3d "
+                        "train --feature-cache`; about 3.7x fewer seconds per step here): other cells than a full "
+                        "fine-tuning, so give it its own --out")
     p.add_argument("--executor", choices=("local", "ray"), default="local",
                    help="local: every cell in this process, in order (default); ray: cells as Ray tasks as soon as "
                         "what they read is done (--out and the datasets on storage every node sees)")
@@ -88,6 +93,12 @@ def run(args: argparse.Namespace) -> int:
         check_ray_installed()
     init = weights_option("--init", args.init, SHIPPED_PERCEPTION.get(args.preset))
     init_no_cues = weights_option("--init-no-cues", args.init_no_cues, SHIPPED_PERCEPTION_NO_CUES.get(args.preset))
+    if args.feature_cache is not None:
+        if init is None:
+            raise UserError("--feature-cache freezes the backbone and FPN of the perception weights the models "
+                            f"start from, and this grid trains from scratch (--init {args.init}): give --init WEIGHTS")
+        if args.feature_cache.exists() and not args.feature_cache.is_dir():
+            raise UserError(f"--feature-cache {args.feature_cache}: must be a folder, and this is a file")
     report = run_experiments(GridOptions(preset=args.preset, data=args.data, out=args.out, init=init, init_no_cues=init_no_cues,
                                          data_hidden=args.data_hidden, seeds=tuple(args.seeds),
                                          max_minutes=args.max_minutes, max_steps=args.max_steps,
@@ -97,7 +108,8 @@ def run(args: argparse.Namespace) -> int:
                                          progress=not args.no_progress, threads=args.threads,
                                          frame_heading=args.frame_heading, config=args.config, set_items=tuple(args.set_items),
                                          dry_run=args.dry_run, reproduce_lost=args.reproduce_lost,
-                                         executor=args.executor, address=args.address))
+                                         executor=args.executor, address=args.address,
+                                         feature_cache=args.feature_cache))
     if args.dry_run:
         print(format_plan(report["cells"]))
         return 0

@@ -132,17 +132,21 @@ class GridCells:
         if init is not None:
             spec["init"] = file_sha256(init)
             spec["init_lr_scale"] = TrainRun.init_lr_scale  # the default of every --init run of the grid
+            if self.opts.feature_cache is not None:
+                spec["frozen_backbone"] = True
         return spec
 
     def training(self, cfg: ViP3DConfig, data: str, seed: int, init: Path | None):
         """The function of a training cell: train (or resume) in the cell's directory."""
         max_steps, max_minutes = self.max_steps, self.opts.max_minutes
+        feature_cache = None if init is None else self.opts.feature_cache
 
         def run(cell_dir: Path) -> dict:
             resume = (cell_dir / CHECKPOINT).is_file()
             summary = train(TrainRun(self.datasets[data], cfg, cell_dir, seed=seed, resume=resume,
                                      max_steps=max_steps, max_minutes=max_minutes,
-                                     init=None if resume else init, progress=self.opts.progress))
+                                     init=None if resume else init, progress=self.opts.progress,
+                                     feature_cache=feature_cache))
             return {"checkpoint": str(cell_dir / CHECKPOINT), "steps": summary["step"],
                     "last_loss": summary["last"].get("loss"), "threads": torch.get_num_threads(),
                     "train_seconds": summary["elapsed_s"],  # "seconds" is this run's: a resume's is short

@@ -181,6 +181,7 @@ class Grid:
                   **{key: None if path is None else shown_path(path) for key, path in
                      (("init", self.opts.init), ("init_no_cues", self.opts.init_no_cues))},
                   "init_sha256": None if self.opts.init is None else file_sha256(self.opts.init),
+                  "frozen_backbone": self.opts.init is not None and self.opts.feature_cache is not None,
                   "eval_future_steps": self.opts.eval_future_steps, "frame_heading": self.opts.frame_heading,
                   "config": None if self.opts.config is None and not self.opts.set_items else {
                       "path": None if self.opts.config is None else str(self.opts.config),

@@ -90,6 +90,12 @@ class GridOptions:
         executor: "local" (every cell in this process, in order) or "ray" (cells as Ray tasks as soon
             as what they read is done, vip3d.experiments.ray_executor; the same records).
         address: the Ray cluster to join (None: a local Ray instance on this machine).
+        feature_cache: freeze the backbone and FPN of every fine-tuned ViP3D model and detector (needs
+            ``init``) and read their features from this folder (``TrainRun.feature_cache``,
+            vip3d/feature_cache.py; one folder serves every cell of the grid: its files are keyed by
+            the frozen weights and the images). The spec of each such cell says ``frozen_backbone``
+            (another model than a full fine-tuning: other cells); the folder itself is not part of it
+            (the features read are the same from any folder, warm or cold). None: everything trains.
     """
 
     preset: str
@@ -112,3 +118,4 @@ class GridOptions:
     init_no_cues: Path | None = None
     executor: str = "local"
     address: str | None = None
+    feature_cache: Path | None = None

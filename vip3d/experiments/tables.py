@@ -208,10 +208,12 @@ def _footing(report: dict) -> str:
         return (f"Every model trained from random weights for {steps} steps; the traditional pipelines run the "
                 "default ViP3D model's detector.\n\n")
     sha = f" (sha256 {report['init_sha256'][:12]})" if report.get("init_sha256") else ""
-    return (f"Equal compute from the same start: every ViP3D model fine-tuned from `{report['init']}`{sha} for {steps} "
-            f"steps; the traditional pipelines' detector the same weights fine-tuned for {steps} steps with the "
-            "detection losses alone (single-frame, `vip3d train --stage perception`, the same learning rates); "
-            "their predictors trained on ground-truth trajectories.\n\n")
+    frozen = (", its backbone and FPN frozen (their features read from a cache, `--feature-cache`)"
+              if report.get("frozen_backbone") else "")
+    return (f"Equal compute from the same start: every ViP3D model fine-tuned from `{report['init']}`{sha}{frozen} "
+            f"for {steps} steps; the traditional pipelines' detector the same weights{' frozen alike' if frozen else ''} "
+            f"fine-tuned for {steps} steps with the detection losses alone (single-frame, `vip3d train --stage "
+            "perception`, the same learning rates); their predictors trained on ground-truth trajectories.\n\n")
 
 
 def format_tables(summary: dict, report: dict) -> str:

@@ -654,6 +654,47 @@ def test_a_grid_from_perception_weights_fine_tunes_a_detector_for_the_traditiona
     assert "equal compute from the same start" in tables.lower() and f"(sha256 {file_sha256(weights)[:12]})" in tables
 
 
+def test_feature_cache_freezes_every_fine_tuned_backbone_in_cells_of_their_own(tmp_path, capsys):
+    """--feature-cache DIR: the model and detector cells say frozen_backbone (other cells than the full
+    fine-tuning's), their backbone and FPN leave training as --init's weights while the rest moves, the
+    features lie in DIR (one folder for both: the same weights, the same images); without --init it is
+    one line, exit 2."""
+    import torch
+
+    from vip3d.checkpoint import load_checkpoint
+    from vip3d.cli import main
+    from vip3d.weights import read_weights
+
+    data = make_fake_nuscenes(tmp_path / "cues")
+    assert main(["train", "--data", str(data), "--preset", "cpu-tiny", "--stage", "perception",
+                 "--out", str(tmp_path / "perc"), "--max-steps", "1", "--no-progress"]) == 0
+    weights = tmp_path / "perc" / "checkpoint.pt"
+    out, cache = tmp_path / "r", tmp_path / "features"
+    args = ["experiments", "--preset", "cpu-tiny", "--data", str(data), "--out", str(out), "--seeds", "0",
+            "--no-progress", "--max-steps", "2", "--init", str(weights), "--init-no-cues", "none",
+            "--only", "model/allocentric-regression-cues", "detector/"]
+    assert main(args) == 0
+    full = json.loads((out / "experiments.json").read_text())["cells"]
+    assert main(args + ["--feature-cache", str(cache)]) == 0
+    report = json.loads((out / "experiments.json").read_text())
+    assert report["frozen_backbone"] is True
+    start = read_weights(weights)[0]
+    for key in ("model/allocentric-regression-cues-s0", "detector/cues-s0"):
+        cell = report["cells"][key]
+        assert cell["dir"] != full[key]["dir"], key
+        assert json.loads((Path(cell["dir"]) / "cell.json").read_text())["spec"]["frozen_backbone"] is True
+        assert "frozen_backbone" not in json.loads((Path(full[key]["dir"]) / "cell.json").read_text())["spec"]
+        trained = load_checkpoint(cell["checkpoint"])[0].state_dict()
+        frozen = [k for k in trained if k.startswith(("backbone.", "fpn."))]
+        assert frozen and all(torch.equal(trained[k], start[k]) for k in frozen), key
+        moved = [k for k in trained if k.startswith("head.") and k in start and not torch.equal(trained[k], start[k])]
+        assert moved, key  # the DETR3D head still trains
+    assert len(list(cache.glob("*/cache.json"))) == 1 and list(cache.glob("*/*/*.pt"))
+    capsys.readouterr()
+    assert main(args + ["--init", "none", "--feature-cache", str(cache)]) == 2
+    assert "--feature-cache freezes the backbone and FPN" in capsys.readouterr().err
+
+
 def test_the_tables_name_weights_under_the_working_directory_by_a_relative_path(tmp_path, monkeypatch):
     """The shipped weights read `weights/...` in a committed tables.md, not one machine's checkout path;
     a file elsewhere keeps the path it was given."""
