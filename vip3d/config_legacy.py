@@ -30,7 +30,6 @@ RETIRED: dict[str, object] = {
     "model.map.vector_features": 8,
     "model.map.global_layers": 1,
     "model.prediction.detach_pose": True,
-    "model.prediction.frame_heading": "box",
     "data.classes": ["vehicle", "pedestrian"],
     "data.mean_rgb": [0.485, 0.456, 0.406],
     "data.std_rgb": [0.229, 0.224, 0.225],

@@ -168,6 +168,19 @@ def moved(state: TrackState, centre_ego: torch.Tensor, T_global_ego: torch.Tenso
     return disp, elapsed, moving
 
 
+def motion_yaw(state: TrackState, centre_ego: torch.Tensor, box_yaw: torch.Tensor, T_global_ego: torch.Tensor,
+               timestamp_s: torch.Tensor) -> torch.Tensor:
+    """(B, Q) ``box_yaw`` [rad, ego frame] with each track slot that moved (``moved``) turned to its
+    direction of motion over its kept centres: the x axis of PredictionConfig.frame_heading MOTION's
+    allocentric frame (newborns and tracks that did not move keep their box's yaw). Without gradient."""
+    qt = state.num_slots
+    if qt == 0:
+        return box_yaw
+    disp, _, moving = moved(state, centre_ego, T_global_ego, timestamp_s)
+    heading = torch.atan2(disp[..., 1], disp[..., 0]).to(box_yaw.dtype)
+    return torch.cat([torch.where(moving, heading, box_yaw[:, :qt]), box_yaw[:, qt:]], dim=1)
+
+
 def reported_velocity(cfg: TrackRulesConfig, state: TrackState, centre_ego: torch.Tensor, velocity: torch.Tensor,
                       T_global_ego: torch.Tensor, timestamp_s: torch.Tensor) -> torch.Tensor:
     """(B, Q, 2) the reported boxes' velocity [m/s, ego frame]: ``velocity`` (the decoder's), with

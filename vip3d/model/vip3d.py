@@ -19,7 +19,7 @@ from dataclasses import dataclass, replace
 import torch
 from torch import nn
 
-from vip3d.config import ModelConfig
+from vip3d.config import FrameHeading, ModelConfig
 from vip3d.data.batch import ClipBatch, FrameBatch
 from vip3d.model.backbone import ResNet, build_backbone
 from vip3d.model.boxes import code_yaw
@@ -30,7 +30,7 @@ from vip3d.model.fpn import FPN, build_fpn
 from vip3d.model.image_aux import ImageAuxHead, ImageAuxOutput, camera_rays, heatmap_proposals
 from vip3d.model.map_encoder import AgentMapAttention, VectorNetEncoder, build_map_encoder
 from vip3d.model.precision import conv_layout, image_autocast
-from vip3d.model.track_rules import snap
+from vip3d.model.track_rules import motion_yaw, snap
 from vip3d.model.tracker import QueryTracker, TrackAssignment, TrackState, build_tracker
 
 
@@ -246,6 +246,8 @@ class ViP3D(nn.Module):
         last = head.codes[-1]
         centre, yaw = last[..., :2], code_yaw(last)
         centre, yaw = centre.detach(), yaw.detach()  # the trajectory loss trains the features, not the boxes
+        if self.cfg.prediction.frame_heading is FrameHeading.MOTION:  # the frame along a moved track's motion
+            yaw = motion_yaw(state, centre, yaw, frame.T_global_ego, frame.timestamp_s)
         agents = self.agent_proj(head.query)
         if self.motion_embed is not None:
             offsets, known = self.tracker.past_offsets(state, centre, yaw, frame.T_global_ego,

@@ -353,6 +353,12 @@ def test_motion_runs_from_the_oldest_kept_centre_across_ego_motion():
     assert v[0, 1].tolist() == v[0, 3].tolist() == [9.0, 9.0]
     regressed = track_rules.reported_velocity(TrackRulesConfig(), s, centre, torch.full((1, 4, 2), 9.0), poses[2], t2)
     assert (regressed == 9.0).all()  # REGRESSED (the default): the decoder's everywhere
+    # prediction.frame_heading MOTION's frame: A's x axis along the ego's -x (pi), C's along -y (-pi/2);
+    # B (slower than 0.5 m/s) and the newborn D keep their box yaw
+    box_yaw = torch.tensor([[0.3, 0.4, 0.5, 0.6]])
+    yaw = track_rules.motion_yaw(s, centre, box_yaw, poses[2], t2)
+    assert abs(abs(float(yaw[0, 0])) - math.pi) < 1e-5 and abs(float(yaw[0, 2]) + math.pi / 2) < 1e-5
+    assert yaw[0, [1, 3]].tolist() == box_yaw[0, [1, 3]].tolist()
     # one frame more: 4 centres kept, frame 0's is still A's oldest: 12 m in 1.5 s
     s = _carry_all(tr, s, centre, poses[2], 101.0)
     poses.append(_pose(5002.0, 3001.0, math.pi))
