@@ -370,3 +370,32 @@ def test_scenes_scores_those_scenes_of_the_split_only(tmp_path):
     assert (m["meta"]["num_scenes"], m["meta"]["num_samples"], m["mean"]["EPA"]) == (1, 6, 1.0)
     with pytest.raises(UserError, match="scene 'scene-0000' is not in split 'val'"):
         evaluate(r, gt3, "val", CFG, scenes=["scene-0000"])
+
+
+def test_frame_yaw_benchmark_bands_moving_agents_by_their_box_yaw_error(gt, tmp_path):
+    """benchmarks/frame_yaw.py: perfect results put every moving matched agent at 0 deg, a hit, its best
+    mode ending all the way along its move; pedestrians' boxes turned 90 deg land at 90 deg (mod 180
+    too), still hits (the trajectories are the GT's), and a result that stops short reads its share."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("frame_yaw", Path(__file__).resolve().parents[2] / "benchmarks"
+                                                  / "frame_yaw.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    path = tmp_path / "r.json"
+    save_results(path, results_from_gt(gt))
+    rows = bench.yaw_errors(path, gt, "val", 0.5, CFG)
+    assert rows["vehicle"] and rows["pedestrian"]
+    for name in ("vehicle", "pedestrian"):
+        a = np.array(rows[name])
+        assert np.allclose(a[:, :2], 0.0, atol=1e-6) and a[:, 2].all() and np.allclose(a[:, 3], 1.0)
+    save_results(path, results_from_gt(gt, ped_box=(1.0, np.pi / 2, 0.0)))
+    peds = np.array(bench.yaw_errors(path, gt, "val", 0.5, CFG)["pedestrian"])
+    assert np.allclose(peds[:, :2], 90.0, atol=1e-4) and peds[:, 2].all()
+    assert "60-120 deg: n %d hit 1.00 along 1.00" % len(peds) in bench.table([tuple(r) for r in peds], 0)
+    short = results_from_gt(gt)
+    for p in short.samples.values():  # every mode ends half way from the box to its GT end
+        p.trajectories[:, :, -1] = (p.trajectories[:, :, -1] + p.translation[:, None, :2]) / 2
+    save_results(path, short)
+    cars = np.array(bench.yaw_errors(path, gt, "val", 0.5, CFG)["vehicle"])
+    assert np.allclose(cars[:, 3], 0.5)
