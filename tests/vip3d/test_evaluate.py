@@ -392,7 +392,7 @@ def test_frame_yaw_benchmark_bands_moving_agents_by_their_box_yaw_error(gt, tmp_
     save_results(path, results_from_gt(gt, ped_box=(1.0, np.pi / 2, 0.0)))
     peds = np.array(bench.yaw_errors(path, gt, "val", 0.5, CFG)["pedestrian"])
     assert np.allclose(peds[:, :2], 90.0, atol=1e-4) and peds[:, 2].all()
-    assert "60-120 deg: n %d hit 1.00 along 1.00" % len(peds) in bench.table([tuple(r) for r in peds], 0)
+    assert f"60-120 deg: n {len(peds)} hit 1.00 along 1.00" in bench.table([tuple(r) for r in peds], 0)
     short = results_from_gt(gt)
     for p in short.samples.values():  # every mode ends half way from the box to its GT end
         p.trajectories[:, :, -1] = (p.trajectories[:, :, -1] + p.translation[:, None, :2]) / 2
