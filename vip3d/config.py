@@ -167,7 +167,7 @@ class PredictionConfig:
     num_modes: int = 6  # K trajectories per agent
     future_steps: int = 12  # T future positions at 2 Hz (= data.future_steps)
     motion_input_frames: int = 0  # past track centres fed to the agent feature (0: the paper); see results/settings.md#motion-input-frames
-    frame_heading: FrameHeading = FrameHeading.BOX  # allocentric x axis: box yaw, or a moved track's motion; see results/pretrained-frozen/README.md
+    frame_heading: FrameHeading = FrameHeading.BOX  # allocentric x axis: box yaw, or a moved track's motion; see results/settings.md#frame-heading
     goal: GoalDecoderConfig = field(default_factory=GoalDecoderConfig)  # with decoder "goal"
     heatmap: HeatmapDecoderConfig = field(default_factory=HeatmapDecoderConfig)  # with decoder "heatmap"
 
