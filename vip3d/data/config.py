@@ -20,7 +20,7 @@ class DataConfig:
 
     image_hw: tuple[int, int] = (112, 200)  # (H, W) the images are resized to [px], intrinsics scaled with them
     crop_rows: tuple[float, float] = (0.0, 1.0)  # (top, bottom) band of each image kept before the resize [fraction]
-    clip_len: int = 3  # keyframes per training clip (the paper's 3)
+    clip_len: int = 3  # keyframes per training clip (the paper's 3); see results/settings.md#clip-len
     future_steps: int = 12  # future positions per agent at 2 Hz (12 = 6 s)
     past_steps: int = 4  # past positions per agent at 2 Hz (4 = 2 s)
     map_radius_m: float = 50.0  # map polylines with a point within this distance of the ego are kept [m]
