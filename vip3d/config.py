@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 from vip3d.config_enums import (FRAME_HEADINGS, BirthPass, BlockType, DecoderKind, FrameHeading,  # noqa: F401
-                                ImagePrecision, NormType, PredictionFrame, ReportedVelocity, RuleScore, Stage)
+                                ImagePrecision, MapFrame, NormType, PredictionFrame, ReportedVelocity, RuleScore, Stage)
 # the file / --set / dict functions live in config_io; callers read them (and the enums) from here too
 from vip3d.config_io import apply_set, changed, load_config, override, parse_set, to_dict  # noqa: F401
 from vip3d.config_legacy import to_old_paths, upgrade
@@ -123,10 +123,16 @@ class MapConfig:
     hidden_dim: int = 128  # width of vector / polyline features (= prediction.hidden_dim)
     subgraph_layers: int = 3  # per-polyline MLP + max-pool layers
     num_heads: int = 4  # attention heads (global graph and agent-map attention)
+    frame: MapFrame = MapFrame.EGO  # coordinates of the polylines an agent attends to; see results/settings.md#map-frame
+    agent_polylines: int = 16  # with frame AGENT: the nearest polylines of the frame's each agent reads
+    agent_radius_m: float = 30.0  # with frame AGENT: polylines farther from the agent are dropped [m]
 
     def __post_init__(self):
         if self.hidden_dim % self.num_heads or self.subgraph_layers < 1:
             raise ValueError("MapConfig: hidden_dim must divide by num_heads, subgraph_layers >= 1")
+        if self.agent_polylines < 1 or not self.agent_radius_m > 0:
+            raise ValueError(f"MapConfig: agent_polylines must be >= 1 and agent_radius_m > 0, got "
+                             f"{self.agent_polylines}, {self.agent_radius_m}")
 
 
 @dataclass(frozen=True)

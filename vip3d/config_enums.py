@@ -42,6 +42,13 @@ class PredictionFrame(enum.Enum):
     EGOCENTRIC = "egocentric"  # ego frame, offsets from the agent's centre
 
 
+class MapFrame(enum.Enum):
+    """Coordinates of the map polylines an agent query attends to (model/map_encoder.py)."""
+
+    EGO = "ego"  # the frame's polylines in the ego frame, the agent's pose added to its query (as first built)
+    AGENT = "agent"  # each agent's nearest polylines in its own frame (origin at its centre, x along its yaw)
+
+
 class Stage(enum.Enum):
     """What `vip3d train` trains."""
 

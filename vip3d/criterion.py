@@ -31,6 +31,7 @@ A frame decoded without prediction (the perception stage) has no trajectory term
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
@@ -43,6 +44,7 @@ from vip3d.distributed import active, batch_div, batch_mean
 from vip3d.matcher import HungarianMatcher, build_matcher
 from vip3d.model.boxes import encode_boxes
 from vip3d.model.decoders import TrajectoryDecoder, TrajectoryTarget
+from vip3d.model.decoders.base import AgentContext
 from vip3d.model.image_aux import heatmap_loss, heatmap_targets
 from vip3d.model.tracker import TrackAssignment, TrackState
 from vip3d.model.vip3d import FrameOutput, ViP3D
@@ -51,6 +53,8 @@ from vip3d.model.vip3d import FrameOutput, ViP3D
 BOX_CODE_WEIGHTS = (1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.2, 0.2)
 #: sigmoid focal loss parameters (RetinaNet's)
 FOCAL_ALPHA, FOCAL_GAMMA = 0.25, 2.0
+#: (a frame's agents, batch_index (A,), query_index (A,)) -> the decoder's input for those A queries
+AgentContextFn = Callable[[AgentContext, torch.Tensor, torch.Tensor], AgentContext]
 #: the Hungarian matcher's class and box cost weights
 MATCH_CLS, MATCH_BOX = 2.0, 0.25
 #: a matched query's quality target is exp(-d / this), d its centre's distance to its agent [m]
@@ -76,10 +80,13 @@ class ViP3DCriterion:
     """Assignment + one method per loss term + an explicit weight table."""
 
     def __init__(self, cfg: LossConfig, matcher: HungarianMatcher, decoder: TrajectoryDecoder, num_classes: int,
-                 cue_class_weights: list[torch.Tensor] | None = None):
+                 cue_class_weights: list[torch.Tensor] | None = None,
+                 agent_context: AgentContextFn = AgentContext.select):
         self.cfg = cfg
         self.matcher = matcher
         self.decoder = decoder
+        # the decoder's input for the matched queries (ViP3D.agent_context: the agent-frame map is read there)
+        self.agent_context = agent_context
         self.num_classes = num_classes
         self.box_weights = torch.tensor(BOX_CODE_WEIGHTS)
         # per cue attribute, (classes,) weights of its cross-entropy (None: all 1)
@@ -202,7 +209,7 @@ class ViP3DCriterion:
         ai = torch.arange(len(bi), device=bi.device)
         target = TrajectoryTarget(ai, torch.zeros_like(ai), frame.gt_future[bi, mi], frame.gt_future_valid[bi, mi],
                                   out.agent_centre[bi, qi], out.agent_yaw[bi, qi])
-        traj = self.decoder(out.agents.select(bi, qi))
+        traj = self.decoder(self.agent_context(out.agents, bi, qi))
         return {f"traj_{k}": v for k, v in self.decoder.loss(traj, target).items()}
 
     def frame_terms(self, out: FrameOutput, frame: FrameBatch, a: TrackAssignment) -> dict[str, torch.Tensor]:
@@ -257,4 +264,5 @@ def build_criterion(cfg: LossConfig, model: ViP3D, cue_class_weights: list[torch
     """The criterion for ``model`` (its decoder supplies the trajectory terms; ``cue_class_weights``
     weigh the cue head's classes, ``vip3d.data.cues.cue_class_weights``)."""
     matcher = build_matcher(MATCH_CLS, MATCH_BOX, BOX_CODE_WEIGHTS, FOCAL_ALPHA, FOCAL_GAMMA)
-    return ViP3DCriterion(cfg, matcher, model.decoder, model.cfg.head.num_classes, cue_class_weights)
+    return ViP3DCriterion(cfg, matcher, model.decoder, model.cfg.head.num_classes, cue_class_weights,
+                          model.agent_context)

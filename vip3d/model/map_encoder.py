@@ -10,6 +10,12 @@ every frame, so that a frame without lanes still gives the agents something vali
 (attention over an all-padded key set is NaN).
 
 Agent-map attention (paper Sec. 3.2.1): Q' = LN(Q + Attn(Q + PosEnc(agent pose), M, M)).
+
+Map frame (``MapConfig.frame``): EGO encodes the frame's polylines once, in the ego frame, and each
+agent's query carries its pose; AGENT encodes, for each agent, its nearest polylines in its own frame
+(``agent_frame_polylines``: origin at its centre, x along its yaw; the paper's allocentric view,
+as the traditional pipeline's predictor reads the map), so that what an agent sees of the road does not
+depend on where the ego is, and the pose encoding is the same constant for every agent.
 """
 from __future__ import annotations
 
@@ -99,6 +105,35 @@ class AgentMapAttention(nn.Module):
         q = agents + self.pose_enc(pose)
         out, _ = self.attn(q, map_feat, map_feat, key_padding_mask=~map_valid, need_weights=False)
         return self.norm(agents + out)
+
+
+def agent_frame_polylines(polylines: torch.Tensor, valid: torch.Tensor, centre_xy: torch.Tensor, yaw: torch.Tensor,
+                          k: int, radius_m: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """The ``k`` polylines nearest to each of A agents, in the agent's frame.
+
+    ``polylines`` (A, P, S, F) and ``valid`` (A, P, S) are each agent's frame's vectors [m, ego]
+    (MAP_FEATURES), the agent at ``centre_xy`` (A, 2) [m, ego] with ``yaw`` (A,) [rad, ego]. A polyline's
+    distance is that of its nearest valid vector end point; those farther than ``radius_m`` are left
+    out. Returns (A, k, S, F) nearest first, positions p -> R(-yaw) (p - centre), the polyline id the
+    index in the result, and (A, k, S) valid (all False for a slot with no polyline)."""
+    a, p, s, f = polylines.shape
+    k_all = min(k, p)
+    ends = polylines[..., :4].reshape(a, p, s, 2, 2)  # (A, P, S, start / end, xy)
+    rel = ends - centre_xy[:, None, None, None, :]
+    dist = rel.norm(dim=-1).amin(dim=-1).masked_fill(~valid, float("inf")).amin(dim=-1)  # (A, P)
+    near_d, near = dist.topk(k_all, dim=1, largest=False)  # (A, k), nearest first
+    picked = polylines.gather(1, near[:, :, None, None].expand(-1, -1, s, f))
+    picked_valid = valid.gather(1, near[:, :, None].expand(-1, -1, s)) & (near_d <= radius_m)[..., None]
+    c, sn = yaw.cos()[:, None, None, None], yaw.sin()[:, None, None, None]
+    d = rel.gather(1, near[:, :, None, None, None].expand(-1, -1, s, 2, 2))
+    local = torch.stack([c * d[..., 0] + sn * d[..., 1], -sn * d[..., 0] + c * d[..., 1]], dim=-1)  # R(-yaw) d
+    picked = torch.cat([local.reshape(a, k_all, s, 4), picked[..., 4:]], dim=-1)
+    picked[..., _ID_FEATURE] = torch.arange(k_all, dtype=picked.dtype, device=picked.device)[None, :, None]
+    picked = picked * picked_valid[..., None]
+    if k_all < k:  # fewer polylines in the frame than asked: padded slots
+        picked = torch.cat([picked, picked.new_zeros(a, k - k_all, s, f)], dim=1)
+        picked_valid = torch.cat([picked_valid, picked_valid.new_zeros(a, k - k_all, s)], dim=1)
+    return picked, picked_valid
 
 
 def build_map_encoder(cfg: MapConfig) -> VectorNetEncoder:

@@ -6,6 +6,8 @@ Per frame t:
                        reference points snapped to the image head's proposals), newborn detection queries]
     head            = DETR3D decoder over the queries -> class logits, boxes, agent queries
     prediction      = decoder(AgentMapAttention(Linear(agent queries), VectorNet(map)))
+                      (MapConfig.frame AGENT: VectorNet of each decoded agent's own polylines in its
+                      frame, at decode time: ``agent_context``)
     carry           = the tracker keeps the queries that hold an agent (training: the criterion's
                       assignment; inference: the track rules of model/track_rules.py) with a memory-bank update
 
@@ -19,7 +21,7 @@ from dataclasses import dataclass, replace
 import torch
 from torch import nn
 
-from vip3d.config import FrameHeading, ModelConfig
+from vip3d.config import FrameHeading, MapFrame, ModelConfig
 from vip3d.data.batch import ClipBatch, FrameBatch
 from vip3d.model.backbone import ResNet, build_backbone
 from vip3d.model.boxes import code_yaw
@@ -28,7 +30,7 @@ from vip3d.model.decoders.base import AgentContext
 from vip3d.model.detr3d_head import DETR3DHead, build_head, grid_reference_points
 from vip3d.model.fpn import FPN, build_fpn
 from vip3d.model.image_aux import ImageAuxHead, ImageAuxOutput, camera_rays, heatmap_proposals
-from vip3d.model.map_encoder import AgentMapAttention, VectorNetEncoder, build_map_encoder
+from vip3d.model.map_encoder import AgentMapAttention, VectorNetEncoder, agent_frame_polylines, build_map_encoder
 from vip3d.model.precision import conv_layout, image_autocast
 from vip3d.model.track_rules import motion_yaw, snap
 from vip3d.model.tracker import QueryTracker, TrackAssignment, TrackState, build_tracker
@@ -254,20 +256,45 @@ class ViP3D(nn.Module):
                                                        self.cfg.prediction.motion_input_frames)
             scale = 10.0  # [m]: a vehicle moves ~4-8 m per 0.5 s frame, a pedestrian ~0.7
             agents = agents + self.motion_embed(torch.cat([offsets.flatten(2) / scale, known.to(offsets.dtype)], dim=-1))
-        if self.map_encoder is not None:
-            map_feat, map_valid = self.map_encoder(frame.map_polylines, frame.map_valid)
+        if self.agent_frame_map:  # the map is read per decoded agent (agent_context)
+            map_feat, map_valid = agents.new_zeros(b, 0, agents.shape[-1]), valid.new_zeros(b, 0)
         else:
-            map_feat, map_valid = self.no_map.expand(b, 1, -1), valid.new_ones(b, 1)
-        agents = self.agent_map(agents, centre, yaw, map_feat, map_valid)
+            if self.map_encoder is not None:
+                map_feat, map_valid = self.map_encoder(frame.map_polylines, frame.map_valid)
+            else:
+                map_feat, map_valid = self.no_map.expand(b, 1, -1), valid.new_ones(b, 1)
+            agents = self.agent_map(agents, centre, yaw, map_feat, map_valid)
         ctx = AgentContext(agents, centre, yaw, map_feat, map_valid, frame.map_polylines, frame.map_valid)
         return FrameOutput(head.logits, head.codes, head.query, valid, state.num_slots, ctx, image, head.quality,
                            snapped, head.cues)
+
+    @property
+    def agent_frame_map(self) -> bool:
+        """Whether each decoded agent reads its own polylines in its frame (MapConfig.frame AGENT)."""
+        return self.map_encoder is not None and self.cfg.map.frame is MapFrame.AGENT
+
+    def agent_context(self, agents: AgentContext, batch_index: torch.Tensor, query_index: torch.Tensor) -> AgentContext:
+        """What the decoder reads for A of a frame's queries (batch_index[i], query_index[i]), as A
+        frames of one query (``AgentContext.select``). With the agent-frame map, each agent's
+        ``MapConfig.agent_polylines`` nearest polylines are encoded here in its own frame and its
+        feature attends to them (at the origin of that frame): only the decoded agents pay for it."""
+        ctx = agents.select(batch_index, query_index)
+        if not self.agent_frame_map:
+            return ctx
+        m = self.cfg.map
+        local, local_valid = agent_frame_polylines(ctx.map_polylines, ctx.map_vector_valid, ctx.centre_xy[:, 0],
+                                                   ctx.yaw[:, 0], m.agent_polylines, m.agent_radius_m)
+        map_feat, map_valid = self.map_encoder(local, local_valid)
+        a = len(batch_index)
+        features = self.agent_map(ctx.features, ctx.features.new_zeros(a, 1, 2), ctx.features.new_zeros(a, 1),
+                                  map_feat, map_valid)
+        return replace(ctx, features=features, map_features=map_feat, map_valid=map_valid)
 
     def trajectories(self, out: FrameOutput, batch_index: torch.Tensor,
                      query_index: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The decoder on A of a frame's queries (batch_index[i], query_index[i]): trajectories
         (A, K, T, 2) [m, ego] and their mode logits (A, K)."""
-        traj = self.decoder(out.agents.select(batch_index, query_index))
+        traj = self.decoder(self.agent_context(out.agents, batch_index, query_index))
         return traj.trajectories[:, 0], traj.mode_logits[:, 0]
 
     def proposals(self, finest: torch.Tensor, image: ImageAuxOutput, ego_to_image: torch.Tensor,
