@@ -26,15 +26,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from vip3d.baselines.inputs import build_agent_batch, concat_batches
-from vip3d.baselines.pipelines import QueryTrackPipeline, _ego_yaw, _past, map_pieces, tracked_training_batch
+from vip3d.baselines.inputs import concat_batches
+from vip3d.baselines.pipelines import (QueryTrackPipeline, map_pieces, match_tracks, matched_track_batch,
+                                       tracked_training_batch)
 from vip3d.baselines.predictor import AgentBatch, PredictorTrainConfig, train_predictor
 from vip3d.data.dataset import scene_frames
 from vip3d.data.ground_truth import GroundTruth
 from vip3d.experiments.options import PRESETS
 from vip3d.global_frame import frame_prediction_to_global
 from vip3d.inference import load_checkpoint
-from vip3d.metrics.epa import match_agents
 
 HIT_M = 2.0
 BANDS = (
@@ -97,73 +97,31 @@ class ValPairs:
     inputs: AgentBatch
 
 
-def val_pairs(model, cfg, gt: GroundTruth, pcfg) -> ValPairs:
-    """ViP3D online over val; the head's trajectories and the predictor inputs of each matched track."""
+def val_pairs(model, cfg, gt: GroundTruth, pcfg, match_m: float = HIT_M) -> ValPairs:
+    """ViP3D online over val; the head's trajectories and the predictor inputs of each track matched
+    to a GT agent within ``match_m``."""
     pipe = QueryTrackPipeline(model, cfg, None, gt.reader, True, past_steps=pcfg.past_steps)
-    last = {}
-    step = pipe.stream.step
-
-    def keep_prediction(frame):  # the pipeline's tracks come with the head's trajectories
-        last["pred"] = step(frame)
-        return last["pred"]
-
-    pipe.stream.step = keep_prediction
-    label, head, future, future_valid, batches, scene = [], [], [], [], [], None
-    for frame in scene_frames(gt.reader, "val", cfg.data):
-        if frame.scene_name[0] != scene:
-            pipe.reset()
-            scene = frame.scene_name[0]
-        token = frame.sample_token[0]
-        T = gt.reader.sample(token).T_global_ego
-        with torch.no_grad():
+    label, head, future, future_valid, batches = [], [], [], [], []
+    with torch.no_grad():
+        for frame in scene_frames(gt.reader, "val", cfg.data, new_scene=pipe.reset):
+            token = frame.sample_token[0]
+            T = gt.reader.sample(token).T_global_ego
             tracks = pipe.tracks(frame, T)
-        trajectories = frame_prediction_to_global(last["pred"], T).trajectories
-        agents, pairs = gt.agents(token), []
-        for c in (0, 1):
-            idx = [i for i, t in enumerate(tracks) if t.label == c]
-            ag = [a for a in agents if a.label == c]
-            m = match_agents(
-                np.array([tracks[i].xyz[:2] for i in idx]).reshape(-1, 2),
-                np.array([a.translation[:2] for a in ag]).reshape(-1, 2),
-                HIT_M,
-            )
-            pairs += [
-                (idx[p], ag[g])
-                for g, p in enumerate(m)
-                if p >= 0 and ag[g].future_valid[: pcfg.future_steps].any()
-            ]
-        if not pairs:
-            continue
-        tr = [tracks[i] for i, _ in pairs]
-        fut = np.array([a.future_xy[: pcfg.future_steps] for _, a in pairs])
-        ok = np.array([a.future_valid[: pcfg.future_steps] for _, a in pairs])
-        label += [t.label for t in tr]
-        head += [trajectories[i][..., :2] for i, _ in pairs]
-        future.append(fut)
-        future_valid.append(ok)
-        batches.append(
-            build_agent_batch(
-                pcfg,
-                map_pieces(gt.reader, token, cfg.data),
-                np.array([t.xyz[:2] for t in tr]),
-                np.array([t.yaw for t in tr]),
-                np.array([t.label for t in tr]),
-                np.array([t.size_wlh for t in tr]),
-                np.array([t.velocity for t in tr]),
-                np.array([_past(t.history, pcfg.past_steps) for t in tr]),
-                queries=np.array([t.feature for t in tr]),
-                future_xy=fut,
-                future_valid=ok,
-                ego_yaw=_ego_yaw(T),
-            )
-        )
-    return ValPairs(
-        np.array(label),
-        np.array(head),
-        np.concatenate(future),
-        np.concatenate(future_valid),
-        concat_batches(batches),
-    )
+            pairs = match_tracks(tracks, gt.agents(token), pcfg.future_steps, match_m)
+            if not pairs:
+                continue
+            # the pipeline's tracks are the prediction's, in its order, with the head's trajectories
+            trajectories = frame_prediction_to_global(pipe.last_prediction, T).trajectories
+            batch = matched_track_batch(pcfg, map_pieces(gt.reader, token, cfg.data), tracks, pairs, T, True)
+            label += [tracks[i].label for i, _ in pairs]
+            head += [trajectories[i][..., :2] for i, _ in pairs]
+            future.append(np.array([a.future_xy[: pcfg.future_steps] for _, a in pairs]))
+            future_valid.append(np.array([a.future_valid[: pcfg.future_steps] for _, a in pairs]))
+            batches.append(batch)
+    if not batches:
+        raise SystemExit("ViP3D tracked no GT agent on val: nothing to compare")
+    return ValPairs(np.array(label), np.array(head), np.concatenate(future), np.concatenate(future_valid),
+                    concat_batches(batches))
 
 
 def min_final_error(traj: np.ndarray, future: np.ndarray, valid: np.ndarray) -> np.ndarray:
@@ -214,7 +172,7 @@ def table(errors: dict[str, np.ndarray], label: np.ndarray, move: np.ndarray) ->
     return "\n".join(lines)
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--checkpoint", type=Path, required=True)
     ap.add_argument("--data", type=Path, required=True)
@@ -227,7 +185,11 @@ def main() -> None:
     ap.add_argument(
         "--rows", nargs="*", default=None, help="only the predictors whose name contains one of these"
     )
-    args = ap.parse_args()
+    ap.add_argument("--steps", type=int, default=None,
+                    help="every predictor's optimiser steps (default: each row's own; fewer: a smoke run)")
+    ap.add_argument("--match-m", type=float, default=HIT_M,
+                    help=f"a track's match to a GT agent [m] (default {HIT_M:g}; larger only for smoke runs)")
+    args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     pcfg = PRESETS["cpu-small"].predictor
     if args.cache is not None and args.cache.is_file():
@@ -239,8 +201,8 @@ def main() -> None:
         gt = GroundTruth(args.data, future_steps=pcfg.future_steps)
         qcfg = replace(pcfg, query_dim=cfg.model.head.hidden_dim)
         t0 = time.perf_counter()
-        val = val_pairs(model, cfg, gt, qcfg)
-        train = tracked_training_batch(model, cfg, gt.reader, gt, "train", qcfg, True, HIT_M)
+        val = val_pairs(model, cfg, gt, qcfg, args.match_m)
+        train = tracked_training_batch(model, cfg, gt.reader, gt, "train", qcfg, True, args.match_m)
         print(f"ViP3D over val and train: {time.perf_counter() - t0:.0f} s", flush=True)
         if args.cache is not None:
             torch.save({**vars(val), "train": train}, args.cache)
@@ -250,7 +212,8 @@ def main() -> None:
     for v in VARIANTS if args.rows is None else [v for v in VARIANTS if any(r in v.name for r in args.rows)]:
         t0 = time.perf_counter()
         cfg_v = replace(pcfg, query_dim=query_dim if v.query else 0)
-        net, _ = train_predictor(inputs_of(train, v), cfg_v, v.train, seed=args.seed)
+        budget = v.train if args.steps is None else replace(v.train, steps=args.steps)
+        net, _ = train_predictor(inputs_of(train, v), cfg_v, budget, seed=args.seed)
         with torch.no_grad():
             traj, _ = net(inputs_of(val.inputs, v))
         errors[v.name] = min_final_error(

@@ -59,12 +59,8 @@ def main() -> int:
     predictor, t_f = pipe.predictor, args.future_steps
     fde = defaultdict(list)  # (class, variant) -> minFDE per matched track
     known = defaultdict(list)  # class -> known past centres per matched track
-    scene = None
     with torch.no_grad():
-        for frame in scene_frames(gt.reader, "val", cfg.data):
-            if frame.scene_name[0] != scene:
-                pipe.reset()
-                scene = frame.scene_name[0]
+        for frame in scene_frames(gt.reader, "val", cfg.data, new_scene=pipe.reset):
             token = frame.sample_token[0]
             T = gt.reader.sample(token).T_global_ego
             ego_yaw = float(np.arctan2(T[1, 0], T[0, 0]))

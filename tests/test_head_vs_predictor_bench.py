@@ -1,6 +1,7 @@
 """benchmarks/head_vs_predictor.py: the best mode's final error, the move over the horizon, the inputs a
 variant takes away, and the banded table, on hand-built cases."""
 import importlib.util
+import re
 import sys
 from pathlib import Path
 
@@ -71,3 +72,41 @@ def test_table_bands_agents_by_class_and_move(bench):
     assert cells[1] == "1.00 / 0.10" and cells[3] == "0.00 / 3.00"  # vehicles: < 1 m, >= 10 m
     assert cells[2] == "-" and cells[6] == "0.50 / 1.75"  # no vehicle at 1-10 m; the two walking pedestrians
     assert cells[7] == "0.50 / 1.75"  # all four: two within 2 m
+
+
+@pytest.mark.slow
+def test_benchmark_runs_end_to_end_on_the_fake_dataset_and_reads_its_cache_back(bench, tmp_path, capsys):
+    """An untrained tiny model that reports every box: the ViP3D passes, two predictor rows (a few
+    steps each), the cache written; a second run from the cache alone gives the same table."""
+    from dataclasses import replace
+
+    sys.path.insert(0, str(REPO / "tests" / "vip3d"))
+    from fake_nuscenes import make_fake_nuscenes
+
+    from vip3d.config import CPU_TINY, to_dict
+    from vip3d.model import build_model
+
+    root = make_fake_nuscenes(tmp_path / "ds")
+    rules = replace(CPU_TINY.model.track_rules, birth_score=0.0, miss_score=0.0)
+    cfg = replace(CPU_TINY, model=replace(CPU_TINY.model, track_rules=rules))
+    torch.manual_seed(0)
+    torch.save({"model": build_model(cfg.model).state_dict(), "config": to_dict(cfg)}, tmp_path / "ckpt.pt")
+    args = ["--checkpoint", str(tmp_path / "ckpt.pt"), "--data", str(root), "--cache", str(tmp_path / "pairs.pt"),
+            "--rows", "class and size alone", "the query alone", "--steps", "3",
+            "--match-m", "60"]  # an untrained model tracks nothing within 2 m of an agent
+    bench.main(args + ["--out", str(tmp_path / "first.md")])
+    first = capsys.readouterr().out
+    n_train, n_val = (int(n) for n in re.search(r"(\d+) training agents, (\d+) matched val tracks", first).groups())
+    assert n_train > 0 and n_val > 0
+    saved = torch.load(tmp_path / "pairs.pt", weights_only=False)
+    assert len(saved["label"]) == n_val == len(saved["inputs"]) and saved["head"].shape[0] == n_val
+    assert saved["head"].shape[1:] == (cfg.model.prediction.num_modes, cfg.model.prediction.future_steps, 2)
+    assert np.isfinite(saved["head"]).all() and saved["inputs"].query.shape[1] == cfg.model.head.hidden_dim
+    rows = [line for line in (tmp_path / "first.md").read_text().splitlines() if line.startswith("| ")]
+    assert [r.split(" | ")[0] for r in rows[1:]] == [
+        "| ViP3D's own head", "| 3000 x 32: the query alone, no map (+ class, size)",
+        "| 3000 x 32: class and size alone, no map"]
+    # the second run trains the same rows on the cached passes (the checkpoint is not read again)
+    (tmp_path / "ckpt.pt").unlink()
+    bench.main(args + ["--out", str(tmp_path / "second.md")])
+    assert (tmp_path / "second.md").read_text() == (tmp_path / "first.md").read_text()

@@ -235,13 +235,9 @@ def predict(run: PredictRun) -> dict:
     bar = None
     if run.progress:
         bar = tqdm(total=total, desc=f"predict {run.method}", unit="frame")
-    current = None
     t_model = 0.0
     with torch.no_grad():
-        for frame in scene_frames(reader, run.split, cfg.data, scenes=scenes):
-            if frame.scene_name[0] != current:
-                pipeline.reset()
-                current = frame.scene_name[0]
+        for frame in scene_frames(reader, run.split, cfg.data, scenes=scenes, new_scene=pipeline.reset):
             token = frame.sample_token[0]
             t0 = time.perf_counter()
             samples[token] = pipeline.step(frame, reader.sample(token).T_global_ego)

@@ -191,11 +191,13 @@ class QueryTrackPipeline:
         """New scene."""
         self.stream.reset()
         self.history: dict[str, list] = {}
+        self.last_prediction = None
 
     def tracks(self, frame, T_global_ego: np.ndarray) -> list[Track]:
         """ViP3D's reported tracks of this frame with their past centres (and query features)."""
 
         pred = self.stream.step(frame)
+        self.last_prediction = pred  # the frame's ViP3D output, its head's trajectories among it
         g = frame_prediction_to_global(pred, T_global_ego)
         feats = pred.query_features.detach().cpu().numpy() if self.use_queries and len(pred) else None
         yaw = np.arctan2(T_global_ego[1, 0], T_global_ego[0, 0]) + pred.boxes[:, 6].double().cpu().numpy()
@@ -256,49 +258,57 @@ def build_baseline_pipeline(method: str, model, cfg, predictor_path, device: str
     raise UserError(f"unknown baseline method {method!r}")
 
 
+def match_tracks(tracks: list[Track], agents: list, future_steps: int, threshold_m: float = 2.0) -> list[tuple[int, object]]:
+    """(index into ``tracks``, GT agent) for each reported track matched to a GT agent of its class
+    on the current centre (Hungarian, <= ``threshold_m``), among the agents with a future step in
+    the first ``future_steps``."""
+    pairs = []
+    for label in (0, 1):
+        idx = [i for i, t in enumerate(tracks) if t.label == label]
+        ag = [a for a in agents if a.label == label]
+        m = match_agents(np.array([tracks[i].xyz[:2] for i in idx]).reshape(-1, 2),
+                         np.array([a.translation[:2] for a in ag]).reshape(-1, 2), threshold_m)
+        pairs += [(idx[p], ag[g]) for g, p in enumerate(m) if p >= 0 and ag[g].future_valid[:future_steps].any()]
+    return pairs
+
+
+def matched_track_batch(pcfg, pieces, tracks: list[Track], pairs: list[tuple[int, object]], T_global_ego: np.ndarray,
+                        use_queries: bool):
+    """The predictor's AgentBatch of the matched tracks (``match_tracks``), their agents' GT futures
+    the targets: the inputs are each track's own past centres (and its detached query)."""
+    tr = [tracks[i] for i, _ in pairs]
+    return build_agent_batch(
+        pcfg, pieces, np.array([t.xyz[:2] for t in tr]), np.array([t.yaw for t in tr]),
+        np.array([t.label for t in tr]), np.array([t.size_wlh for t in tr]),
+        np.array([t.velocity for t in tr]), np.array([_past(t.history, pcfg.past_steps) for t in tr]),
+        queries=np.array([t.feature for t in tr]) if use_queries else None,
+        future_xy=np.array([a.future_xy[:pcfg.future_steps] for _, a in pairs]),
+        future_valid=np.array([a.future_valid[:pcfg.future_steps] for _, a in pairs]),
+        ego_yaw=_ego_yaw(T_global_ego))
+
+
 def tracked_training_batch(model, cfg, reader, gt, split: str, pcfg, use_queries: bool,
                            match_threshold_m: float = 2.0, progress: bool = False):
     """Predictor training data from ViP3D's own tracks on ``split`` (Table 2 baselines, prediction inputs).
 
-    ViP3D runs online over the split; each reported track is matched to a GT agent of its class on
-    the current centre (Hungarian, <= ``match_threshold_m``), and that agent's GT future is the
-    target; the inputs are the track's own past centres (and its detached query).
+    ViP3D runs online over the split; each reported track matched to a GT agent (``match_tracks``)
+    gives one sample (``matched_track_batch``).
     """
 
     pipe = QueryTrackPipeline(model, cfg, None, reader, use_queries, past_steps=pcfg.past_steps)
-    batches, current = [], None
-    frames = scene_frames(reader, split, cfg.data)
+    batches = []
+    frames = scene_frames(reader, split, cfg.data, new_scene=pipe.reset)
     if progress:
         frames = tqdm(frames, desc="tracks for predictor", unit="frame")
     with torch.no_grad():
         for frame in frames:
-            if frame.scene_name[0] != current:
-                pipe.reset()
-                current = frame.scene_name[0]
             token = frame.sample_token[0]
             T = reader.sample(token).T_global_ego
             tracks = pipe.tracks(frame, T)
-            agents = gt.agents(token)
-            pairs = []
-            for label in (0, 1):
-                tr = [t for t in tracks if t.label == label]
-                ag = [a for a in agents if a.label == label]
-                m = match_agents(np.array([t.xyz[:2] for t in tr]).reshape(-1, 2),
-                                 np.array([a.translation[:2] for a in ag]).reshape(-1, 2), match_threshold_m)
-                pairs += [(tr[p], ag[g]) for g, p in enumerate(m) if p >= 0
-                          and ag[g].future_valid[:pcfg.future_steps].any()]
-            if not pairs:
-                continue
-            pieces = map_pieces(reader, token, cfg.data)
-            tr = [p[0] for p in pairs]
-            batches.append(build_agent_batch(
-                pcfg, pieces, np.array([t.xyz[:2] for t in tr]), np.array([t.yaw for t in tr]),
-                np.array([t.label for t in tr]), np.array([t.size_wlh for t in tr]),
-                np.array([t.velocity for t in tr]), np.array([_past(t.history, pcfg.past_steps) for t in tr]),
-                queries=np.array([t.feature for t in tr]) if use_queries else None,
-                future_xy=np.array([p[1].future_xy[:pcfg.future_steps] for p in pairs]),
-                future_valid=np.array([p[1].future_valid[:pcfg.future_steps] for p in pairs]),
-                ego_yaw=_ego_yaw(T)))
+            pairs = match_tracks(tracks, gt.agents(token), pcfg.future_steps, match_threshold_m)
+            if pairs:
+                batches.append(matched_track_batch(pcfg, map_pieces(reader, token, cfg.data), tracks, pairs, T,
+                                                   use_queries))
     if not batches:
         raise UserError(f"ViP3D tracked no GT agent on split {split!r}: nothing to train the "
                         "Table 2 (prediction inputs) predictor on")

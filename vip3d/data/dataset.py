@@ -15,7 +15,7 @@ creating per-epoch loaders whose forked workers then inherit it.
 from __future__ import annotations
 
 from collections import OrderedDict
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import replace
 from pathlib import Path
 
@@ -257,14 +257,17 @@ def make_loader(dataset: ClipDataset, batch_size: int, shuffle: bool = True, num
 
 
 def scene_frames(root: Path | str | NuScenesReader, split: str, cfg: DataConfig,
-                 scenes: list[str] | None = None) -> Iterator[FrameBatch]:
+                 scenes: list[str] | None = None, new_scene: Callable[[], object] | None = None) -> Iterator[FrameBatch]:
     """FrameBatch with B = 1 for every keyframe of the split, scene by scene, in time order.
 
-    A new scene starts where ``frame.scene_name[0]`` changes (reset the tracker there).
-    ``scenes`` restricts to those scene names (in the given order).
+    A new scene starts where ``frame.scene_name[0]`` changes; ``new_scene`` (a tracker's reset) is
+    called there, before its first frame is yielded. ``scenes`` restricts to those scene names (in
+    the given order).
     """
     reader = root if isinstance(root, NuScenesReader) else NuScenesReader(root)
     builder = FrameBuilder(reader, replace(cfg, frame_cache_mb=0))  # each frame is read once
     for name in scenes if scenes is not None else split_scene_names(reader, split):
+        if new_scene is not None:
+            new_scene()
         for tok in reader.scene(name).sample_tokens:
             yield builder.build(tok)

@@ -279,7 +279,7 @@ class ViP3D(nn.Module):
         ``MapConfig.agent_polylines`` nearest polylines are encoded here in its own frame and its
         feature attends to them (at the origin of that frame): only the decoded agents pay for it."""
         ctx = agents.select(batch_index, query_index)
-        if not self.agent_frame_map:
+        if not self.agent_frame_map or not len(batch_index):  # (no agents: attention cannot run on a batch of 0)
             return ctx
         m = self.cfg.map
         local, local_valid = agent_frame_polylines(ctx.map_polylines, ctx.map_vector_valid, ctx.centre_xy[:, 0],

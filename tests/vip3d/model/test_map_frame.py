@@ -143,6 +143,12 @@ def test_agent_frame_map_is_trained_by_the_trajectory_loss_end_to_end():
         traj, logits = model.trajectories(out, bi, qi)
         ref = model.decoder(model.agent_context(out.agents, bi, qi))
     torch.testing.assert_close(traj, ref.trajectories[:, 0])
+    # a frame with no agent to decode (none matched in training, none reported at inference)
+    none = torch.zeros(0, dtype=torch.long)
+    with torch.no_grad():
+        traj, logits = model.trajectories(out, none, none)
+    assert traj.shape == (0, model.cfg.prediction.num_modes, model.cfg.prediction.future_steps, 2)
+    assert logits.shape == (0, model.cfg.prediction.num_modes)
 
 
 def test_map_frame_is_a_config_field():
