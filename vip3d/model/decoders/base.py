@@ -28,7 +28,9 @@ class AgentContext:
         features: (B, Q, C) agent features (prediction width).
         centre_xy: (B, Q, 2) detected centre [m, ego frame].
         yaw: (B, Q) detected yaw [rad, ego frame].
-        map_features: (B, P, C) polyline features (VectorNet, incl. the no-map token).
+        map_features: (B, P, C) polyline features (VectorNet, incl. the no-map token); with the
+            agent-frame map (MapConfig.frame AGENT) P = 0 until ``ViP3D.agent_context`` encodes each
+            decoded agent's own polylines.
         map_valid: (B, P) bool.
         map_polylines: (B, P', S, F) raw map vectors [m, ego frame] (goal candidates for TNT-like decoders).
         map_vector_valid: (B, P', S) bool.
