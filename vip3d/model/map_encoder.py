@@ -22,8 +22,9 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from vip3d.config import MapConfig
+from vip3d.config import MapConfig, PredictionFrame
 from vip3d.data.maps import MAP_FEATURES
+from vip3d.model.decoders.base import to_agent
 
 #: coordinates are divided by this before entering MLPs [m] (keeps activations O(1)).
 POSITION_SCALE_M = 50.0
@@ -118,16 +119,13 @@ def agent_frame_polylines(polylines: torch.Tensor, valid: torch.Tensor, centre_x
     index in the result, and (A, k, S) valid (all False for a slot with no polyline)."""
     a, p, s, f = polylines.shape
     k_all = min(k, p)
-    ends = polylines[..., :4].reshape(a, p, s, 2, 2)  # (A, P, S, start / end, xy)
-    rel = ends - centre_xy[:, None, None, None, :]
-    dist = rel.norm(dim=-1).amin(dim=-1).masked_fill(~valid, float("inf")).amin(dim=-1)  # (A, P)
+    # every vector's start and end point in the agent's frame (a rigid move: distances are kept)
+    local = to_agent(polylines[..., :4].reshape(a, p * s * 2, 2), centre_xy, yaw, PredictionFrame.ALLOCENTRIC)
+    local = local.reshape(a, p, s, 4)
+    dist = local.reshape(a, p, s, 2, 2).norm(dim=-1).amin(dim=-1).masked_fill(~valid, float("inf")).amin(dim=-1)
     near_d, near = dist.topk(k_all, dim=1, largest=False)  # (A, k), nearest first
-    picked = polylines.gather(1, near[:, :, None, None].expand(-1, -1, s, f))
+    picked = torch.cat([local, polylines[..., 4:]], dim=-1).gather(1, near[:, :, None, None].expand(-1, -1, s, f))
     picked_valid = valid.gather(1, near[:, :, None].expand(-1, -1, s)) & (near_d <= radius_m)[..., None]
-    c, sn = yaw.cos()[:, None, None, None], yaw.sin()[:, None, None, None]
-    d = rel.gather(1, near[:, :, None, None, None].expand(-1, -1, s, 2, 2))
-    local = torch.stack([c * d[..., 0] + sn * d[..., 1], -sn * d[..., 0] + c * d[..., 1]], dim=-1)  # R(-yaw) d
-    picked = torch.cat([local.reshape(a, k_all, s, 4), picked[..., 4:]], dim=-1)
     picked[..., _ID_FEATURE] = torch.arange(k_all, dtype=picked.dtype, device=picked.device)[None, :, None]
     picked = picked * picked_valid[..., None]
     if k_all < k:  # fewer polylines in the frame than asked: padded slots
