@@ -3,7 +3,7 @@
 Three copies of one model, initialised from the same perception weights, take turns on the same
 clips in one process (so the machine's load falls on all alike): "full" trains everything (today's
 `vip3d train --init W`), "frozen" leaves the backbone and FPN out of the gradient but still runs
-them, "cached" reads their features from a warm ``FeatureCache`` (`--feature-cache DIR`). Medians
+them (`--freeze-backbone`), "cached" reads their features from a warm ``FeatureCache`` (`--feature-cache DIR`). Medians
 over the timed rounds; the cache's size on disk per frame, and per scene of 40 keyframes with
 both flips.
 
@@ -33,7 +33,7 @@ def main() -> int:
     from vip3d.config import get_preset
     from vip3d.criterion import build_criterion
     from vip3d.data.dataset import ClipDataset, collate_clips
-    from vip3d.feature_cache import freeze_with_cache
+    from vip3d.feature_cache import freeze_backbone
     from vip3d.model import build_model
     from vip3d.train import with_perception_of
     from vip3d.weights import init_from_perception, read_weights
@@ -51,10 +51,11 @@ def main() -> int:
         torch.manual_seed(0)
         model = build_model(cfg.model).train()
         init_from_perception(model, args.init)
-        if name == "frozen":
-            for part in (model.backbone, model.fpn):
-                part.requires_grad_(False)
-        cache = freeze_with_cache(model, root) if name == "cached" else None
+        cache = None
+        if name == "frozen":  # `vip3d train --freeze-backbone`
+            freeze_backbone(model)
+        elif name == "cached":
+            cache = freeze_backbone(model, root)
         optimizer = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=tc.lr)
         runs[name] = (model, build_criterion(tc.loss, model), optimizer, cache)
 

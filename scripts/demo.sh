@@ -4,11 +4,13 @@
 #
 # Resumable: each finished stage leaves runs/demo/.done-<stage> and is skipped on the next run;
 # an interrupted generation or training picks up where it stopped. `rm -r runs/demo` starts afresh.
-# Sizes (environment variables): DEMO_SCENES (16), DEMO_PRESET (cpu-small), DEMO_STEPS (400, the
+# Sizes (environment variables): DEMO_SCENES (16), DEMO_PRESET (cpu-small), DEMO_STEPS (250, the
 # training steps and the schedule's length: warm-up is a tenth of it; a step budget gives the same
-# model on any host, ~8 min at 1.2 s per step, ~16 min at 2.4), DEMO_MINUTES (30, only a safety cap
-# on the training time: a 7-minute cap left a slow host's model with 166 steps, none of its boxes
-# scoring above the birth score), DEMO_WORKERS (2), DEMO_THREADS (2, torch
+# model on any host, ~9 min at 2.1 s per step on the slowest 2-core AVX2 host seen), DEMO_MINUTES
+# (30, only a safety cap on the training time: a 7-minute cap left a slow host's model with 166
+# steps, none of its boxes scoring above the birth score), DEMO_FROZEN (1: the shipped weights'
+# backbone and FPN stay frozen, `vip3d train --freeze-backbone`, 1.8x the steps per minute; 0: they
+# train too), DEMO_WORKERS (2), DEMO_THREADS (2, torch
 # threads of training and prediction: the demo expects the machine to itself), DEMO_SEED (0),
 # DEMO_INIT (weights/perception-cpu-small-cues.pt, the shipped perception weights the model starts
 # from; "none" trains from scratch), DEMO_OUT (runs/demo).
@@ -21,7 +23,8 @@ OUT=${DEMO_OUT:-runs/demo}
 SCENES=${DEMO_SCENES:-16}
 PRESET=${DEMO_PRESET:-cpu-small}
 MINUTES=${DEMO_MINUTES:-30}
-STEPS=${DEMO_STEPS:-400}
+STEPS=${DEMO_STEPS:-250}
+FROZEN=${DEMO_FROZEN:-1}
 WORKERS=${DEMO_WORKERS:-2}
 THREADS=${DEMO_THREADS:-2}
 SEED=${DEMO_SEED:-0}
@@ -36,7 +39,7 @@ mkdir -p "$OUT"
 START=$(date +%s)
 
 # Finished stages are only reused under the settings that made them.
-SETTINGS="scenes=$SCENES preset=$PRESET minutes=$MINUTES steps=$STEPS seed=$SEED init=$INIT"
+SETTINGS="scenes=$SCENES preset=$PRESET minutes=$MINUTES steps=$STEPS frozen=$FROZEN seed=$SEED init=$INIT"
 if [ -f "$OUT/.settings" ] && [ "$(cat "$OUT/.settings")" != "$SETTINGS" ]; then
   echo "demo: error: $OUT was made with '$(cat "$OUT/.settings")', not '$SETTINGS'; rm -r $OUT or set DEMO_OUT" >&2
   exit 2
@@ -53,11 +56,13 @@ if ! done_already generate; then
   finished generate
 fi
 
-echo "[demo] 2/5 train $PRESET for $STEPS steps (at most $MINUTES min) from ${INIT} -> $RUN"
+frozen_note=""; [ "$INIT" != none ] && [ "$FROZEN" = 1 ] && frozen_note=", backbone + FPN frozen"
+echo "[demo] 2/5 train $PRESET for $STEPS steps (at most $MINUTES min) from ${INIT}${frozen_note} -> $RUN"
 if ! done_already train; then
   start=()  # a new run starts from the perception weights; an interrupted one resumes
   [ "$INIT" != none ] && start=(--init "$INIT")
-  [ -f "$RUN/checkpoint.pt" ] && start=(--resume)
+  [ "$INIT" != none ] && [ "$FROZEN" = 1 ] && start+=(--freeze-backbone)
+  [ -f "$RUN/checkpoint.pt" ] && start=(--resume)  # a frozen run stays frozen (its init.json)
   # The presets' warm-up (200 steps for cpu-small) is sized for long runs; no validation passes.
   # From the perception weights the preset's birth / miss scores serve (measured on the demo's model:
   # val EPA +0.109 at cpu-small's 0.45 / 0.35 against -0.076 at 0.25 / 0.2, results/settings.md

@@ -3,7 +3,8 @@
 A later stage (tracking, prediction) that starts from a perception checkpoint can leave its
 backbone and FPN as they are: their features then depend only on the images and those weights, so
 they are computed the first time a frame's six images are seen and read back after (``vip3d train
---init W --feature-cache DIR``). What is still trained (image head, DETR3D head, tracker, map,
+--init W --feature-cache DIR``), or computed every step without files (``--freeze-backbone``: no
+backward through them, no disk). What is still trained (image head, DETR3D head, tracker, map,
 decoder) reads the same features either way.
 
 Layout: ``DIR/<w>-<precision>/<ab>/<key>.pt`` where ``w`` is the first 16 hex digits of the sha256
@@ -58,11 +59,45 @@ def _write_atomic(path: Path, levels: list[torch.Tensor]) -> None:
         torch.save(levels, tmp)
 
 
-class FeatureCache:
+class FrozenFeatures:
+    """FPN levels of ``model``'s frozen backbone + FPN, computed for every call (eval mode, no gradient).
+
+    The levels go through float16 as the cache's files do, so a run reads the same numbers with the
+    cache (``FeatureCache``) or without it (``vip3d train --freeze-backbone``)."""
+
+    def __init__(self, model: torch.nn.Module):
+        self.model = model
+
+    @torch.no_grad()
+    def _compute(self, images: torch.Tensor) -> list[torch.Tensor]:
+        """(N, 3, H, W) -> FPN levels (N, C, h, w) float16, backbone and FPN in eval mode."""
+        parts = (self.model.backbone, self.model.fpn)
+        modes = [p.training for p in parts]
+        for p in parts:
+            p.eval()
+        try:
+            levels = self.model.image_features(images.unsqueeze(0))
+        finally:
+            for p, mode in zip(parts, modes):
+                p.train(mode)
+        return [f[0].to(torch.float16).contiguous() for f in levels]
+
+    def _levels(self, sample: torch.Tensor) -> list[torch.Tensor]:
+        """One sample's (N, 3, H, W) images -> its float16 levels."""
+        return self._compute(sample)
+
+    def __call__(self, images: torch.Tensor) -> list[torch.Tensor]:
+        """(B, N, 3, H, W) images -> FPN levels, each (B, N, C, h, w) float32 (through float16)."""
+        per_sample = [self._levels(sample) for sample in images]
+        return [torch.stack([s[i] for s in per_sample]).to(images.device, torch.float32)
+                for i in range(len(per_sample[0]))]
+
+
+class FeatureCache(FrozenFeatures):
     """FPN levels of ``model``'s frozen backbone + FPN for any images, from ``root`` or computed once."""
 
     def __init__(self, root: str | Path, model: torch.nn.Module):
-        self.model = model
+        super().__init__(model)
         self.weights_sha256 = frozen_weights_sha256(model)
         # bfloat16 convolutions (a host with the units) give other features than float32 ones
         self.precision = resolve_precision(model.cfg.image_precision, model.det_query.device).value
@@ -93,57 +128,42 @@ class FeatureCache:
             self.rebuilt += 1
             return None
 
-    @torch.no_grad()
-    def _compute(self, images: torch.Tensor) -> list[torch.Tensor]:
-        """(N, 3, H, W) -> FPN levels (N, C, h, w) float16, backbone and FPN in eval mode."""
-        parts = (self.model.backbone, self.model.fpn)
-        modes = [p.training for p in parts]
-        for p in parts:
-            p.eval()
-        try:
-            levels = self.model.image_features(images.unsqueeze(0))
-        finally:
-            for p, mode in zip(parts, modes):
-                p.train(mode)
-        return [f[0].to(torch.float16).contiguous() for f in levels]
-
-    def __call__(self, images: torch.Tensor) -> list[torch.Tensor]:
-        """(B, N, 3, H, W) images -> FPN levels, each (B, N, C, h, w) float32 (through float16)."""
-        per_sample = []
-        for sample in images:
-            key = images_key(sample)
-            path = self.path(key)
-            levels = self._load(path)
-            if levels is None:
-                self.misses += 1
-                levels = self._compute(sample)
-                with naming(path):
-                    _write_atomic(path, levels)
-            else:
-                self.hits += 1
-            per_sample.append(levels)
-        return [torch.stack([s[i] for s in per_sample]).to(images.device, torch.float32)
-                for i in range(len(per_sample[0]))]
+    def _levels(self, sample: torch.Tensor) -> list[torch.Tensor]:
+        """From the file of ``sample``'s digest, or computed and written there."""
+        path = self.path(images_key(sample))
+        levels = self._load(path)
+        if levels is None:
+            self.misses += 1
+            levels = self._compute(sample)
+            with naming(path):
+                _write_atomic(path, levels)
+        else:
+            self.hits += 1
+        return levels
 
     def size_bytes(self) -> int:
         """Bytes the feature files of these weights take on disk."""
         return sum(p.stat().st_size for p in self.dir.glob("*/*.pt"))
 
 
-def check_feature_cache(root: str | Path, pretrained: bool) -> None:
-    """Raise UserError unless ``root`` can be a cache folder and the backbone to freeze is ``pretrained``."""
+def check_frozen(root: str | Path | None, pretrained: bool) -> None:
+    """Raise UserError unless the backbone to freeze is ``pretrained`` and ``root`` (None: no cache)
+    can be a cache folder."""
+    flag = "--freeze-backbone" if root is None else "--feature-cache"
     if not pretrained:
-        raise UserError("--feature-cache freezes a pretrained backbone and FPN: give --init WEIGHTS too")
-    if Path(root).exists() and not Path(root).is_dir():
+        raise UserError(f"{flag} freezes a pretrained backbone and FPN: give --init WEIGHTS too")
+    if root is not None and Path(root).exists() and not Path(root).is_dir():
         raise UserError(f"{root}: --feature-cache must be a folder, and this is a file")
 
 
-def freeze_with_cache(model: torch.nn.Module, root: str | Path) -> FeatureCache:
+def freeze_backbone(model: torch.nn.Module, cache_root: str | Path | None = None) -> FrozenFeatures:
     """Freeze ``model``'s backbone and FPN (no gradient, not trained) and read their features through
-    a ``FeatureCache`` at ``root`` from now on; returns the cache."""
-    check_feature_cache(root, pretrained=True)
+    a ``FeatureCache`` at ``cache_root`` from now on, or computed every step (``FrozenFeatures``) when
+    it is None; returns the feature source."""
+    if cache_root is not None:
+        check_frozen(cache_root, pretrained=True)
     for part in (model.backbone, model.fpn):
         part.requires_grad_(False)
-    cache = FeatureCache(root, model)
-    model.feature_source = cache
-    return cache
+    source = FrozenFeatures(model) if cache_root is None else FeatureCache(cache_root, model)
+    model.feature_source = source
+    return source

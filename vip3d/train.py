@@ -42,7 +42,7 @@ from vip3d.data.batch import ClipBatch
 from vip3d.data.cues import balanced_weights, cue_class_counts
 from vip3d.data.dataset import ClipDataset, collate_clips
 from vip3d.errors import NonFiniteError, UserError, naming
-from vip3d.feature_cache import check_feature_cache, freeze_with_cache
+from vip3d.feature_cache import check_frozen, freeze_backbone
 from vip3d.files import write_text_atomic
 from vip3d.model import ViP3D, build_model
 from vip3d.output_paths import check_output_dir
@@ -74,8 +74,11 @@ class TrainRun:
             rest at ``train.lr`` (DETR3D puts 0.1 on its pretrained backbone; results/perception/
             README.md measures it); kept in the run's init.json, so a resume uses the same.
         progress: show the progress bar (rank 0 only).
-        feature_cache: freeze the backbone and FPN (of ``init`` or the resumed run) and read their
-            features from this folder (vip3d/feature_cache.py); None: they train.
+        freeze_backbone: freeze the backbone and FPN of ``init``: they run without gradient every step
+            (about 2x the steps per hour on cpu-small, results/speed/README.md) and stay as loaded. Kept
+            in the run's init.json: a resumed run keeps its backbone frozen without the flag.
+        feature_cache: freeze them too (``freeze_backbone`` implied) and read their features from this
+            folder (vip3d/feature_cache.py), computed once per image set; None: no files.
     """
 
     data_dir: Path
@@ -90,6 +93,12 @@ class TrainRun:
     init_lr_scale: float = 0.1
     progress: bool = True
     feature_cache: Path | None = None
+    freeze_backbone: bool = False
+
+    @property
+    def frozen(self) -> bool:
+        """Whether this invocation asks for a frozen backbone + FPN (the flag or a feature cache)."""
+        return self.freeze_backbone or self.feature_cache is not None
 
 
 def with_perception_of(cfg: ViP3DConfig, perception: ViP3DConfig) -> ViP3DConfig:
@@ -229,6 +238,7 @@ class _Parts:
     optimizer: torch.optim.Optimizer
     scheduler: torch.optim.lr_scheduler.LambdaLR
     step_module: torch.nn.Module | None = None
+    frozen: bool = False  # backbone + FPN frozen (``freeze_backbone``), as asked or as the run started
 
 
 @dataclass
@@ -264,8 +274,8 @@ def _train(run: TrainRun, ranks: distributed.Ranks) -> dict:
             save_checkpoint(ckpt_path, parts.model, parts.optimizer, parts.scheduler, cfg, 0, 0, 0, seed,
                             time.monotonic() - started, rank_rng)
     distributed.barrier(ranks)
-    if run.feature_cache is not None:
-        freeze_with_cache(parts.model, run.feature_cache)
+    if parts.frozen:
+        freeze_backbone(parts.model, run.feature_cache)
     parts.step_module = _step_module(parts.model, ranks, ranks.device)
     first_step = pos.step
     last = last_logged_loss(metrics_path) if resume_payload is not None else {}  # a finished run resumed: its own
@@ -283,8 +293,8 @@ def _run_config(run: TrainRun, ckpt_path: Path) -> tuple[ViP3DConfig, int, dict 
     if run.resume and run.init is not None:
         raise UserError("--init starts a new run from perception weights; a resumed run already holds its "
                         "weights: drop --init")
-    if run.feature_cache is not None:
-        check_feature_cache(run.feature_cache, pretrained=run.init is not None or run.resume)
+    if run.frozen:
+        check_frozen(run.feature_cache, pretrained=run.init is not None or run.resume)
     if run.resume:
         if not ckpt_path.is_file():
             raise UserError(f"{ckpt_path}: nothing to resume (no checkpoint); drop --resume to start a new run")
@@ -330,14 +340,20 @@ def _build(run: TrainRun, cfg: ViP3DConfig, seed: int, train_set: ClipDataset, r
     model = build_model(cfg.model).to(ranks.device).train()
     out = Path(run.out_dir)
     lr_scale = 1.0  # a run from random weights, or from --init before the scale existed: one rate
+    frozen = run.frozen
     if run.init is not None and fresh:
-        info = {**init_from_perception(model, run.init), "lr_scale": run.init_lr_scale}
-        lr_scale = run.init_lr_scale
+        info = {**init_from_perception(model, run.init), "lr_scale": run.init_lr_scale,
+                "frozen_backbone": run.frozen}
+        lr_scale, frozen = run.init_lr_scale, run.frozen
         if ranks.is_main:
             with naming(out / INIT):  # atomic: a resume reads its lr_scale
                 write_text_atomic(out / INIT, json.dumps(info, indent=1) + "\n")
     elif not fresh and (out / INIT).is_file():
-        lr_scale = _init_lr_scale(out / INIT)
+        lr_scale, started_frozen = _init_record(out / INIT)
+        if started_frozen is False and run.frozen:
+            raise UserError(f"{out}: this run was started with its backbone and FPN training; a resumed run "
+                            "keeps that: drop --freeze-backbone / --feature-cache, or start a new run with --init")
+        frozen = run.frozen or bool(started_frozen)
     cue_weights = None
     if cfg.model.head.cue_head:  # balanced over the train split's agents (a lit indicator is rare)
         counts = cue_class_counts(train_set.reader, train_set.scene_names)
@@ -346,7 +362,7 @@ def _build(run: TrainRun, cfg: ViP3DConfig, seed: int, train_set: ClipDataset, r
     optimizer = torch.optim.AdamW(parameter_groups(model, lr_scale, tc.lr), lr=tc.lr, weight_decay=tc.weight_decay)
     scheduler = torch.optim.lr_scheduler.LambdaLR(
         optimizer, lambda s: learning_rate_factor(s, tc.warmup_steps, tc.max_steps, tc.min_lr_ratio))
-    return _Parts(model, criterion, optimizer, scheduler)
+    return _Parts(model, criterion, optimizer, scheduler, frozen=frozen)
 
 
 def parameter_groups(model: torch.nn.Module, lr_scale: float, lr: float) -> list[dict]:
@@ -359,15 +375,20 @@ def parameter_groups(model: torch.nn.Module, lr_scale: float, lr: float) -> list
             {"params": [p for n, p in named if is_perception_key(n)], "lr": lr_scale * lr}]
 
 
-def _init_lr_scale(path: Path) -> float:
-    """The perception part's learning-rate multiple a run from --init was started with (its init.json)."""
+def _init_record(path: Path) -> tuple[float, bool | None]:
+    """What a run from --init was started with (its init.json): the perception part's learning-rate
+    multiple, and whether its backbone + FPN were frozen (None: a run from before the field)."""
     try:
-        scale = float(json.loads(path.read_text()).get("lr_scale", 1.0))
+        record = json.loads(path.read_text())
+        scale = float(record.get("lr_scale", 1.0))
+        frozen = record.get("frozen_backbone")
     except (OSError, ValueError, TypeError, AttributeError) as err:
         raise UserError(f"{path}: unreadable ({err}); it records what the run started from") from None
     if not (math.isfinite(scale) and scale > 0):
         raise UserError(f"{path}: lr_scale {scale} is not a positive number")
-    return scale
+    if frozen is not None and not isinstance(frozen, bool):
+        raise UserError(f"{path}: frozen_backbone {frozen!r} is not true or false")
+    return scale, frozen
 
 
 def _restore(parts: _Parts, payload: dict, ckpt_path: Path, ranks: distributed.Ranks) -> _Position:

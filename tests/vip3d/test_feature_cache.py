@@ -15,7 +15,7 @@ from fake_nuscenes import make_fake_nuscenes  # noqa: E402
 
 from vip3d.cli import main  # noqa: E402
 from vip3d.config import CPU_TINY  # noqa: E402
-from vip3d.feature_cache import FeatureCache, freeze_with_cache  # noqa: E402
+from vip3d.feature_cache import FeatureCache, FrozenFeatures, freeze_backbone  # noqa: E402
 from vip3d.model import build_model  # noqa: E402
 
 FAST = {"data": {"image_hw": [56, 100], "max_agents": 8, "max_polylines": 8},
@@ -68,7 +68,7 @@ def test_other_frozen_weights_use_another_folder(tmp_path):
 
 def test_frozen_model_takes_no_gradient_in_backbone_and_fpn(tmp_path):
     model = _model()
-    freeze_with_cache(model, tmp_path)
+    freeze_backbone(model, tmp_path)
     images = torch.randn(1, 6, 3, 32, 64)
     feats = model.feature_source(images)
     assert all(not f.requires_grad for f in feats)
@@ -102,3 +102,55 @@ def test_train_with_feature_cache_changes_all_but_backbone_and_fpn(tmp_path, cap
     assert main(common + ["--out", str(tmp_path / "run2"), "--init", str(init), "--feature-cache",
                           str(tmp_path / "file")]) == 2
     assert "must be a folder" in capsys.readouterr().err and not (tmp_path / "run2").exists()
+
+
+def test_frozen_features_without_files_are_the_cache_s_numbers(tmp_path):
+    model = _model()
+    images = torch.randn(2, 6, 3, 32, 64)
+    computed = FrozenFeatures(model)(images)
+    cached = FeatureCache(tmp_path, model)(images)
+    assert all(a.dtype == torch.float32 and a.equal(b) for a, b in zip(computed, cached))
+    model.backbone.train()
+    assert model.backbone.training  # the features are the eval-mode ones; the modes are given back
+
+
+def _losses(run: Path) -> list[float]:
+    return [json.loads(line)["loss"] for line in (run / "metrics.jsonl").read_text().splitlines()]
+
+
+def test_train_freeze_backbone_trains_the_rest_without_files_and_a_resume_keeps_it(tmp_path, capsys):
+    make_fake_nuscenes(tmp_path / "ds")
+    (tmp_path / "fast.json").write_text(json.dumps(FAST))
+    common = ["train", "--data", str(tmp_path / "ds"), "--preset", "cpu-tiny", "--config", str(tmp_path / "fast.json")]
+    assert main(common + ["--out", str(tmp_path / "p"), "--max-steps", "1", "--stage", "perception"]) == 0
+    init = tmp_path / "p" / "checkpoint.pt"
+    assert main(common + ["--out", str(tmp_path / "bad"), "--freeze-backbone"]) == 2
+    assert "--freeze-backbone freezes a pretrained backbone" in capsys.readouterr().err
+    start = torch.load(init, weights_only=False)["model"]
+    frozen_keys = [k for k in start if k.startswith(("backbone.", "fpn."))]
+
+    run = tmp_path / "run"
+    assert main(common + ["--out", str(run), "--init", str(init), "--freeze-backbone", "--max-steps", "2"]) == 0
+    assert json.loads((run / "init.json").read_text())["frozen_backbone"] is True
+    # resumed without the flag: still frozen (init.json), the frozen tensors as loaded
+    assert main(common + ["--out", str(run), "--resume", "--max-steps", "4"]) == 0
+    end = torch.load(run / "checkpoint.pt", weights_only=False)["model"]
+    assert frozen_keys and all(torch.equal(start[k], end[k]) for k in frozen_keys)
+    assert not torch.equal(start["head.layers.0.norm1.weight"], end["head.layers.0.norm1.weight"])
+    assert not list(run.rglob("*/*.pt")) and sorted(p.name for p in run.iterdir()) == \
+        ["checkpoint.pt", "init.json", "metrics.jsonl"]
+
+    # the feature cache gives the same losses, step for step (both read float16 levels; the same
+    # 4-step schedule, uninterrupted)
+    for name, flags in (("computed", ["--freeze-backbone"]), ("cached", ["--feature-cache", str(tmp_path / "fc")])):
+        assert main(common + ["--out", str(tmp_path / name), "--init", str(init), "--max-steps", "4", *flags]) == 0
+    assert _losses(tmp_path / "cached") == _losses(tmp_path / "computed") and len(_losses(tmp_path / "cached")) == 4
+
+    # a run started with its backbone training cannot be resumed frozen: one line, exit 2
+    full = tmp_path / "full"
+    assert main(common + ["--out", str(full), "--init", str(init), "--max-steps", "1"]) == 0
+    assert json.loads((full / "init.json").read_text())["frozen_backbone"] is False
+    capsys.readouterr()
+    assert main(common + ["--out", str(full), "--resume", "--freeze-backbone", "--max-steps", "2"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "started with its backbone and FPN training" in err[0]

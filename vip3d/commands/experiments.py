@@ -81,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
     # torch loads with these: here, `vip3d experiments --help` stays fast
     from vip3d.experiments.grid import format_plan, run_experiments
     from vip3d.experiments.ray_executor import check_ray_installed
-    from vip3d.feature_cache import check_feature_cache
+    from vip3d.feature_cache import check_frozen
     from vip3d.weights import SHIPPED_PERCEPTION, SHIPPED_PERCEPTION_NO_CUES
 
     if args.threads < 1:
@@ -98,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
         if init is None:
             raise UserError("--feature-cache freezes the backbone and FPN of the perception weights the models "
                             f"start from, and this grid trains from scratch (--init {args.init}): give --init WEIGHTS")
-        check_feature_cache(args.feature_cache, pretrained=True)  # a folder, not a file
+        check_frozen(args.feature_cache, pretrained=True)  # a folder, not a file
     report = run_experiments(GridOptions(preset=args.preset, data=args.data, out=args.out, init=init, init_no_cues=init_no_cues,
                                          data_hidden=args.data_hidden, seeds=tuple(args.seeds),
                                          max_minutes=args.max_minutes, max_steps=args.max_steps,

@@ -34,6 +34,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--feature-cache", type=Path, metavar="DIR",
                         help="freeze the backbone and FPN of --init and read their features from DIR, computed "
                              "once per image set (~5.7 MB per cpu-small frame and flip; see docs/CONTRACTS.md)")
+    parser.add_argument("--freeze-backbone", action="store_true",
+                        help="freeze the backbone and FPN of --init: computed every step without gradient, "
+                             "not trained (about 2x the steps per hour on cpu-small; no disk); a resumed run "
+                             "keeps how it started")
     parser.add_argument("--seed", type=int, default=0, help="seed of weights, data order and flips")
     parser.add_argument("--max-steps", type=int, help="total optimiser steps (also the schedule length)")
     parser.add_argument("--max-minutes", type=float,
@@ -79,6 +83,7 @@ def run(args: argparse.Namespace) -> int:
         summary = train(TrainRun(data_dir=args.data, cfg=cfg, out_dir=args.out, seed=args.seed, resume=args.resume,
                                  max_steps=args.max_steps, max_minutes=args.max_minutes, device=args.device,
                                  init=args.init, progress=not args.no_progress, feature_cache=args.feature_cache,
+                                 freeze_backbone=args.freeze_backbone,
                                  init_lr_scale=TrainRun.init_lr_scale if args.init_lr_scale is None
                                  else args.init_lr_scale))
     except UserError:
