@@ -44,13 +44,15 @@ def image_autocast(precision: ImagePrecision, device: torch.device) -> contextli
     return contextlib.nullcontext()
 
 
-def conv_layout(training: bool, precision: ImagePrecision, device: torch.device) -> torch.memory_format:
+def conv_layout(training: bool, device: torch.device) -> torch.memory_format:
     """The memory layout of the image convolutions' weights and inputs.
 
-    Channels-last (NHWC, oneDNN's own) everywhere but float32 training on a CPU: there the
-    convolutions' backward runs faster in NCHW (a cpu-small step ~10% on a 2-core AVX2 CPU, measured
-    side by side; benchmarks/step_speedup.py), while their forward alone, streaming, is faster in NHWC.
+    Channels-last (NHWC, oneDNN's own) everywhere but training on a CPU: there the convolutions'
+    backward runs faster in NCHW, in float32 (a cpu-small step ~10% on a 2-core AVX2 CPU) and in
+    bfloat16 alike (backbone + FPN + image trunk forward and backward 0.88x on an AVX512-BF16 CPU),
+    measured side by side (benchmarks/step_speedup.py), while their forward alone, streaming, is
+    faster in NHWC (0.62x in bfloat16).
     """
-    if training and device.type == "cpu" and resolve_precision(precision, device) is ImagePrecision.FLOAT32:
+    if training and device.type == "cpu":
         return torch.contiguous_format
     return torch.channels_last

@@ -189,7 +189,7 @@ class ViP3D(nn.Module):
 
     def _set_image_layout(self) -> None:
         device = self.det_query.device
-        layout = conv_layout(self.training, self.cfg.image_precision, device)
+        layout = conv_layout(self.training, device)
         if layout != self.image_layout:
             for part in (self.backbone, self.fpn, self.image_aux):
                 if part is not None:

@@ -93,7 +93,7 @@ def test_config_file_sets_the_precision_and_rejects_an_unknown_one(tmp_path):
 
 def test_image_layout_follows_the_mode_with_the_same_numbers():
     # the layout is oneDNN's speed-up, never a change of the model: channels-last (NHWC) in eval, NCHW
-    # in float32 training on a CPU (precision.conv_layout); the same weights give the same features
+    # in training on a CPU, float32 or bfloat16 (precision.conv_layout); the same weights give the same features
     # either way, and the same gradients reach the first layer
     torch.manual_seed(0)
     cfg = replace(CPU_SMALL.model, image_precision=ImagePrecision.FLOAT32)
@@ -117,4 +117,26 @@ def test_image_layout_follows_the_mode_with_the_same_numbers():
     # back to eval: the same parameter objects (an optimiser's), channels-last again
     nchw.eval()
     assert nchw.backbone.stem[0].weight is stem and stem.is_contiguous(memory_format=torch.channels_last)
-    assert conv_layout(True, ImagePrecision.BFLOAT16, torch.device("cpu")) == torch.channels_last
+    assert conv_layout(True, torch.device("cpu")) == torch.contiguous_format
+    assert conv_layout(False, torch.device("cpu")) == torch.channels_last
+
+
+def test_bfloat16_layouts_round_alike():
+    # bfloat16 training runs NCHW, streaming NHWC (precision.conv_layout): the same convolutions,
+    # rounded in another order: each layout's features within bfloat16's error of float32 (~1.5% mean
+    # relative error measured on an AVX512-BF16 CPU) and of each other (~0.8%)
+    torch.manual_seed(0)
+    cfg = replace(CPU_SMALL.model, image_precision=ImagePrecision.BFLOAT16)
+    train = build_model(cfg).train()
+    stream = build_model(cfg).eval()
+    exact = build_model(replace(cfg, image_precision=ImagePrecision.FLOAT32)).eval()
+    stream.load_state_dict(train.state_dict())
+    exact.load_state_dict(train.state_dict())
+    assert train.image_layout == torch.contiguous_format and stream.image_layout == torch.channels_last
+    images = make_clip(0, 1).frames[0].images
+    with torch.no_grad():
+        levels = zip(train.image_features(images), stream.image_features(images), exact.image_features(images))
+    for nchw, nhwc, f32 in levels:
+        scale = f32.abs().mean()
+        assert (nchw - f32).abs().mean() < 0.04 * scale and (nhwc - f32).abs().mean() < 0.04 * scale
+        assert (nchw - nhwc).abs().mean() < 0.04 * scale
