@@ -76,12 +76,17 @@ def test_frozen_model_takes_no_gradient_in_backbone_and_fpn(tmp_path):
     assert all(p.requires_grad for p in model.head.parameters())
 
 
-def test_train_with_feature_cache_changes_all_but_backbone_and_fpn(tmp_path, capsys):
+def _perception_checkpoint(tmp_path: Path) -> tuple[list[str], Path]:
+    """The `vip3d train` arguments of a fake dataset, and a one-step perception checkpoint to --init from."""
     make_fake_nuscenes(tmp_path / "ds")
     (tmp_path / "fast.json").write_text(json.dumps(FAST))
     common = ["train", "--data", str(tmp_path / "ds"), "--preset", "cpu-tiny", "--config", str(tmp_path / "fast.json")]
     assert main(common + ["--out", str(tmp_path / "p"), "--max-steps", "1", "--stage", "perception"]) == 0
-    init = tmp_path / "p" / "checkpoint.pt"
+    return common, tmp_path / "p" / "checkpoint.pt"
+
+
+def test_train_with_feature_cache_changes_all_but_backbone_and_fpn(tmp_path, capsys):
+    common, init = _perception_checkpoint(tmp_path)
     # without --init there is nothing pretrained to freeze: one line, exit 2
     assert main(common + ["--out", str(tmp_path / "bad"), "--feature-cache", str(tmp_path / "fc")]) == 2
     assert "give --init" in capsys.readouterr().err
@@ -119,11 +124,7 @@ def _losses(run: Path) -> list[float]:
 
 
 def test_train_freeze_backbone_trains_the_rest_without_files_and_a_resume_keeps_it(tmp_path, capsys):
-    make_fake_nuscenes(tmp_path / "ds")
-    (tmp_path / "fast.json").write_text(json.dumps(FAST))
-    common = ["train", "--data", str(tmp_path / "ds"), "--preset", "cpu-tiny", "--config", str(tmp_path / "fast.json")]
-    assert main(common + ["--out", str(tmp_path / "p"), "--max-steps", "1", "--stage", "perception"]) == 0
-    init = tmp_path / "p" / "checkpoint.pt"
+    common, init = _perception_checkpoint(tmp_path)
     assert main(common + ["--out", str(tmp_path / "bad"), "--freeze-backbone"]) == 2
     assert "--freeze-backbone freezes a pretrained backbone" in capsys.readouterr().err
     start = torch.load(init, weights_only=False)["model"]
