@@ -165,5 +165,5 @@ def freeze_backbone(model: torch.nn.Module, cache_root: str | Path | None = None
     for part in (model.backbone, model.fpn):
         part.requires_grad_(False)
     source = FrozenFeatures(model) if cache_root is None else FeatureCache(cache_root, model)
-    model.feature_source = source
+    model.use_feature_source(source)
     return source

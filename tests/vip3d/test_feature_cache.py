@@ -74,6 +74,12 @@ def test_frozen_model_takes_no_gradient_in_backbone_and_fpn(tmp_path):
     assert all(not f.requires_grad for f in feats)
     assert all(not p.requires_grad for p in (*model.backbone.parameters(), *model.fpn.parameters()))
     assert all(p.requires_grad for p in model.head.parameters())
+    # the frozen trunk only runs forward: in the forward's layout (channels-last) in training too,
+    # the trained image head in the training one (NCHW), and so after a switch of mode
+    for mode in (True, False, True):
+        model.train(mode)
+        assert model.backbone.stem[0].weight.is_contiguous(memory_format=torch.channels_last)
+        assert model.image_aux.trunk[0].weight.is_contiguous() == mode
 
 
 def _perception_checkpoint(tmp_path: Path) -> tuple[list[str], Path]:

@@ -175,11 +175,12 @@ class ViP3D(nn.Module):
         # The image convolutions' weights and activations in the layout that is faster for the mode
         # (precision.conv_layout; ``train`` switches it): channels-last (NHWC, oneDNN's own) made streaming
         # ~1.2-1.3x faster on a 2-core AVX2 CPU; the same numbers to float rounding either way.
-        self.image_layout: torch.memory_format | None = None
-        self._set_image_layout()
         # images (B, N, 3, H, W) -> FPN levels in place of ``image_features``: a frozen backbone's
-        # feature cache (vip3d/feature_cache.py); None computes them
+        # feature cache (vip3d/feature_cache.py; ``use_feature_source``); None computes them
         self.feature_source: Callable[[torch.Tensor], list[torch.Tensor]] | None = None
+        self.image_layout: torch.memory_format | None = None  # the backbone's input layout
+        self._layouts: tuple[torch.memory_format, torch.memory_format] | None = None
+        self._set_image_layout()
 
     def train(self, mode: bool = True) -> ViP3D:
         """``nn.Module.train``, with the image convolutions' layout for the mode."""
@@ -187,14 +188,22 @@ class ViP3D(nn.Module):
         self._set_image_layout()
         return self
 
+    def use_feature_source(self, source: Callable[[torch.Tensor], list[torch.Tensor]]) -> None:
+        """Read the FPN levels from ``source`` (a frozen backbone + FPN's) instead of computing them."""
+        self.feature_source = source
+        self._set_image_layout()
+
     def _set_image_layout(self) -> None:
         device = self.det_query.device
         layout = conv_layout(self.training, device)
-        if layout != self.image_layout:
-            for part in (self.backbone, self.fpn, self.image_aux):
+        # a frozen backbone + FPN (a feature source's) only runs forward: the forward's layout in
+        # every mode (its forward 0.73x of NCHW's in float32 on a 2-core AVX2 CPU, a frozen step ~0.95x)
+        trunk = conv_layout(False, device) if self.feature_source is not None else layout
+        if (trunk, layout) != self._layouts:
+            for part, want in ((self.backbone, trunk), (self.fpn, trunk), (self.image_aux, layout)):
                 if part is not None:
-                    part.to(memory_format=layout)
-            self.image_layout = layout
+                    part.to(memory_format=want)
+            self.image_layout, self._layouts = trunk, (trunk, layout)
 
     def image_features(self, images: torch.Tensor) -> list[torch.Tensor]:
         """(B, N, 3, H, W) -> FPN levels, each (B, N, C, h, w)."""
