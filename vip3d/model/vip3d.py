@@ -172,14 +172,14 @@ class ViP3D(nn.Module):
                 self.motion_embed = nn.Sequential(nn.Linear(3 * f, cp), nn.ReLU(), nn.Linear(cp, cp))
             nn.init.zeros_(self.motion_embed[2].weight)  # adds nothing until trained
             nn.init.zeros_(self.motion_embed[2].bias)
-        # The image convolutions' weights and activations in the layout that is faster for the mode
-        # (precision.conv_layout; ``train`` switches it): channels-last (NHWC, oneDNN's own) made streaming
-        # ~1.2-1.3x faster on a 2-core AVX2 CPU; the same numbers to float rounding either way.
         # images (B, N, 3, H, W) -> FPN levels in place of ``image_features``: a frozen backbone's
         # feature cache (vip3d/feature_cache.py; ``use_feature_source``); None computes them
         self.feature_source: Callable[[torch.Tensor], list[torch.Tensor]] | None = None
+        # The image convolutions' weights and activations in the layout that is faster for the mode
+        # (precision.conv_layout; ``train`` switches it): channels-last (NHWC, oneDNN's own) made streaming
+        # ~1.2-1.3x faster on a 2-core AVX2 CPU; the same numbers to float rounding either way.
         self.image_layout: torch.memory_format | None = None  # the backbone's input layout
-        self._layouts: tuple[torch.memory_format, torch.memory_format] | None = None
+        self._layouts: tuple[torch.memory_format, torch.memory_format] | None = None  # (trunk, image head)
         self._set_image_layout()
 
     def train(self, mode: bool = True) -> ViP3D:
