@@ -2,6 +2,10 @@
 issue's expected outcomes paired within a seed, and the Markdown of Tables 1-4 and the cue ablation."""
 from __future__ import annotations
 
+import json
+import re
+from pathlib import Path
+
 import numpy as np
 
 from vip3d.evaluate import POPULATION, SUBSETS
@@ -132,7 +136,63 @@ def expected_outcomes(rows: dict[str, dict[int, dict]]) -> list[dict]:
     return out
 
 
-def _outcomes_table(outcomes: list[dict]) -> str:
+#: an eval cell's name: its row's label, the dataset tag and the seed (GridCells.evaluate)
+_EVAL_NAME = re.compile(r"^(?P<label>.+)-(?P<data>cues|hidden)-s(?P<seed>\d+)$")
+
+
+def eval_rows(folder: Path) -> tuple[dict[str, dict[int, dict]], dict[str, dict[str, dict]]]:
+    """The finished eval cells of a results folder, as the grid's rows (row -> seed -> eval cell; a
+    cues-hidden row ends in ``@hidden``), and per row the dataset fingerprint each was scored on.
+
+    Read from ``folder/cells/eval-*/`` (cell.json and done.json), so cells of an older grid or of
+    another config are found as they are; an unreadable record is an error naming its file."""
+    rows: dict[str, dict[int, dict]] = {}
+    data: dict[str, dict[str, dict]] = {}
+    cells = Path(folder) / "cells"
+    if not cells.is_dir():
+        raise FileNotFoundError(f"{folder}: no cells/ folder (not a `vip3d experiments` results folder)")
+    for cell_dir in sorted(cells.glob("eval-*")):
+        done = cell_dir / "done.json"
+        if not done.is_file():
+            continue
+        try:
+            record, result = json.loads((cell_dir / "cell.json").read_text()), json.loads(done.read_text())
+            name, fingerprint = record["name"], record["spec"]["data"]
+        except (OSError, ValueError, KeyError, TypeError) as err:
+            raise ValueError(f"{cell_dir}: not an eval cell's record ({type(err).__name__}: {err})") from err
+        m = _EVAL_NAME.match(name)
+        if m is None:
+            raise ValueError(f"{cell_dir / 'cell.json'}: eval cell name {name!r} is not LABEL-(cues|hidden)-sSEED")
+        row = m["label"] + ("" if m["data"] == "cues" else "@hidden")
+        rows.setdefault(row, {})[int(m["seed"])] = result
+        if data.setdefault(row, {}).setdefault(m["data"], fingerprint) != fingerprint:
+            raise ValueError(f"{cell_dir}: scored on another {m['data']!r} dataset than the other seeds of row "
+                             f"{row} in {folder} (their fingerprints differ)")
+    return rows, data
+
+
+def paired_rows(vip3d_folder: Path, traditional_folder: Path) -> dict[str, dict[int, dict]]:
+    """The rows of expected_outcomes with ViP3D's (``vip3d*``, ``trajectories*``) from one results folder
+    and the traditional pipelines' (``traditional-*``) from another: the outcomes of a ViP3D trained on
+    another config than the detector it is compared with. Both must be scored on the same datasets."""
+    vip, vip_data = eval_rows(vip3d_folder)
+    trad, trad_data = eval_rows(traditional_folder)
+    rows = {r: v for r, v in vip.items() if r.startswith(("vip3d", "trajectories"))}
+    rows.update({r: v for r, v in trad.items() if r.startswith("traditional-")})
+    seen: dict[str, tuple[str, dict]] = {}  # dataset tag -> (row, fingerprint) of the first row scored on it
+    for folder, found in ((vip3d_folder, vip_data), (traditional_folder, trad_data)):
+        for row, tags in found.items():
+            if row not in rows:
+                continue
+            for tag, fingerprint in tags.items():
+                first = seen.setdefault(tag, (f"{folder}: {row}", fingerprint))
+                if first[1] != fingerprint:
+                    raise ValueError(f"{folder}: row {row} was scored on another {tag!r} dataset than {first[0]} "
+                                     "(their fingerprints differ): the pairs would not compare like with like")
+    return rows
+
+
+def outcomes_table(outcomes: list[dict]) -> str:
     lines = ["### Expected outcomes: EPA differences paired within a seed", "",
              "Both pipelines of a seed run that seed's detector. Holds: the mean over seeds is positive and "
              "above the seed-to-seed spread (the largest std over the seeds of the difference and of each EPA "
@@ -272,6 +332,6 @@ def format_tables(summary: dict, report: dict) -> str:
     tail = ("\n### Cells that did not finish\n\n" + "\n".join(failed) + "\n") if failed else ""
     parts = [t1 + "\n" + where, t2, t3, t4, cues, amb, cued, sup]
     if report.get("outcomes"):
-        parts.append(_outcomes_table(report["outcomes"]))
+        parts.append(outcomes_table(report["outcomes"]))
     parts.append(_wall_time_table(report["cells"]))
     return head + "\n".join(parts) + tail

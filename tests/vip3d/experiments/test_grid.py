@@ -11,8 +11,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # fake_nuscenes
 from fake_nuscenes import make_fake_nuscenes  # noqa: E402
 
 from vip3d.evaluate import METRICS_VERSION  # noqa: E402
-from vip3d.experiments.tables import (_outcomes_table, epa_decomposition, expected_outcomes, format_tables,  # noqa: E402
-                                      summarise)
+from vip3d.experiments.tables import (epa_decomposition, eval_rows, expected_outcomes, format_tables,  # noqa: E402
+                                      outcomes_table, paired_rows, summarise)
 
 
 def test_summarise_mean_and_std_over_seeds():
@@ -117,10 +117,47 @@ def test_expected_outcomes_are_paired_within_seeds():
     assert none["per_seed"] == {} and none["mean"] is None and none["holds"] is None
     one = expected_outcomes({"vip3d": {0: cell(0.3)}, "traditional-kf": {0: cell(0.1)}})[0]
     assert one["mean"] == pytest.approx(0.2) and one["holds"] is None  # one seed cannot tell
-    table = _outcomes_table(expected_outcomes(rows))
+    table = outcomes_table(expected_outcomes(rows))
     assert ("| 1. ViP3D - traditional, all agents | Kalman filter | s0 +0.100, s1 +0.110, s2 +0.120 | "
             "+0.110 ± 0.010 | 0.020 | yes |") in table
     assert "| 1. ViP3D - traditional, all agents | CenterPoint | – | – | – | cannot tell |" in table
+
+
+def _eval_cell(folder: Path, label: str, data: str, seed: int, epa: float, fingerprint: dict) -> None:
+    cell_dir = folder / "cells" / f"eval-{label}-{data}-s{seed}-0123456789"
+    cell_dir.mkdir(parents=True)
+    spec = {"method": label, "data": fingerprint}
+    (cell_dir / "cell.json").write_text(json.dumps({"kind": "eval", "name": f"{label}-{data}-s{seed}", "spec": spec}))
+    (cell_dir / "done.json").write_text(json.dumps({"status": "done", "all": {"mean": {"EPA": epa}}}))
+
+
+def test_paired_rows_take_vip3d_from_one_folder_and_the_traditional_pipelines_from_another(tmp_path):
+    shown, hidden = {"root": "/d/small", "hide_cues": False}, {"root": "/d/small_hidden", "hide_cues": True}
+    vip, trad = tmp_path / "vip", tmp_path / "trad"
+    for seed, (v, vh, t, th) in enumerate(((0.30, 0.20, 0.10, 0.08), (0.32, 0.21, 0.12, 0.09))):
+        _eval_cell(vip, "vip3d", "cues", seed, v, shown)
+        _eval_cell(vip, "vip3d", "hidden", seed, vh, hidden)
+        _eval_cell(trad, "traditional-kf", "cues", seed, t, shown)
+        _eval_cell(trad, "traditional-kf", "hidden", seed, th, hidden)
+        _eval_cell(trad, "vip3d", "cues", seed, 0.0, shown)  # the other folder's ViP3D: not taken
+    (vip / "cells" / "eval-vip3d-cues-s5-unfinished").mkdir()  # no done.json: skipped
+    rows = paired_rows(vip, trad)
+    assert sorted(rows) == ["traditional-kf", "traditional-kf@hidden", "vip3d", "vip3d@hidden"]
+    got = {(o["traditional"], o["outcome"]): o for o in expected_outcomes(rows)}
+    assert got["Kalman filter", "1. ViP3D - traditional, all agents"]["per_seed"] == pytest.approx({0: 0.20, 1: 0.20})
+    cue = got["Kalman filter", "3. gap with cues shown - hidden, all agents"]  # (v - t) - (vh - th)
+    assert cue["per_seed"] == pytest.approx({0: 0.08, 1: 0.08})
+    _eval_cell(trad, "traditional-centerpoint", "cues", 0, 0.1, {"root": "/d/other", "hide_cues": False})
+    with pytest.raises(ValueError, match="row traditional-centerpoint was scored on another 'cues' dataset"):
+        paired_rows(vip, trad)
+    _eval_cell(trad, "traditional-kf", "cues", 7, 0.1, {"root": "/d/other", "hide_cues": False})
+    with pytest.raises(ValueError, match="another 'cues' dataset than the other seeds of row traditional-kf"):
+        eval_rows(trad)
+    (trad / "cells" / "eval-traditional-kf-cues-s7-0123456789" / "done.json").write_text("{broken")
+    with pytest.raises(ValueError, match="eval-traditional-kf-cues-s7-0123456789: not an eval cell's record"):
+        eval_rows(trad)
+    with pytest.raises(FileNotFoundError, match="no cells/ folder"):
+        eval_rows(tmp_path / "nowhere")
 
 
 def test_tiny_grid_runs_and_resumes(tmp_path, capsys, monkeypatch):
