@@ -175,16 +175,13 @@ def paired_rows(vip3d_folder: Path, traditional_folder: Path) -> dict[str, dict[
     """The rows of expected_outcomes with ViP3D's (``vip3d*``, ``trajectories*``) from one results folder
     and the traditional pipelines' (``traditional-*``) from another: the outcomes of a ViP3D trained on
     another config than the detector it is compared with. Both must be scored on the same datasets."""
-    vip, vip_data = eval_rows(vip3d_folder)
-    trad, trad_data = eval_rows(traditional_folder)
-    rows = {r: v for r, v in vip.items() if r.startswith(("vip3d", "trajectories"))}
-    rows.update({r: v for r, v in trad.items() if r.startswith("traditional-")})
+    rows: dict[str, dict[int, dict]] = {}
     seen: dict[str, tuple[str, dict]] = {}  # dataset tag -> (row, fingerprint) of the first row scored on it
-    for folder, found in ((vip3d_folder, vip_data), (traditional_folder, trad_data)):
-        for row, tags in found.items():
-            if row not in rows:
-                continue
-            for tag, fingerprint in tags.items():
+    for folder, prefixes in ((vip3d_folder, ("vip3d", "trajectories")), (traditional_folder, ("traditional-",))):
+        found, data = eval_rows(folder)
+        for row in (r for r in found if r.startswith(prefixes)):
+            rows[row] = found[row]
+            for tag, fingerprint in data[row].items():
                 first = seen.setdefault(tag, (f"{folder}: {row}", fingerprint))
                 if first[1] != fingerprint:
                     raise ValueError(f"{folder}: row {row} was scored on another {tag!r} dataset than {first[0]} "
@@ -193,6 +190,7 @@ def paired_rows(vip3d_folder: Path, traditional_folder: Path) -> dict[str, dict[
 
 
 def outcomes_table(outcomes: list[dict]) -> str:
+    """The Markdown of expected_outcomes' list: one line per outcome and traditional pipeline."""
     lines = ["### Expected outcomes: EPA differences paired within a seed", "",
              "Both pipelines of a seed run that seed's detector. Holds: the mean over seeds is positive and "
              "above the seed-to-seed spread (the largest std over the seeds of the difference and of each EPA "

@@ -139,7 +139,7 @@ def test_paired_rows_take_vip3d_from_one_folder_and_the_traditional_pipelines_fr
         _eval_cell(vip, "vip3d", "hidden", seed, vh, hidden)
         _eval_cell(trad, "traditional-kf", "cues", seed, t, shown)
         _eval_cell(trad, "traditional-kf", "hidden", seed, th, hidden)
-        _eval_cell(trad, "vip3d", "cues", seed, 0.0, shown)  # the other folder's ViP3D: not taken
+        _eval_cell(trad, "vip3d", "cues", seed, 0.0, {"root": "/d/elsewhere"})  # the other folder's ViP3D: not taken
     (vip / "cells" / "eval-vip3d-cues-s5-unfinished").mkdir()  # no done.json: skipped
     rows = paired_rows(vip, trad)
     assert sorted(rows) == ["traditional-kf", "traditional-kf@hidden", "vip3d", "vip3d@hidden"]
