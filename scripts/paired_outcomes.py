@@ -2,10 +2,10 @@
 traditional pipelines' from another (a ViP3D trained on another config than the detector it is
 compared with: e.g. `results/pretrained-frozen-agentmap-4800` against `results/pretrained-frozen`):
 
-    .venv/bin/python scripts/paired_outcomes.py --vip3d results/A --traditional results/B
+    .venv/bin/python scripts/paired_outcomes.py --vip3d results/A --traditional results/B [--out FILE.md]
 
-Prints each paired row's EPA per seed on all / ambiguous / cued agents and the outcomes table, as
-tables.md writes them for one folder (vip3d.experiments.tables.expected_outcomes).
+Prints (or writes to FILE.md) each paired row's EPA per seed on all / ambiguous / cued agents and the
+outcomes table, as tables.md writes them for one folder (vip3d.experiments.tables.expected_outcomes).
 """
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ from pathlib import Path
 
 from vip3d.evaluate import SUBSETS
 from vip3d.experiments.tables import expected_outcomes, outcomes_table, paired_rows
+from vip3d.files import write_text_atomic
 
 
 def epa_table(rows: dict[str, dict[int, dict]]) -> str:
@@ -33,10 +34,16 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--vip3d", required=True, type=Path, help="results folder of the ViP3D rows")
     p.add_argument("--traditional", required=True, type=Path, help="results folder of the traditional rows")
+    p.add_argument("--out", type=Path, default=None, help="Markdown file to write instead of printing")
     args = p.parse_args()
     rows = paired_rows(args.vip3d, args.traditional)
-    print(epa_table(rows))
-    print(outcomes_table(expected_outcomes(rows)))
+    text = (f"# ViP3D rows of `{args.vip3d}`, traditional rows of `{args.traditional}`\n\n"
+            f"Written by `scripts/paired_outcomes.py --vip3d {args.vip3d} --traditional {args.traditional}`.\n\n"
+            "### EPA per seed\n\n" + epa_table(rows) + "\n" + outcomes_table(expected_outcomes(rows)))
+    if args.out is None:
+        print(text)
+    else:
+        write_text_atomic(args.out, text)
 
 
 if __name__ == "__main__":
