@@ -147,6 +147,13 @@ def test_paired_rows_take_vip3d_from_one_folder_and_the_traditional_pipelines_fr
     assert got["Kalman filter", "1. ViP3D - traditional, all agents"]["per_seed"] == pytest.approx({0: 0.20, 1: 0.20})
     cue = got["Kalman filter", "3. gap with cues shown - hidden, all agents"]  # (v - t) - (vh - th)
     assert cue["per_seed"] == pytest.approx({0: 0.08, 1: 0.08})
+    script = Path(__file__).resolve().parents[3] / "scripts" / "paired_outcomes.py"
+    out = tmp_path / "paired.md"
+    subprocess.run([sys.executable, str(script), "--vip3d", str(vip), "--traditional", str(trad), "--out", str(out)],
+                   check=True)
+    text = out.read_text()
+    assert "| vip3d@hidden | all | 0.200 | 0.210 |" in text
+    assert "| 3. gap with cues shown - hidden, all agents | Kalman filter | s0 +0.080, s1 +0.080 | +0.080 ± 0.000 |" in text
     _eval_cell(trad, "traditional-centerpoint", "cues", 0, 0.1, {"root": "/d/other", "hide_cues": False})
     with pytest.raises(ValueError, match="row traditional-centerpoint was scored on another 'cues' dataset"):
         paired_rows(vip, trad)
