@@ -4,8 +4,9 @@ compared with: e.g. `results/pretrained-frozen-agentmap-4800` against `results/p
 
     .venv/bin/python scripts/paired_outcomes.py --vip3d results/A --traditional results/B [--out FILE.md]
 
-Prints (or writes to FILE.md) each paired row's EPA per seed on all / ambiguous / cued agents and the
-outcomes table, as tables.md writes them for one folder (vip3d.experiments.tables.expected_outcomes).
+Prints (or writes to FILE.md) each paired row's EPA per seed on all / ambiguous / cued agents, the
+outcomes table (vip3d.experiments.tables.expected_outcomes) and Tables 1-4 with the cue ablation over
+the seeds that finished, as tables.md writes them for one folder (result_tables).
 """
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ import argparse
 from pathlib import Path
 
 from vip3d.evaluate import SUBSETS
-from vip3d.experiments.tables import expected_outcomes, outcomes_table, paired_rows
+from vip3d.experiments.tables import expected_outcomes, outcomes_table, paired_rows, result_tables, summarise
 from vip3d.files import write_text_atomic
 
 
@@ -30,7 +31,7 @@ def epa_table(rows: dict[str, dict[int, dict]]) -> str:
 
 
 def main() -> None:
-    """Print both tables."""
+    """Print the tables."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--vip3d", required=True, type=Path, help="results folder of the ViP3D rows")
     p.add_argument("--traditional", required=True, type=Path, help="results folder of the traditional rows")
@@ -39,7 +40,9 @@ def main() -> None:
     rows = paired_rows(args.vip3d, args.traditional)
     text = (f"# ViP3D rows of `{args.vip3d}`, traditional rows of `{args.traditional}`\n\n"
             f"Written by `scripts/paired_outcomes.py --vip3d {args.vip3d} --traditional {args.traditional}`.\n\n"
-            "### EPA per seed\n\n" + epa_table(rows) + "\n" + outcomes_table(expected_outcomes(rows)))
+            "### EPA per seed\n\n" + epa_table(rows) + "\n" + outcomes_table(expected_outcomes(rows)) + "\n"
+            "## Tables over the seeds that finished (each cell: mean ± std (seeds; agents))\n\n"
+            + result_tables({row: summarise(list(seeds.values())) for row, seeds in rows.items()}))
     if args.out is None:
         print(text)
     else:

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from vip3d.evaluate import POPULATION, SUBSETS
+from vip3d.experiments.options import OTHER_MODELS
 from vip3d.metrics.epa import EPACounts
 
 METRICS = ("minADE", "minADE_full", "minFDE", "MR", "EPA")
@@ -138,6 +139,8 @@ def expected_outcomes(rows: dict[str, dict[int, dict]]) -> list[dict]:
 
 #: an eval cell's name: its row's label, the dataset tag and the seed (GridCells.evaluate)
 _EVAL_NAME = re.compile(r"^(?P<label>.+)-(?P<data>cues|hidden)-s(?P<seed>\d+)$")
+#: eval cells whose row the grid names otherwise (Tables 3-4's traditional pipelines run the CenterPoint tracker)
+_EVAL_ROW = {f"traditional-centerpoint-{row}": f"traditional-{row}" for _, row in OTHER_MODELS}
 
 
 def eval_rows(folder: Path) -> tuple[dict[str, dict[int, dict]], dict[str, dict[str, dict]]]:
@@ -163,7 +166,7 @@ def eval_rows(folder: Path) -> tuple[dict[str, dict[int, dict]], dict[str, dict[
         m = _EVAL_NAME.match(name)
         if m is None:
             raise ValueError(f"{cell_dir / 'cell.json'}: eval cell name {name!r} is not LABEL-(cues|hidden)-sSEED")
-        row = m["label"] + ("" if m["data"] == "cues" else "@hidden")
+        row = _EVAL_ROW.get(m["label"], m["label"]) + ("" if m["data"] == "cues" else "@hidden")
         rows.setdefault(row, {})[int(m["seed"])] = result
         if data.setdefault(row, {}).setdefault(m["data"], fingerprint) != fingerprint:
             raise ValueError(f"{cell_dir}: scored on another {m['data']!r} dataset than the other seeds of row "
@@ -275,7 +278,8 @@ def _footing(report: dict) -> str:
 
 
 def format_tables(summary: dict, report: dict) -> str:
-    """The Markdown of Tables 1-4 and the cue ablation."""
+    """The Markdown of tables.md: its header, Tables 1-4 and the cue ablation (result_tables), the
+    expected outcomes, the wall time and the cells that did not finish."""
     head = (f"# ViP3D on SimScenes: preset {report['preset']}, seeds {report['seeds']}\n\n"
             "Each cell: mean ± std over seeds (number of seeds that finished); metrics averaged over vehicle "
             f"and pedestrian; horizon {report['eval_future_steps']} keyframes; EPA with alpha 0.5 and 2 m "
@@ -283,6 +287,18 @@ def format_tables(summary: dict, report: dict) -> str:
             "over seeds): minADE over every matched GT agent with at least one annotated future step, as ViP3D's "
             "reference code; minADE_full, minFDE and MR over the matched agents with a full future; EPA over the GT "
             "agents with a full future.\n\n" + _footing(report))
+    failed = sorted({f"- {k}: {v.get('reason')}" for k, v in report["cells"].items() if v.get("status") == "failed"})
+    tail = ("\n### Cells that did not finish\n\n" + "\n".join(failed) + "\n") if failed else ""
+    parts = [result_tables(summary)]
+    if report.get("outcomes"):
+        parts.append(outcomes_table(report["outcomes"]))
+    parts.append(_wall_time_table(report["cells"]))
+    return head + "\n".join(parts) + tail
+
+
+def result_tables(summary: dict) -> str:
+    """The Markdown of Tables 1-4, where EPA comes from, the cue ablation and cue supervision, from
+    ``summary`` (row -> summarise of its seeds); a row not in it reads as "–"."""
     t1 = _table("Table 1: traditional pipeline vs ViP3D",
                 [("Traditional (detector -> Kalman filter -> predictor)", "traditional-kf"),
                  ("Traditional (detector -> CenterPoint tracker -> predictor)", "traditional-centerpoint"),
@@ -326,10 +342,4 @@ def format_tables(summary: dict, report: dict) -> str:
     amb = _table("Cue ablation: agents whose intent is ambiguous from motion", cue_rows, summary, subset="ambiguous")
     cued = _table("Cue ablation: ambiguous agents that show a cue (turn signal on, pedestrian head yaw)", cue_rows,
                   summary, subset="cued")
-    failed = sorted({f"- {k}: {v.get('reason')}" for k, v in report["cells"].items() if v.get("status") == "failed"})
-    tail = ("\n### Cells that did not finish\n\n" + "\n".join(failed) + "\n") if failed else ""
-    parts = [t1 + "\n" + where, t2, t3, t4, cues, amb, cued, sup]
-    if report.get("outcomes"):
-        parts.append(outcomes_table(report["outcomes"]))
-    parts.append(_wall_time_table(report["cells"]))
-    return head + "\n".join(parts) + tail
+    return "\n".join([t1 + "\n" + where, t2, t3, t4, cues, amb, cued, sup])

@@ -140,9 +140,10 @@ def test_paired_rows_take_vip3d_from_one_folder_and_the_traditional_pipelines_fr
         _eval_cell(trad, "traditional-kf", "cues", seed, t, shown)
         _eval_cell(trad, "traditional-kf", "hidden", seed, th, hidden)
         _eval_cell(trad, "vip3d", "cues", seed, 0.0, {"root": "/d/elsewhere"})  # the other folder's ViP3D: not taken
+        _eval_cell(trad, "traditional-centerpoint-goal", "cues", seed, t / 2, shown)  # Table 3's row "traditional-goal"
     (vip / "cells" / "eval-vip3d-cues-s5-unfinished").mkdir()  # no done.json: skipped
     rows = paired_rows(vip, trad)
-    assert sorted(rows) == ["traditional-kf", "traditional-kf@hidden", "vip3d", "vip3d@hidden"]
+    assert sorted(rows) == ["traditional-goal", "traditional-kf", "traditional-kf@hidden", "vip3d", "vip3d@hidden"]
     got = {(o["traditional"], o["outcome"]): o for o in expected_outcomes(rows)}
     assert got["Kalman filter", "1. ViP3D - traditional, all agents"]["per_seed"] == pytest.approx({0: 0.20, 1: 0.20})
     cue = got["Kalman filter", "3. gap with cues shown - hidden, all agents"]  # (v - t) - (vh - th)
@@ -154,6 +155,10 @@ def test_paired_rows_take_vip3d_from_one_folder_and_the_traditional_pipelines_fr
     text = out.read_text()
     assert "| vip3d@hidden | all | 0.200 | 0.210 |" in text
     assert "| 3. gap with cues shown - hidden, all agents | Kalman filter | s0 +0.080, s1 +0.080 | +0.080 ± 0.000 |" in text
+    # Table 1 over the two seeds: ViP3D (0.30, 0.32) and the Kalman filter (0.10, 0.12), the grid's own rows
+    assert "| ViP3D (queries) | – | – | – | – | 0.310 ± 0.014 (2) | – | – |" in text
+    assert "| Traditional (detector -> Kalman filter -> predictor) | – | – | – | – | 0.110 ± 0.014 (2) | – | – |" in text
+    assert "| Goal (TNT): traditional | – | – | – | – | 0.055 ± 0.007 (2) |" in text
     _eval_cell(trad, "traditional-centerpoint", "cues", 0, 0.1, {"root": "/d/other", "hide_cues": False})
     with pytest.raises(ValueError, match="row traditional-centerpoint was scored on another 'cues' dataset"):
         paired_rows(vip, trad)
