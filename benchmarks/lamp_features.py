@@ -1,0 +1,240 @@
+"""Where is the lamp lost? Linear probes of the cue at the lamp itself: pixels, then the frozen FPN.
+
+`vip3d probe` reads the cue from a detector's or ViP3D's agent queries (results/perception/,
+results/pretrained-frozen-agentmap-4800/). This asks the two questions before the queries, with the
+ground-truth boxes, so no detection, tracking or motion enters:
+
+    pixels    the model's own input images (normalised, 400x112 on cpu-small) in a PATCH x PATCH
+              patch around the projection of each lamp point of the GT box: is the cue in the
+              pixels at this resolution at all?
+    fpn0      the finest FPN level (stride 4) bilinear at the same points (the DETR3D head's own
+              sampler, ``sample_multiview``): does the frozen backbone keep it?
+    fpn_all   every FPN level at the same points.
+    centre    every FPN level at the box centre alone (what a one-point DETR3D query samples).
+
+Lamp points: where SimScenes' car model puts them (``car_lamp_units``, after renderers/assets.py's
+``car_soup``): the four indicators (front and rear corners) and the two brake lights, at lamp
+height; pedestrians: the head (the box's top keypoint, ``BOX_KEYPOINTS``). Each point is averaged
+over the cameras that see it; a point no camera sees is zeros. Samples: every GT car (trucks and buses,
+13% of the vehicles, have their lamps elsewhere: left out) and pedestrian within 50 m of the ego with
+a cue record, every keyframe of the fit and eval splits; probes and
+bands as `vip3d probe`'s (``vip3d.probe.probe_task``: class-balanced logistic regression fitted on
+the fit split, balanced accuracy on the eval split). Run it on a `--hide-cues` dataset for the
+control: lamps dark, the pixel probe should fall to chance.
+
+    .venv/bin/python benchmarks/lamp_features.py --checkpoint weights/perception-cpu-small-cues.pt \\
+        --data /work/data/small [--feature-cache /work/cache] [--max-scenes N] [--threads 1] [--out F.json]
+
+``--feature-cache``: read the FPN levels from a `vip3d train --feature-cache` folder of the same
+weights (computed and written there where missing), as the frozen grid's trainings do.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from vip3d.checkpoint import load_checkpoint
+from vip3d.data.dataset import scene_frames
+from vip3d.data.ground_truth import GroundTruth
+from vip3d.data.nuscenes_reader import NuScenesReader
+from vip3d.data.splits import split_scene_names
+from vip3d.feature_cache import FeatureCache, FrozenFeatures
+from vip3d.files import write_text_atomic
+from vip3d.model.detr3d_head import BOX_KEYPOINTS, MIN_DEPTH_M, project_points, sample_multiview
+from vip3d.probe import BANDS, MAX_RANGE_M, TASKS, agent_labels, probe_task, watch_traffic_rad
+
+PATCH = 5  # [px] side of the pixel patch around each lamp point (a lit lamp: 3-12 px at 15-30 m)
+HEAD = BOX_KEYPOINTS[5:6]  # the top: a pedestrian's head
+
+
+def car_lamp_units(w: float, h: float) -> tuple[tuple[float, float, float], ...]:
+    """The centres of a SimScenes car's four indicators (front left / right, rear left / right) and
+    two brake lights (rear left / right), in box units (x along the length, y the width, z the height,
+    from the centre): renderers/assets.py's ``car_soup`` puts the lamps 0.06-0.22 m below the body's
+    top (0.55 h above its bottom), the indicators in the outer 0.16 m of each corner, the brake lights
+    0.17-0.45 m in from the sides in the cluster's lower half (the tail lights above them)."""
+    top = 0.05 * h  # the body's top above the box centre [m]
+    z, zb = (top - 0.14) / h, (top - 0.18) / h
+    ind, brake = 0.5 - 0.08 / w, 0.5 - 0.31 / w
+    return ((0.5, ind, z), (0.5, -ind, z), (-0.5, ind, z), (-0.5, -ind, z), (-0.5, brake, zb), (-0.5, -brake, zb))
+
+
+PROBED = ("indicator", "brake", "head")
+PROBED_CATEGORIES = ("vehicle.car", "human.pedestrian.adult")
+
+
+def ego_boxes(agents: list, T_global_ego: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Centres (A, 3) [m], sizes (A, 3) w, l, h [m] and yaws (A,) [rad] of GT ``agents`` in the ego frame."""
+    inv = np.linalg.inv(T_global_ego)
+    centre = np.array([a.translation for a in agents], dtype=np.float64).reshape(-1, 3) @ inv[:3, :3].T + inv[:3, 3]
+    ego_yaw = np.arctan2(T_global_ego[1, 0], T_global_ego[0, 0])
+    yaw = np.array([a.yaw for a in agents], dtype=np.float64) - ego_yaw
+    size = np.array([a.size_wlh for a in agents], dtype=np.float64).reshape(-1, 3)
+    return centre, size, yaw
+
+
+def box_points(centre: np.ndarray, size: np.ndarray, yaw: np.ndarray, units) -> np.ndarray:
+    """(A, K, 3) ego points [m] of keypoints ``units`` (K, 3) [box units: x along the length, y the
+    width, z the height, from the centre] of each box."""
+    u = np.asarray(units, dtype=np.float64)[None]  # (1, K, 3)
+    lx, ly, lz = u[..., 0] * size[:, 1:2], u[..., 1] * size[:, 0:1], u[..., 2] * size[:, 2:3]
+    cos, sin = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    return centre[:, None] + np.stack([cos * lx - sin * ly, sin * lx + cos * ly, lz], axis=-1)
+
+
+def pixel_patches(images: torch.Tensor, points: torch.Tensor, ego_to_image: torch.Tensor, patch: int = PATCH) -> torch.Tensor:
+    """(P, 3 * patch * patch) pixels of ``images`` (N, 3, H, W) around each ego point (P, 3), averaged
+    over the cameras whose image holds the point; zeros where none does."""
+    n, c, h, w = images.shape
+    uv, depth = project_points(points[None].float(), ego_to_image[None].float())  # (1, N, P, 2), (1, N, P)
+    uv, depth = uv[0], depth[0]
+    col, row = uv[..., 0].floor().long(), uv[..., 1].floor().long()  # the pixel holding the point
+    seen = (depth > MIN_DEPTH_M) & (col >= 0) & (col < w) & (row >= 0) & (row < h)  # (N, P)
+    half = patch // 2
+    padded = torch.nn.functional.pad(images, (half, half, half, half))
+    out = images.new_zeros(points.shape[0], c * patch * patch)
+    views = seen.sum(dim=0)
+    for cam, p in zip(*torch.nonzero(seen, as_tuple=True)):
+        r, q = int(row[cam, p]), int(col[cam, p])
+        out[p] += padded[cam, :, r:r + patch, q:q + patch].reshape(-1)
+    return out / views.clamp_min(1)[:, None]
+
+
+def level_features(levels: list[torch.Tensor], points: torch.Tensor, ego_to_image: torch.Tensor,
+                   image_hw: tuple[int, int]) -> list[torch.Tensor]:
+    """Per FPN level, (P, C) features bilinear at ego points (P, 3) (the DETR3D head's sampler,
+    averaged over the cameras that see a point)."""
+    out = []
+    for level in range(len(levels)):
+        weights = points.new_zeros(1, points.shape[0], len(levels), dtype=torch.float32)
+        weights[..., level] = 1.0
+        one = [f if i == level else f[:, :, :, :1, :1] for i, f in enumerate(levels)]  # zero weight: no copy
+        out.append(sample_multiview(one, points[None].float(), ego_to_image[None].float(), image_hw, weights)[0])
+    return out
+
+
+def collect(model, cfg, reader, gt, scenes: list[str], source, watch_rad: float, progress: bool) -> list[dict]:
+    """One sample per GT agent with a cue label within MAX_RANGE_M, every keyframe of ``scenes``."""
+    samples = []
+    frames = 0
+    with torch.no_grad():
+        for frame in scene_frames(reader, "all", cfg.data, scenes=scenes):
+            info = reader.sample(frame.sample_token[0])
+            T = frame.T_global_ego[0].double().numpy()
+            agents = [a for a in gt.agents(info.token) if a.cue is not None and a.category in PROBED_CATEGORIES]
+            keep = []
+            for a in agents:
+                labels = agent_labels(a.label, a.category, a.cue, None, a.yaw, info.location, watch_rad)
+                labels = {k: v for k, v in labels.items() if k in PROBED}
+                dist = float(np.linalg.norm(np.asarray(a.translation[:2]) - T[:2, 3]))
+                if labels and dist < MAX_RANGE_M:
+                    keep.append((a, labels, dist))
+            frames += 1
+            if not keep:
+                continue
+            levels = source(frame.images)  # per level (1, N, C, h, w) float32
+            centre, size, yaw = ego_boxes([a for a, _, _ in keep], T)
+            units = [car_lamp_units(float(a.size_wlh[0]), float(a.size_wlh[2])) if a.label == 0 else HEAD
+                     for a, _, _ in keep]
+            pts = [torch.as_tensor(box_points(centre[k:k + 1], size[k:k + 1], yaw[k:k + 1], units[k])[0])
+                   for k in range(len(keep))]
+            every = torch.cat([*pts, torch.as_tensor(centre)])  # each agent's points, then the centres
+            e2i, hw = frame.ego_to_image[0], tuple(frame.images.shape[-2:])
+            at = level_features(levels, every, e2i, hw)  # per level (P, C)
+            pixels = pixel_patches(frame.images[0], every, e2i)
+            start = 0
+            for k, (a, labels, dist) in enumerate(keep):
+                rows = slice(start, start + len(pts[k]))
+                start += len(pts[k])
+                c = len(every) - len(keep) + k  # its centre's row
+                samples.append({
+                    "scene": info.scene_name, "label": a.label, "distance_m": dist, "labels": labels,
+                    "pixels": pixels[rows].reshape(-1).numpy(), "fpn0": at[0][rows].reshape(-1).numpy(),
+                    "fpn_all": torch.cat([f[rows] for f in at], dim=-1).reshape(-1).numpy(),
+                    "centre": torch.cat([f[c] for f in at]).numpy()})
+            if progress and frames % 100 == 0:
+                print(f"  {frames} frames, {len(samples)} samples", file=sys.stderr, flush=True)
+    return samples
+
+
+FEATURE_SETS = ("pixels", "fpn0", "fpn_all", "centre")
+
+
+def report(fit: list[dict], evaluate: list[dict], l2: float) -> dict:
+    """task -> band -> ``probe_task`` over the four feature sets."""
+    out = {}
+    for name in PROBED:
+        task, bands = TASKS[name], {}
+        for band, lo, hi in BANDS:
+            sets = []
+            for samples in (fit, evaluate):
+                sel = [s for s in samples if name in s["labels"] and lo <= s["distance_m"] < hi]
+                feats = {f: np.array([s[f] for s in sel], dtype=np.float64).reshape(len(sel), -1) for f in FEATURE_SETS}
+                sets.append((feats, np.array([s["labels"][name] for s in sel], dtype=np.int64)))
+            (ff, yf), (fe, ye) = sets
+            if len(yf) and len(ye):
+                bands[band] = probe_task(ff, yf, fe, ye, task.classes, l2)
+        out[name] = {"classes": list(task.classes), "bands": bands}
+    return out
+
+
+def table(tasks: dict) -> str:
+    """Markdown: per task and band, eval n, chance and each feature set's balanced accuracy."""
+    lines = ["| task | band [m] | eval n (per class) | chance | " + " | ".join(FEATURE_SETS) + " |",
+             "|---|---|---|---:|" + "---:|" * len(FEATURE_SETS)]
+    for name, t in tasks.items():
+        for band, r in t["bands"].items():
+            counts = "/".join(str(v) for v in r["eval_counts"].values())
+            accs = ["–" if r.get(f) is None else f"{r[f]['balanced_accuracy']:.2f}" for f in FEATURE_SETS]
+            chance = "–" if r["chance"] is None else f"{r['chance']:.2f}"
+            lines.append(f"| {name} | {band} | {r['eval_n']} ({counts}) | {chance} | " + " | ".join(accs) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--checkpoint", required=True, type=Path, help="perception weights or a ViP3D checkpoint")
+    p.add_argument("--data", required=True, type=Path, help="SimScenes dataset root (with simscenes_cues.json)")
+    p.add_argument("--feature-cache", type=Path, default=None, help="a feature cache folder of the same weights")
+    p.add_argument("--split-fit", default="train")
+    p.add_argument("--split-eval", default="val")
+    p.add_argument("--max-scenes", type=int, default=None, help="at most this many scenes of each split")
+    p.add_argument("--l2", type=float, default=1e-2, help="the probes' L2 penalty (vip3d probe's default)")
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--out", type=Path, default=None, help="report JSON to write")
+    args = p.parse_args()
+    torch.set_num_threads(args.threads)
+    t0 = time.perf_counter()
+    reader = NuScenesReader(args.data)
+    if not reader.cues:
+        sys.exit(f"{args.data}: no cue tables (simscenes_cues.json): a SimScenes dataset is needed")
+    model, cfg = load_checkpoint(args.checkpoint, "cpu")
+    model.eval()
+    source = FrozenFeatures(model) if args.feature_cache is None else FeatureCache(args.feature_cache, model)
+    watch_rad, _ = watch_traffic_rad(reader.meta_dir)
+    gt = GroundTruth(reader, future_steps=1)
+    scenes = {role: split_scene_names(reader, split)[:args.max_scenes]
+              for role, split in (("fit", args.split_fit), ("eval", args.split_eval))}
+    fit = collect(model, cfg, reader, gt, scenes["fit"], source, watch_rad, True)
+    evaluate = collect(model, cfg, reader, gt, scenes["eval"], source, watch_rad, True)
+    tasks = report(fit, evaluate, args.l2)
+    print(f"lamp probes: {args.checkpoint} on {args.data}: fit {len(scenes['fit'])} scenes ({len(fit)} samples), "
+          f"eval {len(scenes['eval'])} ({len(evaluate)}); {time.perf_counter() - t0:.0f} s, {args.threads} thread(s)")
+    print(table(tasks))
+    if args.out is not None:
+        meta = {"checkpoint": str(args.checkpoint), "data": str(args.data), "scenes": scenes, "patch_px": PATCH,
+                "categories": PROBED_CATEGORIES, "head_point_box_units": HEAD, "l2": args.l2,
+                "feature_dims": {name: {f: next((int(x[f].shape[0]) for x in fit if x["label"] == label), None)
+                                        for f in FEATURE_SETS} for label, name in ((0, "vehicle"), (1, "pedestrian"))},
+                "seconds": time.perf_counter() - t0, "threads": args.threads}
+        write_text_atomic(args.out, json.dumps({"meta": meta, "tasks": tasks}, indent=1))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,72 @@
+"""benchmarks/lamp_features.py: its lamp points sit on SimScenes' car lamps, its boxes go into the ego
+frame, and its pixel patches are the pixels around a point's projection."""
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from renderers.assets import car_soup
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def bench():
+    spec = importlib.util.spec_from_file_location("lamp_features_bench", REPO / "benchmarks" / "lamp_features.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize("wlh", [(1.9, 4.5, 1.5), (1.7, 3.9, 1.4), (2.0, 5.0, 1.8)])
+def test_car_lamp_points_are_the_centres_of_the_rendered_car_lamps(bench, wlh):
+    w, l, h = wlh
+    soup = car_soup(w, l, h, (0.5, 0.5, 0.5))
+    centres: dict[str, list[np.ndarray]] = {}
+    for start, stop, group in soup.lamp_parts:
+        p = soup.positions[start:stop]
+        centres.setdefault(group, []).append((p.min(axis=0) + p.max(axis=0)) / 2)
+    points = bench.box_points(np.zeros((1, 3)), np.array([[w, l, h]]), np.zeros(1), bench.car_lamp_units(w, h))[0]
+    # front left / right indicator, rear left / right indicator, rear left / right brake light
+    groups = ("indicator_left", "indicator_right", "indicator_left", "indicator_right", "brake", "brake")
+    for point, group in zip(points, groups):
+        gap = min(np.linalg.norm(point - c) for c in centres[group])
+        # the lamp's centre but for its depth along the car (0.08 m: the point is on the lamp's outer face)
+        assert gap < 0.1, (group, point, centres[group])
+        nearest = min(centres[group], key=lambda c: np.linalg.norm(point - c))
+        assert np.abs(point[1:] - nearest[1:]).max() < 0.03  # across and up: on the lamp's face
+
+
+def test_ego_boxes_undo_the_ego_pose(bench):
+    class Agent:
+        translation = np.array([12.0, 7.0, 1.0])
+        size_wlh = np.array([1.9, 4.5, 1.5])
+        yaw = 1.0
+
+    T = np.eye(4)
+    c, s = np.cos(0.4), np.sin(0.4)
+    T[:3, :3] = [[c, -s, 0], [s, c, 0], [0, 0, 1]]
+    T[:3, 3] = [10.0, 5.0, 0.0]
+    centre, size, yaw = bench.ego_boxes([Agent()], T)
+    back = T[:3, :3] @ centre[0] + T[:3, 3]
+    assert back == pytest.approx(Agent.translation)
+    assert yaw[0] == pytest.approx(0.6)
+    assert size[0] == pytest.approx(Agent.size_wlh)
+
+
+def test_pixel_patches_are_the_pixels_around_the_projection_averaged_over_the_cameras_that_see_it(bench):
+    images = torch.arange(2 * 3 * 20 * 30, dtype=torch.float32).reshape(2, 3, 20, 30)
+    K = torch.tensor([[10.0, 0, 15], [0, 10.0, 10], [0, 0, 1]])
+    # camera 0 looks along ego +x (optical z = ego x, u = -y, v = -z); camera 1 the same but shifted 0.2 m to the left
+    R = torch.tensor([[0.0, -1, 0], [0, 0, -1], [1, 0, 0]])
+    e2i = torch.stack([K @ torch.cat([R, torch.zeros(3, 1)], 1),
+                       K @ torch.cat([R, (-R @ torch.tensor([0.0, 0.2, 0]))[:, None]], 1)])
+    point = torch.tensor([[2.0, -0.3, 0.1]])  # camera 0: u = 15 + 10 * 0.3 / 2 = 16.5, v = 10 - 0.5 = 9.5
+    got = bench.pixel_patches(images, point, e2i, patch=3)
+    # camera 1 sees it at u = 15 + 10 * 0.5 / 2 = 17.5: pixels (row 9, col 16) and (row 9, col 17), each 3 x 3
+    want = (images[0, :, 8:11, 15:18] + images[1, :, 8:11, 16:19]).reshape(-1) / 2
+    assert got[0] == pytest.approx(want)
+    behind = bench.pixel_patches(images, torch.tensor([[-2.0, 0.0, 0.0]]), e2i, patch=3)
+    assert torch.count_nonzero(behind) == 0  # no camera sees it: zeros
