@@ -12,6 +12,13 @@ ground-truth boxes, so no detection, tracking or motion enters:
     fpn_all   every FPN level at the same points.
     centre    every FPN level at the box centre alone (what a one-point DETR3D query samples).
 
+With ``--detections`` the checkpoint's detector runs too (as `vip3d probe --source detections`), only
+GT agents it matches (same class, <= 2 m) are kept, and two more sets are probed on the same samples:
+
+    fpn_pred  every FPN level at the lamp points of the *detected* box (its centre, size and yaw:
+              where the head's keypoints land, give or take its refinement)
+    queries   the detection's agent query (what `vip3d probe --source detections` reads)
+
 Lamp points: where SimScenes' car model puts them (``car_lamp_units``, after renderers/assets.py's
 ``car_soup``): the four indicators (front and rear corners) and the two brake lights, at lamp
 height; pedestrians: the head (the box's top keypoint, ``BOX_KEYPOINTS``). Each point is averaged
@@ -23,7 +30,8 @@ the fit split, balanced accuracy on the eval split). Run it on a `--hide-cues` d
 control: lamps dark, the pixel probe should fall to chance.
 
     .venv/bin/python benchmarks/lamp_features.py --checkpoint weights/perception-cpu-small-cues.pt \\
-        --data /work/data/small [--feature-cache /work/cache] [--max-scenes N] [--threads 1] [--out F.json]
+        --data /work/data/small [--detections] [--feature-cache /work/cache] [--max-scenes N] [--bands 0-30,all]
+        [--threads 1] [--out F.json]
 
 ``--feature-cache``: read the FPN levels from a `vip3d train --feature-cache` folder of the same
 weights (computed and written there where missing), as the frozen grid's trainings do.
@@ -47,7 +55,9 @@ from vip3d.data.splits import split_scene_names
 from vip3d.feature_cache import FeatureCache, FrozenFeatures
 from vip3d.files import write_text_atomic
 from vip3d.model.detr3d_head import BOX_KEYPOINTS, MIN_DEPTH_M, project_points, sample_multiview
-from vip3d.probe import BANDS, MAX_RANGE_M, TASKS, agent_labels, probe_task, watch_traffic_rad
+from vip3d.metrics.epa import match_agents
+from vip3d.predict import DETECTION_MIN_SCORE, DetectionPipeline
+from vip3d.probe import BANDS, MATCH_THRESHOLD_M, MAX_RANGE_M, TASKS, agent_labels, probe_task, watch_traffic_rad
 
 PATCH = 5  # [px] side of the pixel patch around each lamp point (a lit lamp: 3-12 px at 15-30 m)
 HEAD = BOX_KEYPOINTS[5:6]  # the top: a pedestrian's head
@@ -119,8 +129,28 @@ def level_features(levels: list[torch.Tensor], points: torch.Tensor, ego_to_imag
     return out
 
 
-def collect(model, cfg, reader, gt, scenes: list[str], source, watch_rad: float, progress: bool) -> list[dict]:
-    """One sample per GT agent with a cue label within MAX_RANGE_M, every keyframe of ``scenes``."""
+def matched_detections(detector: DetectionPipeline, frame, agents: list, centre: np.ndarray):
+    """Per agent (ego ``centre`` (A, 3)), the detection of its class matched to it (Hungarian, <=
+    MATCH_THRESHOLD_M: `vip3d probe`'s rule) as (box (9,) ego [x, y, z, w, l, h, yaw, vx, vy], query (C,)),
+    or None."""
+    pred = detector.detect(frame, trajectories=False)
+    boxes, labels = pred.boxes.double().numpy(), pred.labels.numpy()
+    queries = pred.query_features.float().numpy()
+    out: list = [None] * len(agents)
+    for label in (0, 1):
+        gi = [k for k, a in enumerate(agents) if a.label == label]
+        pi = np.flatnonzero(labels == label)
+        match = match_agents(boxes[pi, :2], centre[gi, :2], MATCH_THRESHOLD_M)
+        for g, m in zip(gi, match):
+            if m >= 0:
+                out[g] = (boxes[pi[m]], queries[pi[m]])
+    return out
+
+
+def collect(model, cfg, reader, gt, scenes: list[str], source, watch_rad: float, progress: bool,
+            detector: DetectionPipeline | None = None) -> list[dict]:
+    """One sample per GT agent with a cue label within MAX_RANGE_M, every keyframe of ``scenes`` (with
+    a ``detector``: only the agents it matches, with its box's lamp features and its query)."""
     samples = []
     frames = 0
     with torch.no_grad():
@@ -148,34 +178,53 @@ def collect(model, cfg, reader, gt, scenes: list[str], source, watch_rad: float,
             e2i, hw = frame.ego_to_image[0], tuple(frame.images.shape[-2:])
             at = level_features(levels, every, e2i, hw)  # per level (P, C)
             pixels = pixel_patches(frame.images[0], every, e2i)
+            found = pred_at = None
+            if detector is not None:
+                found = matched_detections(detector, frame, [a for a, _, _ in keep], centre)
+                pred_pts = [torch.zeros(len(pts[k]), 3, dtype=torch.float64) if f is None else torch.as_tensor(
+                    box_points(f[0][None, :3], f[0][None, [3, 4, 5]], f[0][None, 6], car_lamp_units(
+                        float(f[0][3]), float(f[0][5])) if keep[k][0].label == 0 else HEAD)[0])
+                    for k, f in enumerate(found)]
+                pred_at = level_features(levels, torch.cat(pred_pts), e2i, hw)
             start = 0
             for k, (a, labels, dist) in enumerate(keep):
                 rows = slice(start, start + len(pts[k]))
                 start += len(pts[k])
+                if found is not None and found[k] is None:
+                    continue  # the detector missed it
                 c = len(every) - len(keep) + k  # its centre's row
-                samples.append({
+                sample = {
                     "scene": info.scene_name, "label": a.label, "distance_m": dist, "labels": labels,
                     "pixels": pixels[rows].reshape(-1).numpy(), "fpn0": at[0][rows].reshape(-1).numpy(),
                     "fpn_all": torch.cat([f[rows] for f in at], dim=-1).reshape(-1).numpy(),
-                    "centre": torch.cat([f[c] for f in at]).numpy()})
+                    "centre": torch.cat([f[c] for f in at]).numpy()}
+                if found is not None:
+                    sample["fpn_pred"] = torch.cat([f[rows] for f in pred_at], dim=-1).reshape(-1).numpy()
+                    sample["queries"] = found[k][1]
+                samples.append(sample)
             if progress and frames % 100 == 0:
                 print(f"  {frames} frames, {len(samples)} samples", file=sys.stderr, flush=True)
     return samples
 
 
 FEATURE_SETS = ("pixels", "fpn0", "fpn_all", "centre")
+DETECTION_SETS = ("fpn_pred", "queries")
 
 
-def report(fit: list[dict], evaluate: list[dict], l2: float) -> dict:
-    """task -> band -> ``probe_task`` over the four feature sets."""
+def report(fit: list[dict], evaluate: list[dict], l2: float, bands_kept: tuple[str, ...] | None = None,
+           feature_sets: tuple[str, ...] = FEATURE_SETS) -> dict:
+    """task -> band -> ``probe_task`` over ``feature_sets`` (the bands named in ``bands_kept``:
+    all of ``BANDS`` when None)."""
     out = {}
     for name in PROBED:
         task, bands = TASKS[name], {}
         for band, lo, hi in BANDS:
+            if bands_kept is not None and band not in bands_kept:
+                continue
             sets = []
             for samples in (fit, evaluate):
                 sel = [s for s in samples if name in s["labels"] and lo <= s["distance_m"] < hi]
-                feats = {f: np.array([s[f] for s in sel], dtype=np.float64).reshape(len(sel), -1) for f in FEATURE_SETS}
+                feats = {f: np.array([s[f] for s in sel], dtype=np.float64).reshape(len(sel), -1) for f in feature_sets}
                 sets.append((feats, np.array([s["labels"][name] for s in sel], dtype=np.int64)))
             (ff, yf), (fe, ye) = sets
             if len(yf) and len(ye):
@@ -184,14 +233,14 @@ def report(fit: list[dict], evaluate: list[dict], l2: float) -> dict:
     return out
 
 
-def table(tasks: dict) -> str:
+def table(tasks: dict, sets: tuple[str, ...] = FEATURE_SETS) -> str:
     """Markdown: per task and band, eval n, chance and each feature set's balanced accuracy."""
-    lines = ["| task | band [m] | eval n (per class) | chance | " + " | ".join(FEATURE_SETS) + " |",
-             "|---|---|---|---:|" + "---:|" * len(FEATURE_SETS)]
+    lines = ["| task | band [m] | eval n (per class) | chance | " + " | ".join(sets) + " |",
+             "|---|---|---|---:|" + "---:|" * len(sets)]
     for name, t in tasks.items():
         for band, r in t["bands"].items():
             counts = "/".join(str(v) for v in r["eval_counts"].values())
-            accs = ["–" if r.get(f) is None else f"{r[f]['balanced_accuracy']:.2f}" for f in FEATURE_SETS]
+            accs = ["–" if r.get(f) is None else f"{r[f]['balanced_accuracy']:.2f}" for f in sets]
             chance = "–" if r["chance"] is None else f"{r['chance']:.2f}"
             lines.append(f"| {name} | {band} | {r['eval_n']} ({counts}) | {chance} | " + " | ".join(accs) + " |")
     return "\n".join(lines) + "\n"
@@ -202,36 +251,55 @@ def main() -> None:
     p.add_argument("--checkpoint", required=True, type=Path, help="perception weights or a ViP3D checkpoint")
     p.add_argument("--data", required=True, type=Path, help="SimScenes dataset root (with simscenes_cues.json)")
     p.add_argument("--feature-cache", type=Path, default=None, help="a feature cache folder of the same weights")
+    p.add_argument("--detections", action="store_true",
+                   help="run the detector too: keep the GT agents it matches, probe its box's lamps and its queries")
+    p.add_argument("--min-score", type=float, default=DETECTION_MIN_SCORE,
+                   help=f"--detections: keep detections scoring at least this (default {DETECTION_MIN_SCORE})")
     p.add_argument("--split-fit", default="train")
     p.add_argument("--split-eval", default="val")
     p.add_argument("--max-scenes", type=int, default=None, help="at most this many scenes of each split")
     p.add_argument("--l2", type=float, default=1e-2, help="the probes' L2 penalty (vip3d probe's default)")
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--bands", default=None,
+                   help="comma-separated bands to probe (default every one of vip3d probe's: "
+                        + ", ".join(b for b, _, _ in BANDS) + "); each probe of 3000 features takes minutes")
     p.add_argument("--out", type=Path, default=None, help="report JSON to write")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     t0 = time.perf_counter()
+    bands = None if args.bands is None else tuple(b.strip() for b in args.bands.split(","))
+    unknown = sorted(set(bands or ()) - {b for b, _, _ in BANDS})
+    if unknown:
+        sys.exit(f"--bands: unknown band(s) {', '.join(unknown)}; choose from {', '.join(b for b, _, _ in BANDS)}")
     reader = NuScenesReader(args.data)
     if not reader.cues:
         sys.exit(f"{args.data}: no cue tables (simscenes_cues.json): a SimScenes dataset is needed")
     model, cfg = load_checkpoint(args.checkpoint, "cpu")
     model.eval()
     source = FrozenFeatures(model) if args.feature_cache is None else FeatureCache(args.feature_cache, model)
+    detector = None
+    sets = FEATURE_SETS
+    if args.detections:
+        model.use_feature_source(source)  # the detector reads the same (cached) features
+        detector, sets = DetectionPipeline(model, args.min_score), FEATURE_SETS + DETECTION_SETS
     watch_rad, _ = watch_traffic_rad(reader.meta_dir)
     gt = GroundTruth(reader, future_steps=1)
     scenes = {role: split_scene_names(reader, split)[:args.max_scenes]
               for role, split in (("fit", args.split_fit), ("eval", args.split_eval))}
-    fit = collect(model, cfg, reader, gt, scenes["fit"], source, watch_rad, True)
-    evaluate = collect(model, cfg, reader, gt, scenes["eval"], source, watch_rad, True)
-    tasks = report(fit, evaluate, args.l2)
+    fit = collect(model, cfg, reader, gt, scenes["fit"], source, watch_rad, True, detector)
+    evaluate = collect(model, cfg, reader, gt, scenes["eval"], source, watch_rad, True, detector)
+    print(f"{len(fit)} + {len(evaluate)} samples in {time.perf_counter() - t0:.0f} s; fitting the probes",
+          file=sys.stderr, flush=True)
+    tasks = report(fit, evaluate, args.l2, bands, sets)
     print(f"lamp probes: {args.checkpoint} on {args.data}: fit {len(scenes['fit'])} scenes ({len(fit)} samples), "
           f"eval {len(scenes['eval'])} ({len(evaluate)}); {time.perf_counter() - t0:.0f} s, {args.threads} thread(s)")
-    print(table(tasks))
+    print(table(tasks, sets))
     if args.out is not None:
         meta = {"checkpoint": str(args.checkpoint), "data": str(args.data), "scenes": scenes, "patch_px": PATCH,
                 "categories": PROBED_CATEGORIES, "head_point_box_units": HEAD, "l2": args.l2,
                 "feature_dims": {name: {f: next((int(x[f].shape[0]) for x in fit if x["label"] == label), None)
-                                        for f in FEATURE_SETS} for label, name in ((0, "vehicle"), (1, "pedestrian"))},
+                                        for f in sets} for label, name in ((0, "vehicle"), (1, "pedestrian"))},
+                "detections": args.detections, "min_score": args.min_score if args.detections else None,
                 "seconds": time.perf_counter() - t0, "threads": args.threads}
         write_text_atomic(args.out, json.dumps({"meta": meta, "tasks": tasks}, indent=1))
 
