@@ -70,3 +70,19 @@ def test_pixel_patches_are_the_pixels_around_the_projection_averaged_over_the_ca
     assert got[0] == pytest.approx(want)
     behind = bench.pixel_patches(images, torch.tensor([[-2.0, 0.0, 0.0]]), e2i, patch=3)
     assert torch.count_nonzero(behind) == 0  # no camera sees it: zeros
+
+
+def test_matched_detections_pair_each_agent_with_the_detection_of_its_class_within_two_metres(bench):
+    from types import SimpleNamespace
+
+    boxes = torch.tensor([[10.0, 0, 0, 1.9, 4.5, 1.5, 0, 0, 0],  # a car at (10, 0)
+                          [10.5, 0.5, 0, 0.6, 0.6, 1.8, 0, 0, 0],  # a pedestrian next to it
+                          [30.0, 5, 0, 1.9, 4.5, 1.5, 0, 0, 0]])  # a car far from every agent
+    pred = SimpleNamespace(boxes=boxes, labels=torch.tensor([0, 1, 0]), query_features=torch.eye(3, 4))
+    detector = SimpleNamespace(detect=lambda frame, trajectories: pred)
+    agents = [SimpleNamespace(label=1), SimpleNamespace(label=0), SimpleNamespace(label=0)]
+    centre = np.array([[10.2, 0.0, 0], [10.0, 1.0, 0], [20.0, 0, 0]])  # the pedestrian sits nearer the car box
+    got = bench.matched_detections(detector, None, agents, centre)
+    assert got[0][0][0] == pytest.approx(10.5) and got[0][1] == pytest.approx(np.eye(3, 4)[1])  # its class only
+    assert got[1][0][0] == pytest.approx(10.0) and got[1][1] == pytest.approx(np.eye(3, 4)[0])
+    assert got[2] is None  # 10 m from the nearest car box
