@@ -17,6 +17,8 @@ GT agents it matches (same class, <= 2 m) are kept, and two more sets are probed
 
     fpn_pred  every FPN level at the lamp points of the *detected* box (its centre, size and yaw:
               where the head's keypoints land, give or take its refinement)
+    fpn_pred_unflipped  the same with the detected yaw turned by pi where it is more than 90 degrees
+              from the GT heading (an oracle for the box's front / back only)
     queries   the detection's agent query (what `vip3d probe --source detections` reads)
 
 Lamp points: where SimScenes' car model puts them (``car_lamp_units``, after renderers/assets.py's
@@ -181,11 +183,14 @@ def collect(model, cfg, reader, gt, scenes: list[str], source, watch_rad: float,
             found = pred_at = None
             if detector is not None:
                 found = matched_detections(detector, frame, [a for a, _, _ in keep], centre)
-                pred_pts = [torch.zeros(len(pts[k]), 3, dtype=torch.float64) if f is None else torch.as_tensor(
-                    box_points(f[0][None, :3], f[0][None, [3, 4, 5]], f[0][None, 6], car_lamp_units(
-                        float(f[0][3]), float(f[0][5])) if keep[k][0].label == 0 else HEAD)[0])
-                    for k, f in enumerate(found)]
-                pred_at = level_features(levels, torch.cat(pred_pts), e2i, hw)
+                yaw_error = [None if f is None else float((f[0][6] - yaw[k] + np.pi) % (2 * np.pi) - np.pi)
+                             for k, f in enumerate(found)]
+                pred_at, unflipped_at = (level_features(levels, torch.cat([
+                    torch.zeros(len(pts[k]), 3, dtype=torch.float64) if f is None else torch.as_tensor(box_points(
+                        f[0][None, :3], f[0][None, [3, 4, 5]],
+                        f[0][None, 6] + (np.pi if unflip and abs(yaw_error[k]) > np.pi / 2 else 0.0),
+                        car_lamp_units(float(f[0][3]), float(f[0][5])) if keep[k][0].label == 0 else HEAD)[0])
+                    for k, f in enumerate(found)]), e2i, hw) for unflip in (False, True))
             start = 0
             for k, (a, labels, dist) in enumerate(keep):
                 rows = slice(start, start + len(pts[k]))
@@ -200,7 +205,9 @@ def collect(model, cfg, reader, gt, scenes: list[str], source, watch_rad: float,
                     "centre": torch.cat([f[c] for f in at]).numpy()}
                 if found is not None:
                     sample["fpn_pred"] = torch.cat([f[rows] for f in pred_at], dim=-1).reshape(-1).numpy()
+                    sample["fpn_pred_unflipped"] = torch.cat([f[rows] for f in unflipped_at], dim=-1).reshape(-1).numpy()
                     sample["queries"] = found[k][1]
+                    sample["yaw_error"] = yaw_error[k]
                 samples.append(sample)
             if progress and frames % 100 == 0:
                 print(f"  {frames} frames, {len(samples)} samples", file=sys.stderr, flush=True)
@@ -208,7 +215,17 @@ def collect(model, cfg, reader, gt, scenes: list[str], source, watch_rad: float,
 
 
 FEATURE_SETS = ("pixels", "fpn0", "fpn_all", "centre")
-DETECTION_SETS = ("fpn_pred", "queries")
+DETECTION_SETS = ("fpn_pred", "fpn_pred_unflipped", "queries")
+
+
+def yaw_errors(samples: list[dict], label: int, max_m: float = 30.0) -> dict | None:
+    """|detected yaw - GT heading| [rad] of the matched agents of class ``label`` within ``max_m``:
+    mean, median and the shares beyond 30, 90 and 150 degrees (None without detections)."""
+    e = np.abs([s["yaw_error"] for s in samples if "yaw_error" in s and s["label"] == label and s["distance_m"] < max_m])
+    if not len(e):
+        return None
+    return {"n": int(len(e)), "mean": float(e.mean()), "median": float(np.median(e)),
+            **{f"over_{d}deg": float(np.mean(e > np.radians(d))) for d in (30, 90, 150)}}
 
 
 def report(fit: list[dict], evaluate: list[dict], l2: float, bands_kept: tuple[str, ...] | None = None,
@@ -294,12 +311,20 @@ def main() -> None:
     print(f"lamp probes: {args.checkpoint} on {args.data}: fit {len(scenes['fit'])} scenes ({len(fit)} samples), "
           f"eval {len(scenes['eval'])} ({len(evaluate)}); {time.perf_counter() - t0:.0f} s, {args.threads} thread(s)")
     print(table(tasks, sets))
+    yaw = {role: {name: yaw_errors(part, label) for label, name in ((0, "vehicle"), (1, "pedestrian"))}
+           for role, part in (("fit", fit), ("eval", evaluate))} if detector is not None else None
+    if yaw is not None:
+        v = yaw["eval"]["vehicle"]
+        if v is not None:
+            print(f"detected cars within 30 m (eval): |yaw error| mean {v['mean']:.3f} rad, median {v['median']:.3f}; "
+                  f"beyond 90 deg {v['over_90deg']:.3f}, beyond 150 deg {v['over_150deg']:.3f}")
     if args.out is not None:
         meta = {"checkpoint": str(args.checkpoint), "data": str(args.data), "scenes": scenes, "patch_px": PATCH,
                 "categories": PROBED_CATEGORIES, "head_point_box_units": HEAD, "l2": args.l2,
                 "feature_dims": {name: {f: next((int(x[f].shape[0]) for x in fit if x["label"] == label), None)
                                         for f in sets} for label, name in ((0, "vehicle"), (1, "pedestrian"))},
                 "detections": args.detections, "min_score": args.min_score if args.detections else None,
+                "yaw_error_within_30m": yaw,
                 "seconds": time.perf_counter() - t0, "threads": args.threads}
         write_text_atomic(args.out, json.dumps({"meta": meta, "tasks": tasks}, indent=1))
 
