@@ -149,6 +149,22 @@ def matched_detections(detector: DetectionPipeline, frame, agents: list, centre:
     return out
 
 
+def detected_points(found: list, keep: list, pts: list[torch.Tensor], yaw_error: list, unflip: bool) -> torch.Tensor:
+    """The lamp (or head) points of each kept agent's matched detection (``matched_detections``), in the
+    order of ``pts`` (the GT box's points, whose counts they keep; zeros where nothing matched); with
+    ``unflip``, a detected yaw more than 90 degrees from the GT heading is turned by pi first."""
+    out = []
+    for k, f in enumerate(found):
+        if f is None:
+            out.append(torch.zeros(len(pts[k]), 3, dtype=torch.float64))
+            continue
+        box = f[0]
+        yaw = box[6] + (np.pi if unflip and abs(yaw_error[k]) > np.pi / 2 else 0.0)
+        units = car_lamp_units(float(box[3]), float(box[5])) if keep[k][0].label == 0 else HEAD
+        out.append(torch.as_tensor(box_points(box[None, :3], box[None, 3:6], np.array([yaw]), units)[0]))
+    return torch.cat(out)
+
+
 def collect(model, cfg, reader, gt, scenes: list[str], source, watch_rad: float, progress: bool,
             detector: DetectionPipeline | None = None) -> list[dict]:
     """One sample per GT agent with a cue label within MAX_RANGE_M, every keyframe of ``scenes`` (with
@@ -180,17 +196,13 @@ def collect(model, cfg, reader, gt, scenes: list[str], source, watch_rad: float,
             e2i, hw = frame.ego_to_image[0], tuple(frame.images.shape[-2:])
             at = level_features(levels, every, e2i, hw)  # per level (P, C)
             pixels = pixel_patches(frame.images[0], every, e2i)
-            found = pred_at = None
+            found = pred_at = unflipped_at = None
             if detector is not None:
                 found = matched_detections(detector, frame, [a for a, _, _ in keep], centre)
                 yaw_error = [None if f is None else float((f[0][6] - yaw[k] + np.pi) % (2 * np.pi) - np.pi)
                              for k, f in enumerate(found)]
-                pred_at, unflipped_at = (level_features(levels, torch.cat([
-                    torch.zeros(len(pts[k]), 3, dtype=torch.float64) if f is None else torch.as_tensor(box_points(
-                        f[0][None, :3], f[0][None, [3, 4, 5]],
-                        f[0][None, 6] + (np.pi if unflip and abs(yaw_error[k]) > np.pi / 2 else 0.0),
-                        car_lamp_units(float(f[0][3]), float(f[0][5])) if keep[k][0].label == 0 else HEAD)[0])
-                    for k, f in enumerate(found)]), e2i, hw) for unflip in (False, True))
+                pred_at = level_features(levels, detected_points(found, keep, pts, yaw_error, False), e2i, hw)
+                unflipped_at = level_features(levels, detected_points(found, keep, pts, yaw_error, True), e2i, hw)
             start = 0
             for k, (a, labels, dist) in enumerate(keep):
                 rows = slice(start, start + len(pts[k]))

@@ -1,6 +1,5 @@
 """benchmarks/head_vs_predictor.py: the best mode's final error, the move over the horizon, the inputs a
 variant takes away, and the banded table, on hand-built cases."""
-import importlib.util
 import re
 import sys
 from pathlib import Path
@@ -15,12 +14,8 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
-def bench():
-    spec = importlib.util.spec_from_file_location("head_vs_predictor", REPO / "benchmarks" / "head_vs_predictor.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # its dataclasses look their module up there
-    spec.loader.exec_module(module)
-    return module
+def bench(load_benchmark):
+    return load_benchmark("head_vs_predictor")
 
 
 def test_min_final_error_takes_the_best_mode_at_each_agents_last_valid_step(bench):

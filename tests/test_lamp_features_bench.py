@@ -1,7 +1,5 @@
 """benchmarks/lamp_features.py: its lamp points sit on SimScenes' car lamps, its boxes go into the ego
 frame, and its pixel patches are the pixels around a point's projection."""
-import importlib.util
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -9,15 +7,11 @@ import torch
 
 from renderers.assets import car_soup
 
-REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
-def bench():
-    spec = importlib.util.spec_from_file_location("lamp_features_bench", REPO / "benchmarks" / "lamp_features.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def bench(load_benchmark):
+    return load_benchmark("lamp_features")
 
 
 @pytest.mark.parametrize("wlh", [(1.9, 4.5, 1.5), (1.7, 3.9, 1.4), (2.0, 5.0, 1.8)])

@@ -1,7 +1,6 @@
 """benchmarks/track_rules.py: which configurations it runs on a checkpoint's track rules (each rule
 put back to the paper's alone, skipped where already off; the paper's tracker; the threshold sweep),
 and one end-to-end run on the fake dataset (slow)."""
-import importlib.util
 import json
 import sys
 from dataclasses import replace
@@ -15,11 +14,8 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
-def bench():
-    spec = importlib.util.spec_from_file_location("track_rules_bench", REPO / "benchmarks" / "track_rules.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def bench(load_benchmark):
+    return load_benchmark("track_rules")
 
 
 def test_configurations_toggle_the_rules_that_are_on_and_skip_those_already_off(bench):

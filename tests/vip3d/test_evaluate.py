@@ -372,16 +372,11 @@ def test_scenes_scores_those_scenes_of_the_split_only(tmp_path):
         evaluate(r, gt3, "val", CFG, scenes=["scene-0000"])
 
 
-def test_frame_yaw_benchmark_bands_moving_agents_by_their_box_yaw_error(gt, tmp_path):
+def test_frame_yaw_benchmark_bands_moving_agents_by_their_box_yaw_error(gt, tmp_path, load_benchmark):
     """benchmarks/frame_yaw.py: perfect results put every moving matched agent at 0 deg, a hit, its best
     mode ending all the way along its move; pedestrians' boxes turned 90 deg land at 90 deg (mod 180
     too), still hits (the trajectories are the GT's), and a result that stops short reads its share."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("frame_yaw", Path(__file__).resolve().parents[2] / "benchmarks"
-                                                  / "frame_yaw.py")
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
+    bench = load_benchmark("frame_yaw")
     path = tmp_path / "r.json"
     save_results(path, results_from_gt(gt))
     rows = bench.yaw_errors(path, gt, "val", 0.5, CFG)
