@@ -20,6 +20,13 @@ GT agents it matches (same class, <= 2 m) are kept, and two more sets are probed
     fpn_pred_unflipped  the same with the detected yaw turned by pi where it is more than 90 degrees
               from the GT heading (an oracle for the box's front / back only)
     queries   the detection's agent query (what `vip3d probe --source detections` reads)
+    fpn0_pred  the finest FPN level alone at the detected box's lamp points
+    fpn0_pred_win{R}  the same level max-pooled over (2R+1) x (2R+1) cells first (R = 2, 3: +-8,
+              +-12 px at stride 4): does a search window around each keypoint find the lamp the
+              box's error misses? (``fpn0_win2`` the same at the GT box's lamps: what the pooling costs;
+              ``fpn0_pred_win3_unflipped`` with the oracle front / back)
+
+``--sets`` probes only the feature sets it names (each probe of 3000 features takes minutes).
 
 Lamp points: where SimScenes' car model puts them (``car_lamp_units``, after renderers/assets.py's
 ``car_soup``): the four indicators (front and rear corners) and the two brake lights, at lamp
@@ -131,6 +138,18 @@ def level_features(levels: list[torch.Tensor], points: torch.Tensor, ego_to_imag
     return out
 
 
+#: half-sides [cells of the stride-4 level] of the max-pooled search windows of the ``*_win{R}`` sets
+WINDOWS = (2, 3)
+
+
+def pooled_level(level: torch.Tensor, radius: int) -> torch.Tensor:
+    """(1, N, C, h, w) -> the same, each cell the channel-wise max over the (2 radius + 1)^2 cells
+    around it (the map's border pads as -inf: a window past the edge takes its cells inside)."""
+    b, n, c, h, w = level.shape
+    pooled = torch.nn.functional.max_pool2d(level.reshape(b * n, c, h, w), 2 * radius + 1, stride=1, padding=radius)
+    return pooled.reshape(b, n, c, h, w)
+
+
 def matched_detections(detector: DetectionPipeline, frame, agents: list, centre: np.ndarray):
     """Per agent (ego ``centre`` (A, 3)), the detection of its class matched to it (Hungarian, <=
     MATCH_THRESHOLD_M: `vip3d probe`'s rule) as (box (9,) ego [x, y, z, w, l, h, yaw, vx, vy], query (C,)),
@@ -197,12 +216,18 @@ def collect(model, cfg, reader, gt, scenes: list[str], source, watch_rad: float,
             at = level_features(levels, every, e2i, hw)  # per level (P, C)
             pixels = pixel_patches(frame.images[0], every, e2i)
             found = pred_at = unflipped_at = None
+            pooled = {r: [pooled_level(levels[0], r)] for r in WINDOWS}
+            win_at = level_features(pooled[2], every, e2i, hw)[0]
             if detector is not None:
                 found = matched_detections(detector, frame, [a for a, _, _ in keep], centre)
                 yaw_error = [None if f is None else float((f[0][6] - yaw[k] + np.pi) % (2 * np.pi) - np.pi)
                              for k, f in enumerate(found)]
-                pred_at = level_features(levels, detected_points(found, keep, pts, yaw_error, False), e2i, hw)
-                unflipped_at = level_features(levels, detected_points(found, keep, pts, yaw_error, True), e2i, hw)
+                unflipped_points = detected_points(found, keep, pts, yaw_error, True)
+                unflipped_at = level_features(levels, unflipped_points, e2i, hw)
+                pred_points = detected_points(found, keep, pts, yaw_error, False)
+                pred_at = level_features(levels, pred_points, e2i, hw)
+                pred_win = {r: level_features(pooled[r], pred_points, e2i, hw)[0] for r in WINDOWS}
+                pred_win["3_unflipped"] = level_features(pooled[3], unflipped_points, e2i, hw)[0]
             start = 0
             for k, (a, labels, dist) in enumerate(keep):
                 rows = slice(start, start + len(pts[k]))
@@ -214,11 +239,14 @@ def collect(model, cfg, reader, gt, scenes: list[str], source, watch_rad: float,
                     "scene": info.scene_name, "label": a.label, "distance_m": dist, "labels": labels,
                     "pixels": pixels[rows].reshape(-1).numpy(), "fpn0": at[0][rows].reshape(-1).numpy(),
                     "fpn_all": torch.cat([f[rows] for f in at], dim=-1).reshape(-1).numpy(),
-                    "centre": torch.cat([f[c] for f in at]).numpy()}
+                    "centre": torch.cat([f[c] for f in at]).numpy(), "fpn0_win2": win_at[rows].reshape(-1).numpy()}
                 if found is not None:
                     sample["fpn_pred"] = torch.cat([f[rows] for f in pred_at], dim=-1).reshape(-1).numpy()
                     sample["fpn_pred_unflipped"] = torch.cat([f[rows] for f in unflipped_at], dim=-1).reshape(-1).numpy()
                     sample["queries"] = found[k][1]
+                    sample["fpn0_pred"] = pred_at[0][rows].reshape(-1).numpy()
+                    for r, f in pred_win.items():
+                        sample[f"fpn0_pred_win{r}"] = f[rows].reshape(-1).numpy()
                     sample["yaw_error"] = yaw_error[k]
                 samples.append(sample)
             if progress and frames % 100 == 0:
@@ -226,8 +254,9 @@ def collect(model, cfg, reader, gt, scenes: list[str], source, watch_rad: float,
     return samples
 
 
-FEATURE_SETS = ("pixels", "fpn0", "fpn_all", "centre")
-DETECTION_SETS = ("fpn_pred", "fpn_pred_unflipped", "queries")
+FEATURE_SETS = ("pixels", "fpn0", "fpn_all", "centre", "fpn0_win2")
+DETECTION_SETS = ("fpn_pred", "fpn_pred_unflipped", "queries", "fpn0_pred",
+                  *(f"fpn0_pred_win{r}" for r in WINDOWS), "fpn0_pred_win3_unflipped")
 
 
 def yaw_errors(samples: list[dict], label: int, max_m: float = 30.0) -> dict | None:
@@ -292,6 +321,8 @@ def main() -> None:
     p.add_argument("--bands", default=None,
                    help="comma-separated bands to probe (default every one of vip3d probe's: "
                         + ", ".join(b for b, _, _ in BANDS) + "); each probe of 3000 features takes minutes")
+    p.add_argument("--sets", default=None,
+                   help="comma-separated feature sets to probe (default all: " + ", ".join(FEATURE_SETS + DETECTION_SETS) + ")")
     p.add_argument("--out", type=Path, default=None, help="report JSON to write")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
@@ -311,6 +342,13 @@ def main() -> None:
     if args.detections:
         model.use_feature_source(source)  # the detector reads the same (cached) features
         detector, sets = DetectionPipeline(model, args.min_score), FEATURE_SETS + DETECTION_SETS
+    if args.sets is not None:
+        wanted = tuple(f.strip() for f in args.sets.split(","))
+        bad = sorted(set(wanted) - set(sets))
+        if bad:
+            sys.exit(f"--sets: unknown feature set(s) {', '.join(bad)} (without --detections: "
+                     f"{', '.join(FEATURE_SETS)}; with it also {', '.join(DETECTION_SETS)})")
+        sets = wanted
     watch_rad, _ = watch_traffic_rad(reader.meta_dir)
     gt = GroundTruth(reader, future_steps=1)
     scenes = {role: split_scene_names(reader, split)[:args.max_scenes]

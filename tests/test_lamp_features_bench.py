@@ -80,3 +80,16 @@ def test_matched_detections_pair_each_agent_with_the_detection_of_its_class_with
     assert got[0][0][0] == pytest.approx(10.5) and got[0][1] == pytest.approx(np.eye(3, 4)[1])  # its class only
     assert got[1][0][0] == pytest.approx(10.0) and got[1][1] == pytest.approx(np.eye(3, 4)[0])
     assert got[2] is None  # 10 m from the nearest car box
+
+
+def test_pooled_level_is_the_max_over_the_window_of_cells_around_each_cell(bench):
+    level = torch.zeros(1, 2, 3, 6, 7)
+    level[0, 1, 2, 4, 5] = 3.0  # camera 1, channel 2, row 4, column 5
+    level[0, 0, 0] = -1.0  # negative everywhere: the border's padding never wins
+    pooled = bench.pooled_level(level, 2)
+    assert pooled.shape == level.shape
+    lit = pooled[0, 1, 2] == 3.0
+    rows, cols = torch.nonzero(lit, as_tuple=True)
+    assert (rows.min(), rows.max(), cols.min(), cols.max()) == (2, 5, 3, 6)  # within 2 cells of (4, 5), on the map
+    assert int(lit.sum()) == 4 * 4 and torch.count_nonzero(pooled[0, 0, 2]) == 0  # the other camera: untouched
+    assert torch.all(pooled[0, 0, 0] == -1.0)

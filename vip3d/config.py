@@ -55,6 +55,7 @@ class HeadConfig:
     nms_radius_m: float = 0.0  # class-wise circle NMS radius of the detector's reported boxes [m] (0: off)
     cue_head: bool = False  # branch predicting each box's cue attributes (indicator, brake, head; data/cues.py)
     keypoints: bool = False  # sample the image at the box's centre, lamp corners, top and learned offsets
+    lamp_window: int = 0  # half-side [cells of the finest FPN level] of the window each lamp / top keypoint searches (0: off)
 
     def __post_init__(self):
         if self.hidden_dim % self.num_heads:
@@ -63,6 +64,9 @@ class HeadConfig:
             raise ValueError("HeadConfig: num_layers and num_queries must be >= 1, nms_radius_m >= 0")
         if self.num_proposals < 0 or (self.num_proposals and not self.image_aux):
             raise ValueError("HeadConfig: num_proposals must be >= 0 and needs image_aux")
+        if self.lamp_window < 0 or (self.lamp_window and not self.keypoints):
+            raise ValueError(f"HeadConfig: lamp_window must be >= 0 and needs keypoints, got {self.lamp_window} "
+                             f"with keypoints={self.keypoints}")
 
     @property
     def num_classes(self) -> int:

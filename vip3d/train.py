@@ -105,12 +105,14 @@ def with_perception_of(cfg: ViP3DConfig, perception: ViP3DConfig) -> ViP3DConfig
     """``cfg`` with the perception part of ``perception`` (a perception checkpoint's config): its
     backbone, DETR3D head, image precision and the images it learned on (size, rows kept), all but
     the cue head, which stays ``cfg``'s (a fine-tuned ViP3D drops a cue head unless its own config
-    asks for one)."""
-    head = replace(perception.model.head, cue_head=cfg.model.head.cue_head)
-    model = replace(cfg.model, backbone=perception.model.backbone, head=head,
-                    image_precision=perception.model.image_precision)
-    data = replace(cfg.data, image_hw=perception.data.image_hw, crop_rows=perception.data.crop_rows)
+    asks for one), and the lamp window, ``cfg``'s where it asks for one (it starts from scratch where
+    the weights have none: weights.FRESH_PERCEPTION_MODULES), else the weights'."""
     try:
+        head = replace(perception.model.head, cue_head=cfg.model.head.cue_head,
+                       lamp_window=cfg.model.head.lamp_window or perception.model.head.lamp_window)
+        model = replace(cfg.model, backbone=perception.model.backbone, head=head,
+                        image_precision=perception.model.image_precision)
+        data = replace(cfg.data, image_hw=perception.data.image_hw, crop_rows=perception.data.crop_rows)
         return replace(cfg, model=model, data=data)
     except ValueError as err:
         raise UserError(f"the perception weights' backbone and head do not fit this config: {err}") from None
@@ -341,15 +343,16 @@ def _build(run: TrainRun, cfg: ViP3DConfig, seed: int, train_set: ClipDataset, r
     out = Path(run.out_dir)
     lr_scale = 1.0  # a run from random weights, or from --init before the scale existed: one rate
     frozen = run.frozen
+    new_keys: list[str] = []  # perception keys the weights lacked (their own initialisation): the full rate
     if run.init is not None and fresh:
         info = {**init_from_perception(model, run.init), "lr_scale": run.init_lr_scale,
                 "frozen_backbone": run.frozen}
-        lr_scale, frozen = run.init_lr_scale, run.frozen
+        lr_scale, frozen, new_keys = run.init_lr_scale, run.frozen, info["fresh"]
         if ranks.is_main:
             with naming(out / INIT):  # atomic: a resume reads its lr_scale
                 write_text_atomic(out / INIT, json.dumps(info, indent=1) + "\n")
     elif not fresh and (out / INIT).is_file():
-        lr_scale, started_frozen = _init_record(out / INIT)
+        lr_scale, started_frozen, new_keys = _init_record(out / INIT)
         if started_frozen is False and run.frozen:
             raise UserError(f"{out}: this run was started with its backbone and FPN training; a resumed run "
                             "keeps that: drop --freeze-backbone / --feature-cache, or start a new run with --init")
@@ -359,36 +362,41 @@ def _build(run: TrainRun, cfg: ViP3DConfig, seed: int, train_set: ClipDataset, r
         counts = cue_class_counts(train_set.reader, train_set.scene_names)
         cue_weights = [torch.tensor(balanced_weights(c), dtype=torch.float32) for c in counts]
     criterion = build_criterion(tc.loss, model, cue_weights)
-    optimizer = torch.optim.AdamW(parameter_groups(model, lr_scale, tc.lr), lr=tc.lr, weight_decay=tc.weight_decay)
+    optimizer = torch.optim.AdamW(parameter_groups(model, lr_scale, tc.lr, new_keys), lr=tc.lr,
+                                  weight_decay=tc.weight_decay)
     scheduler = torch.optim.lr_scheduler.LambdaLR(
         optimizer, lambda s: learning_rate_factor(s, tc.warmup_steps, tc.max_steps, tc.min_lr_ratio))
     return _Parts(model, criterion, optimizer, scheduler, frozen=frozen)
 
 
-def parameter_groups(model: torch.nn.Module, lr_scale: float, lr: float) -> list[dict]:
+def parameter_groups(model: torch.nn.Module, lr_scale: float, lr: float, new_keys=()) -> list[dict]:
     """AdamW's groups: everything at ``lr`` (scale 1), or the rest at ``lr`` and the perception part
-    (``weights.PERCEPTION_PREFIXES``) at ``lr_scale * lr``; the schedule scales both alike."""
+    (``weights.PERCEPTION_PREFIXES``) at ``lr_scale * lr`` but for ``new_keys``, perception modules
+    the weights did not have (they start from scratch, as the rest); the schedule scales both alike."""
     if lr_scale == 1.0:
         return [{"params": list(model.parameters())}]
-    named = list(model.named_parameters())
-    return [{"params": [p for n, p in named if not is_perception_key(n)]},
-            {"params": [p for n, p in named if is_perception_key(n)], "lr": lr_scale * lr}]
+    named, new = list(model.named_parameters()), set(new_keys)
+    pretrained = [is_perception_key(n) and n not in new for n, _ in named]
+    return [{"params": [p for (_, p), pre in zip(named, pretrained) if not pre]},
+            {"params": [p for (_, p), pre in zip(named, pretrained) if pre], "lr": lr_scale * lr}]
 
 
-def _init_record(path: Path) -> tuple[float, bool | None]:
+def _init_record(path: Path) -> tuple[float, bool | None, list[str]]:
     """What a run from --init was started with (its init.json): the perception part's learning-rate
-    multiple, and whether its backbone + FPN were frozen (None: a run from before the field)."""
+    multiple, whether its backbone + FPN were frozen (None: a run from before the field), and the
+    perception keys the weights lacked (``init_from_perception``'s "fresh"; none before the field)."""
     try:
         record = json.loads(path.read_text())
         scale = float(record.get("lr_scale", 1.0))
         frozen = record.get("frozen_backbone")
+        new_keys = [str(k) for k in record.get("fresh", [])]
     except (OSError, ValueError, TypeError, AttributeError) as err:
         raise UserError(f"{path}: unreadable ({err}); it records what the run started from") from None
     if not (math.isfinite(scale) and scale > 0):
         raise UserError(f"{path}: lr_scale {scale} is not a positive number")
     if frozen is not None and not isinstance(frozen, bool):
         raise UserError(f"{path}: frozen_backbone {frozen!r} is not true or false")
-    return scale, frozen
+    return scale, frozen, new_keys
 
 
 def _restore(parts: _Parts, payload: dict, ckpt_path: Path, ranks: distributed.Ranks) -> _Position:

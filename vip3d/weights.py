@@ -32,6 +32,9 @@ SHIPPED_PERCEPTION_NO_CUES = {"cpu-small": Path(__file__).resolve().parents[1] /
 #: attention, trajectory decoder) starts from scratch in a model initialised from them.
 PERCEPTION_PREFIXES = ("backbone.", "fpn.", "head.", "image_aux.", "det_query", "det_ref_norm",
                        "proposal_query", "proposal_proj.")
+#: perception modules of options that start from their own initialisation where the weights lack
+#: them (built so that the model then detects as the weights do: HeadConfig.lamp_window's)
+FRESH_PERCEPTION_MODULES = (".lamp_window.",)
 
 
 def is_perception_key(key: str) -> bool:
@@ -103,12 +106,15 @@ def export_weights(checkpoint: str | Path, out: str | Path, update_manifest: boo
 def init_from_perception(model: torch.nn.Module, path: str | Path) -> dict:
     """Load the perception part of ``model`` from weights or a checkpoint at ``path``.
 
-    Every perception key of ``model`` must be there with its shape; keys of the file that ``model``
-    lacks (a cue head the model does not have) are left out. Returns what was loaded: path, sha256,
-    the number of tensors, the keys left out.
+    Every perception key of ``model`` must be there with its shape, but those of
+    FRESH_PERCEPTION_MODULES, which keep the model's own initialisation where the file lacks them;
+    keys of the file that ``model`` lacks (a cue head the model does not have) are left out. Returns
+    what was loaded: path, sha256, the number of tensors, the keys left out, the fresh keys.
     """
     state, _, sha = read_weights(path)
     target = {k: v for k, v in model.state_dict().items() if is_perception_key(k)}
+    fresh = sorted(k for k in target if k not in state and any(m in k for m in FRESH_PERCEPTION_MODULES))
+    target = {k: v for k, v in target.items() if k not in fresh}
     missing = sorted(k for k in target if k not in state)
     reshaped = sorted(k for k in target if k in state and tuple(state[k].shape) != tuple(target[k].shape))
     if missing or reshaped:
@@ -120,4 +126,4 @@ def init_from_perception(model: torch.nn.Module, path: str | Path) -> dict:
                         f"train or pick a perception checkpoint with the same backbone and head config")
     model.load_state_dict({k: state[k] for k in target}, strict=False)
     return {"path": str(path), "sha256": sha, "tensors": len(target),
-            "left_out": sorted(k for k in state if k not in target)}
+            "left_out": sorted(k for k in state if k not in target), "fresh": fresh}

@@ -181,3 +181,38 @@ def test_init_trains_the_perception_part_at_its_lr_scale_and_a_resume_keeps_it(p
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and "--init-lr-scale" in err[0]
     assert not (tmp_path / "bad").exists()
+
+
+def test_a_lamp_window_starts_fresh_detects_as_the_weights_and_trains_at_the_full_rate(perception, tmp_path):
+    """Weights without HeadConfig.lamp_window into a model with it: its keys start from the model's own
+    draw (init_from_perception's "fresh"), the boxes are the weights' exactly (its projection starts at
+    zero), and a fine-tuning run trains it with the parts from scratch, at the full rate, on resume too."""
+    det, cfg = load_checkpoint(perception / "run" / "checkpoint.pt")
+    head = replace(cfg.model.head, lamp_window=1)
+    torch.manual_seed(5)
+    full = build_model(replace(CPU_TINY.model, head=head)).eval()
+    info = init_from_perception(full, perception / "shipped" / "tiny.pt")
+    window = sorted(k for k in full.state_dict() if ".lamp_window." in k)
+    assert window and info["fresh"] == window and info["left_out"] == []
+    frame = next(scene_frames(perception / "ds", "val", cfg.data))
+    with torch.no_grad():
+        a = det.forward_frame(frame, det.tracker.initial_state(1, torch.device("cpu")), predict=False)
+        b = full.forward_frame(frame, full.tracker.initial_state(1, torch.device("cpu")), predict=False)
+    assert torch.equal(a.codes, b.codes) and torch.equal(a.logits, b.logits) and torch.equal(a.cues, b.cues)
+    # through the command: the window's parameters in the full-rate group, before and after a resume
+    config = tmp_path / "window.json"
+    config.write_text(json.dumps({**FAST, "model": {"head": {**FAST["model"]["head"], "lamp_window": 1}}}))
+    args = ["train", "--data", str(perception / "ds"), "--preset", "cpu-tiny", "--config", str(config),
+            "--out", str(tmp_path / "ft"), "--max-steps", "3"]
+    assert main([*args, "--init", str(perception / "shipped" / "tiny.pt"), "--max-minutes", "0"]) == 0
+    assert json.loads((tmp_path / "ft" / "init.json").read_text())["fresh"] == window
+    for _ in range(2):
+        payload = torch.load(tmp_path / "ft" / "checkpoint.pt", weights_only=False)
+        model = build_model(load_checkpoint(tmp_path / "ft" / "checkpoint.pt")[1].model)
+        names = [n for n, _ in model.named_parameters()]
+        full_rate = [n for n in names if not is_perception_key(n) or ".lamp_window." in n]
+        assert [len(g["params"]) for g in payload["optimizer"]["param_groups"]] == [len(full_rate),
+                                                                                    len(names) - len(full_rate)]
+        assert main([*args, "--resume"]) == 0
+    trained = torch.load(tmp_path / "ft" / "checkpoint.pt", weights_only=False)["model"]
+    assert any(torch.count_nonzero(trained[k]) for k in window if k.endswith("proj.weight"))  # it learned

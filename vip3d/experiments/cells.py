@@ -54,7 +54,12 @@ CUE_FRAMES = 4
 MODEL_FLAVOURS = {
     "cue-loss": "the cue-attribute head and its loss kept on while fine-tuning (HeadConfig.cue_head)",
     "no-cue-init": "started from the perception weights trained without cue supervision (GridOptions.init_no_cues)",
+    "lamp-window": "the cue loss kept on, and each lamp keypoint searching a window of the finest FPN level "
+                   "(HeadConfig.lamp_window = LAMP_WINDOW)",
 }
+#: the lamp-window flavour's half-side [cells of the stride-4 level]: +-8 px, about a detected car's
+#: lamp-point error at 15-30 m (benchmarks/lamp_features.py)
+LAMP_WINDOW = 2
 
 
 class GridCells:
@@ -101,6 +106,12 @@ class GridCells:
         init = opts.init
         if flavour == "cue-loss":
             cfg = replace(cfg, model=replace(cfg.model, head=replace(cfg.model.head, cue_head=True)))
+        elif flavour == "lamp-window":
+            if opts.init is None or not read_weights(opts.init)[1].model.head.keypoints:
+                return self.cache.skipped(f"model/{name}", "failed",
+                                          "needs perception weights whose head samples keypoints (model.head.keypoints)")
+            head = replace(cfg.model.head, cue_head=True, keypoints=True, lamp_window=LAMP_WINDOW)
+            cfg = replace(cfg, model=replace(cfg.model, head=head))
         elif flavour == "no-cue-init":
             if opts.init is None or opts.init_no_cues is None:
                 return self.cache.skipped(f"model/{name}", "not-run",

@@ -9,7 +9,7 @@ from vip3d.baselines.predictor_config import PredictorConfig, PredictorTrainConf
 # the ViP3D models beside the default (allocentric regression) and their rows' names (Tables 3 and 4)
 OTHER_MODELS = (("allocentric-goal", "goal"), ("allocentric-heatmap", "heatmap"), ("egocentric-regression", "egocentric"))
 # the default model's flavours (vip3d.experiments.cells.MODEL_FLAVOURS) and their rows' names
-FLAVOUR_ROWS = (("no-cue-init", "vip3d-no-cue-init"), ("cue-loss", "vip3d-cue-loss"))
+FLAVOUR_ROWS = (("no-cue-init", "vip3d-no-cue-init"), ("cue-loss", "vip3d-cue-loss"), ("lamp-window", "vip3d-lamp-window"))
 
 
 @dataclass(frozen=True)

@@ -335,7 +335,8 @@ def result_tables(summary: dict) -> str:
     sup = _table("Cue supervision: does telling the backbone where to look matter (ViP3D, cues shown)",
                  [("perception trained with cue supervision (the default)", "vip3d"),
                   ("perception trained without cue supervision", "vip3d-no-cue-init"),
-                  ("with cue supervision, its loss kept on while fine-tuning", "vip3d-cue-loss")], summary)
+                  ("with cue supervision, its loss kept on while fine-tuning", "vip3d-cue-loss"),
+                  ("the same, each lamp keypoint searching a window of the finest level", "vip3d-lamp-window")], summary)
     cue_rows = [("cues shown: traditional", "traditional-centerpoint"), ("cues shown: ViP3D", "vip3d"),
                 ("cues hidden: traditional", "traditional-centerpoint@hidden"), ("cues hidden: ViP3D", "vip3d@hidden")]
     cues = _table("Cue ablation: all agents", cue_rows, summary)

@@ -21,6 +21,15 @@ With ``HeadConfig.keypoints`` a query samples K points instead of its centre r: 
 concatenated before W_o, so that which point saw what (the left or the right lamp) survives. The
 first layer has no box yet: its points all lie on r. Why: the lamps sit 1.5-2.5 m from a car's
 centre, 2-3 px at 20 m on a 400 px camera, and a pedestrian's head well above its centre.
+
+With ``HeadConfig.lamp_window`` R > 0 each lamp corner and the top (``WINDOW_KEYPOINTS``) also
+searches the finest FPN level around its projection: the (2R+1)^2 cells centred on it, pooled by a
+softmax of  <W_k f_j, W_q,k q> / sqrt(d)  over the window (one local attention per keypoint,
+content-driven: the query asks, the cells that look like its lamp answer), projected by a zero-
+initialised W_w and added beside W_o's term, so a model started from weights without the window
+detects exactly as they do. Why: the keypoints of a detected box miss the lamps by the box's error
+(~0.65 m, 6-12 px at 15-30 m against a 3-12 px lamp; results/perception/README.md), where the
+finest level at the true lamp still holds the lit indicator.
 """
 from __future__ import annotations
 
@@ -91,7 +100,7 @@ def box_keypoints(centre: torch.Tensor, codes: torch.Tensor | None, units: torch
 
 def sample_multiview(
     features: list[torch.Tensor], points_ego: torch.Tensor, ego_to_image: torch.Tensor,
-    image_hw: tuple[int, int], level_weights: torch.Tensor,
+    image_hw: tuple[int, int], level_weights: torch.Tensor, pixel_offsets: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Bilinear features at the projections of ``points_ego``, averaged over the views that see them.
 
@@ -107,13 +116,22 @@ def sample_multiview(
         ego_to_image: (B, N, 3, 4).
         image_hw: (H, W) of the images ``ego_to_image`` maps into [px].
         level_weights: (B, Q, L) non-negative weight of each level per query.
+        pixel_offsets: (S, 2) [px] (u, v): sample each point's projection moved by each of them
+            instead (a window around it; a camera sees a sample where the moved pixel is inside).
     Returns:
-        (B, Q, C) sampled features (zeros for a point no camera sees).
+        (B, Q, C) sampled features (zeros for a point no camera sees); with ``pixel_offsets``
+        (B, Q * S, C), the S samples of each point in a row.
     """
     b, n = ego_to_image.shape[:2]
     q, c = points_ego.shape[1], features[0].shape[2]
     h_img, w_img = image_hw
     uv, depth = project_points(points_ego, ego_to_image)
+    if pixel_offsets is not None:
+        s = pixel_offsets.shape[0]
+        uv = (uv.unsqueeze(3) + pixel_offsets.to(uv.dtype)).reshape(b, n, q * s, 2)
+        depth = depth.repeat_interleave(s, dim=2)
+        level_weights = level_weights.repeat_interleave(s, dim=1)
+        q = q * s
     # grid_sample's normalised coordinates: -1 / +1 are the outer pixel edges, u = 0 / u = W
     grid = torch.stack([uv[..., 0] / w_img * 2 - 1, uv[..., 1] / h_img * 2 - 1], dim=-1)  # (B, N, Q, 2)
     valid = (depth > MIN_DEPTH_M) & (grid.abs() <= 1).all(dim=-1)  # (B, N, Q)
@@ -138,6 +156,45 @@ def sample_multiview(
     return (total / valid.sum(dim=1).clamp_min(1).reshape(b * q, 1)).reshape(b, q, c)
 
 
+#: the keypoints (indices into BOX_KEYPOINTS) that search a window with ``HeadConfig.lamp_window``:
+#: the four lamp corners and the top (a pedestrian's head)
+WINDOW_KEYPOINTS = (1, 2, 3, 4, 5)
+#: width of the window attention's keys and queries
+WINDOW_DIM = 32
+
+
+class LampWindow(nn.Module):
+    """Local attention of each WINDOW_KEYPOINTS point over the finest FPN level's (2R+1)^2 cells
+    around its projection; (B, Q, C) added to the query (zero at initialisation)."""
+
+    def __init__(self, c: int, radius: int):
+        super().__init__()
+        self.radius = radius
+        k = len(WINDOW_KEYPOINTS)
+        self.key = nn.Linear(c, WINDOW_DIM)
+        self.query = nn.Linear(c, k * WINDOW_DIM)
+        self.proj = nn.Linear(k * c, c)
+        nn.init.zeros_(self.proj.weight)
+        nn.init.zeros_(self.proj.bias)
+        ticks = torch.arange(-radius, radius + 1, dtype=torch.float32)
+        dv, du = torch.meshgrid(ticks, ticks, indexing="ij")
+        self.register_buffer("cells", torch.stack([du.flatten(), dv.flatten()], dim=-1), persistent=False)  # (S, 2)
+
+    def forward(self, query, points, finest, ego_to_image, image_hw):
+        """``query`` (B, Q, C); ``points`` (B, Q, K, 3) ego [m] of the WINDOW_KEYPOINTS; ``finest`` the
+        finest FPN level (B, N, C, h, w)."""
+        b, q, k = points.shape[:3]
+        stride = image_hw[1] / finest.shape[-1]  # [px per cell]
+        s = self.cells.shape[0]
+        ones = points.new_ones(b, q * k, 1)
+        cells = sample_multiview([finest], points.reshape(b, q * k, 3), ego_to_image, image_hw, ones,
+                                 self.cells * stride).reshape(b, q, k, s, -1)  # (B, Q, K, S, C)
+        asks = self.query(query).view(b, q, k, 1, WINDOW_DIM)
+        score = (self.key(cells) * asks).sum(-1) / WINDOW_DIM ** 0.5  # (B, Q, K, S)
+        pooled = (score.softmax(dim=-1).unsqueeze(-1) * cells).sum(dim=3)  # (B, Q, K, C)
+        return self.proj(pooled.reshape(b, q, -1))
+
+
 class DecoderLayer(nn.Module):
     """Self-attention among queries, multi-view feature sampling, FFN (post-norm, as in DETR3D)."""
 
@@ -157,6 +214,7 @@ class DecoderLayer(nn.Module):
             with torch.no_grad():  # spread over the box at the start, as Sparse4D's
                 self.keypoint_offsets.bias.copy_(torch.linspace(-1.0, 1.0, 3 * self.num_learned))
         self.out_proj = nn.Linear(c * self.num_points, c)
+        self.lamp_window = LampWindow(c, cfg.lamp_window) if cfg.lamp_window else None
         self.pos_enc = nn.Sequential(nn.Linear(3, c), nn.LayerNorm(c), nn.ReLU(), nn.Linear(c, c))
         self.norm2 = nn.LayerNorm(c)
         self.ffn = nn.Sequential(nn.Linear(c, cfg.ffn_dim), nn.ReLU(), nn.Linear(cfg.ffn_dim, c))
@@ -182,7 +240,11 @@ class DecoderLayer(nn.Module):
             sampled = sample_multiview(features, points.reshape(b, q * k, 3), ego_to_image, image_hw,
                                        weights.repeat_interleave(k, dim=1))
             sampled = sampled.reshape(b, q, k * sampled.shape[-1])  # (B, Q, K*C): each point its own channels
-        query = self.norm2(query + self.out_proj(sampled) + self.pos_enc(ref_norm))
+        update = self.out_proj(sampled)
+        if self.lamp_window is not None:
+            update = update + self.lamp_window(query, points[:, :, list(WINDOW_KEYPOINTS)], features[0],
+                                               ego_to_image, image_hw)
+        query = self.norm2(query + update + self.pos_enc(ref_norm))
         return self.norm3(query + self.ffn(query))
 
 

@@ -684,6 +684,8 @@ def test_a_grid_from_perception_weights_fine_tunes_a_detector_for_the_traditiona
     capsys.readouterr()
     assert main(args + ["--dry-run"]) == 0
     plan = capsys.readouterr().out
+    # weights whose head has no keypoints: the lamp-window row cannot run, said in the plan
+    assert "model/allocentric-regression+lamp-window-cues-s0" in plan and "samples keypoints" in plan
     for cell in ("detector/cues-s0", "model/allocentric-regression+no-cue-init-cues-s0",
                  "model/allocentric-regression+cue-loss-cues-s0", "eval/vip3d-no-cue-init-cues-s0",
                  "predictor/gt-allocentric-regression+cues-cues-s0", "eval/traditional-kf+cues-cues-s0"):
