@@ -215,4 +215,5 @@ def test_a_lamp_window_starts_fresh_detects_as_the_weights_and_trains_at_the_ful
                                                                                     len(names) - len(full_rate)]
         assert main([*args, "--resume"]) == 0
     trained = torch.load(tmp_path / "ft" / "checkpoint.pt", weights_only=False)["model"]
-    assert any(torch.count_nonzero(trained[k]) for k in window if k.endswith("proj.weight"))  # it learned
+    layer_weights = [k for k in window if k.startswith("head.layers.") and k.endswith("lamp_window.weight")]
+    assert layer_weights and all(torch.count_nonzero(trained[k]) for k in layer_weights)  # it learned

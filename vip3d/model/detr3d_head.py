@@ -22,12 +22,12 @@ concatenated before W_o, so that which point saw what (the left or the right lam
 first layer has no box yet: its points all lie on r. Why: the lamps sit 1.5-2.5 m from a car's
 centre, 2-3 px at 20 m on a 400 px camera, and a pedestrian's head well above its centre.
 
-With ``HeadConfig.lamp_window`` R > 0 each lamp corner and the top (``WINDOW_KEYPOINTS``) also
-searches the finest FPN level around its projection: the (2R+1)^2 cells centred on it, pooled by a
-softmax of  <W_k f_j, W_q,k q> / sqrt(d)  over the window (one local attention per keypoint,
-content-driven: the query asks, the cells that look like its lamp answer), projected by a zero-
-initialised W_w and added beside W_o's term, so a model started from weights without the window
-detects exactly as they do. Why: the keypoints of a detected box miss the lamps by the box's error
+With ``HeadConfig.lamp_window`` R > 0 the head also pools the finest FPN level into a map of soft
+local maxima, once per frame: each cell the mean of a 1x1 projection W_v f of the (2R+1)^2 cells
+around it weighted by softmax(s), s = S tanh(W_s f / S) a learned score per channel group
+(``LampWindow``; WINDOW_DIM channels), and each lamp corner and the top (``WINDOW_KEYPOINTS``)
+also samples that map; a zero-initialised W_w per layer adds what they read beside W_o's term, so a
+model started from weights without the window detects exactly as they do. Why: the keypoints of a detected box miss the lamps by the box's error
 (~0.65 m, 6-12 px at 15-30 m against a 3-12 px lamp; results/perception/README.md), where the
 finest level at the true lamp still holds the lit indicator.
 """
@@ -100,7 +100,7 @@ def box_keypoints(centre: torch.Tensor, codes: torch.Tensor | None, units: torch
 
 def sample_multiview(
     features: list[torch.Tensor], points_ego: torch.Tensor, ego_to_image: torch.Tensor,
-    image_hw: tuple[int, int], level_weights: torch.Tensor, pixel_offsets: torch.Tensor | None = None,
+    image_hw: tuple[int, int], level_weights: torch.Tensor,
 ) -> torch.Tensor:
     """Bilinear features at the projections of ``points_ego``, averaged over the views that see them.
 
@@ -116,22 +116,13 @@ def sample_multiview(
         ego_to_image: (B, N, 3, 4).
         image_hw: (H, W) of the images ``ego_to_image`` maps into [px].
         level_weights: (B, Q, L) non-negative weight of each level per query.
-        pixel_offsets: (S, 2) [px] (u, v): sample each point's projection moved by each of them
-            instead (a window around it; a camera sees a sample where the moved pixel is inside).
     Returns:
-        (B, Q, C) sampled features (zeros for a point no camera sees); with ``pixel_offsets``
-        (B, Q * S, C), the S samples of each point in a row.
+        (B, Q, C) sampled features (zeros for a point no camera sees).
     """
     b, n = ego_to_image.shape[:2]
     q, c = points_ego.shape[1], features[0].shape[2]
     h_img, w_img = image_hw
     uv, depth = project_points(points_ego, ego_to_image)
-    if pixel_offsets is not None:
-        s = pixel_offsets.shape[0]
-        uv = (uv.unsqueeze(3) + pixel_offsets.to(uv.dtype)).reshape(b, n, q * s, 2)
-        depth = depth.repeat_interleave(s, dim=2)
-        level_weights = level_weights.repeat_interleave(s, dim=1)
-        q = q * s
     # grid_sample's normalised coordinates: -1 / +1 are the outer pixel edges, u = 0 / u = W
     grid = torch.stack([uv[..., 0] / w_img * 2 - 1, uv[..., 1] / h_img * 2 - 1], dim=-1)  # (B, N, Q, 2)
     valid = (depth > MIN_DEPTH_M) & (grid.abs() <= 1).all(dim=-1)  # (B, N, Q)
@@ -156,43 +147,46 @@ def sample_multiview(
     return (total / valid.sum(dim=1).clamp_min(1).reshape(b * q, 1)).reshape(b, q, c)
 
 
-#: the keypoints (indices into BOX_KEYPOINTS) that search a window with ``HeadConfig.lamp_window``:
+#: the keypoints (indices into BOX_KEYPOINTS) that read the lamp window with ``HeadConfig.lamp_window``:
 #: the four lamp corners and the top (a pedestrian's head)
 WINDOW_KEYPOINTS = (1, 2, 3, 4, 5)
-#: width of the window attention's keys and queries
-WINDOW_DIM = 32
+#: channels of the lamp window's map (a 1x1 projection of the finest level) and its groups, each
+#: pooled by its own score
+WINDOW_DIM, WINDOW_GROUPS = 32, 4
+#: bound S of the window's scores: softmax weights within a window stay within e^(2S) of each other
+WINDOW_SCORE_MAX = 10.0
 
 
 class LampWindow(nn.Module):
-    """Local attention of each WINDOW_KEYPOINTS point over the finest FPN level's (2R+1)^2 cells
-    around its projection; (B, Q, C) added to the query (zero at initialisation)."""
+    """(B, N, C, h, w) finest FPN level -> (B, N, WINDOW_DIM, h, w): a 1x1 projection of it, each cell
+    the softmax-weighted mean of the (2R+1)^2 cells around it (cells past the map's edge left out),
+    weights from a learned score per channel group: a learned, soft max-pool that a keypoint a few
+    cells off the lamp still reads."""
 
-    def __init__(self, c: int, radius: int):
+    def __init__(self, c: int, radius: int, dim: int = WINDOW_DIM, groups: int = WINDOW_GROUPS):
         super().__init__()
-        self.radius = radius
-        k = len(WINDOW_KEYPOINTS)
-        self.key = nn.Linear(c, WINDOW_DIM)
-        self.query = nn.Linear(c, k * WINDOW_DIM)
-        self.proj = nn.Linear(k * c, c)
-        nn.init.zeros_(self.proj.weight)
-        nn.init.zeros_(self.proj.bias)
-        ticks = torch.arange(-radius, radius + 1, dtype=torch.float32)
-        dv, du = torch.meshgrid(ticks, ticks, indexing="ij")
-        self.register_buffer("cells", torch.stack([du.flatten(), dv.flatten()], dim=-1), persistent=False)  # (S, 2)
+        if dim % groups:
+            raise ValueError(f"LampWindow: {dim} channels do not split into {groups} groups")
+        self.radius, self.groups = radius, groups
+        self.value = nn.Conv2d(c, dim, 1)
+        self.score = nn.Conv2d(c, groups, 1)
 
-    def forward(self, query, points, finest, ego_to_image, image_hw):
-        """``query`` (B, Q, C); ``points`` (B, Q, K, 3) ego [m] of the WINDOW_KEYPOINTS; ``finest`` the
-        finest FPN level (B, N, C, h, w)."""
-        b, q, k = points.shape[:3]
-        stride = image_hw[1] / finest.shape[-1]  # [px per cell]
-        s = self.cells.shape[0]
-        ones = points.new_ones(b, q * k, 1)
-        cells = sample_multiview([finest], points.reshape(b, q * k, 3), ego_to_image, image_hw, ones,
-                                 self.cells * stride).reshape(b, q, k, s, -1)  # (B, Q, K, S, C)
-        asks = self.query(query).view(b, q, k, 1, WINDOW_DIM)
-        score = (self.key(cells) * asks).sum(-1) / WINDOW_DIM ** 0.5  # (B, Q, K, S)
-        pooled = (score.softmax(dim=-1).unsqueeze(-1) * cells).sum(dim=3)  # (B, Q, K, C)
-        return self.proj(pooled.reshape(b, q, -1))
+    def box_sum(self, x: torch.Tensor) -> torch.Tensor:
+        """Sum over the (2R+1)^2 window of each cell, zeros past the edge (separable: rows, then columns)."""
+        side, r = 2 * self.radius + 1, self.radius
+        x = F.avg_pool2d(x, (1, side), stride=1, padding=(0, r))
+        return F.avg_pool2d(x, (side, 1), stride=1, padding=(r, 0)) * side * side
+
+    def forward(self, finest: torch.Tensor) -> torch.Tensor:
+        b, n, c, h, w = finest.shape
+        x = finest.reshape(b * n, c, h, w).float()
+        score = WINDOW_SCORE_MAX * torch.tanh(self.score(x) / WINDOW_SCORE_MAX)  # (B*N, G, h, w)
+        weight = torch.exp(score - score.amax(dim=(2, 3), keepdim=True).detach())  # in (e^-2S, 1]
+        value = self.value(x)
+        per = value.shape[1] // self.groups
+        total = self.box_sum(weight.repeat_interleave(per, dim=1) * value)
+        norm = self.box_sum(weight).repeat_interleave(per, dim=1)
+        return (total / norm).reshape(b, n, -1, h, w).to(finest.dtype)
 
 
 class DecoderLayer(nn.Module):
@@ -214,15 +208,20 @@ class DecoderLayer(nn.Module):
             with torch.no_grad():  # spread over the box at the start, as Sparse4D's
                 self.keypoint_offsets.bias.copy_(torch.linspace(-1.0, 1.0, 3 * self.num_learned))
         self.out_proj = nn.Linear(c * self.num_points, c)
-        self.lamp_window = LampWindow(c, cfg.lamp_window) if cfg.lamp_window else None
+        self.lamp_window = nn.Linear(len(WINDOW_KEYPOINTS) * WINDOW_DIM, c) if cfg.lamp_window else None
+        if self.lamp_window is not None:  # silent at the start: weights without the window detect unchanged
+            nn.init.zeros_(self.lamp_window.weight)
+            nn.init.zeros_(self.lamp_window.bias)
         self.pos_enc = nn.Sequential(nn.Linear(3, c), nn.LayerNorm(c), nn.ReLU(), nn.Linear(c, c))
         self.norm2 = nn.LayerNorm(c)
         self.ffn = nn.Sequential(nn.Linear(c, cfg.ffn_dim), nn.ReLU(), nn.Linear(cfg.ffn_dim, c))
         self.norm3 = nn.LayerNorm(c)
 
-    def forward(self, query, query_pos, ref_norm, ref_ego, features, ego_to_image, image_hw, pad_mask, box_codes=None):
+    def forward(self, query, query_pos, ref_norm, ref_ego, features, ego_to_image, image_hw, pad_mask, box_codes=None,
+                window=None):
         """(B, Q, C) queries -> (B, Q, C); ``pad_mask`` (B, Q) True marks padded (ignored) slots;
-        ``box_codes`` (B, Q, 10): the previous layer's boxes, where keypoints are sampled (None: none yet)."""
+        ``box_codes`` (B, Q, 10): the previous layer's boxes, where keypoints are sampled (None: none yet);
+        ``window``: the head's LampWindow map (B, N, C, h, w), with ``HeadConfig.lamp_window``."""
         qk = query + query_pos
         attn, _ = self.self_attn(qk, qk, query, key_padding_mask=pad_mask, need_weights=False)
         query = self.norm1(query + attn)
@@ -242,8 +241,9 @@ class DecoderLayer(nn.Module):
             sampled = sampled.reshape(b, q, k * sampled.shape[-1])  # (B, Q, K*C): each point its own channels
         update = self.out_proj(sampled)
         if self.lamp_window is not None:
-            update = update + self.lamp_window(query, points[:, :, list(WINDOW_KEYPOINTS)], features[0],
-                                               ego_to_image, image_hw)
+            lamps = points[:, :, list(WINDOW_KEYPOINTS)].reshape(b, -1, 3)
+            read = sample_multiview([window], lamps, ego_to_image, image_hw, lamps.new_ones(b, lamps.shape[1], 1))
+            update = update + self.lamp_window(read.reshape(b, q, -1))
         query = self.norm2(query + update + self.pos_enc(ref_norm))
         return self.norm3(query + self.ffn(query))
 
@@ -280,6 +280,7 @@ class DETR3DHead(nn.Module):
         self.register_buffer("pc_min", torch.tensor(PC_RANGE[:3]), persistent=False)
         self.register_buffer("pc_size", torch.tensor(PC_RANGE[3:]) - torch.tensor(PC_RANGE[:3]), persistent=False)
         self.layers = nn.ModuleList(DecoderLayer(cfg, num_levels) for _ in range(cfg.num_layers))
+        self.lamp_window = LampWindow(c, cfg.lamp_window) if cfg.lamp_window else None
         self.query_pos = nn.Sequential(nn.Linear(3, c), nn.ReLU(), nn.Linear(c, c))
         self.cls_branches = nn.ModuleList(
             nn.Sequential(nn.Linear(c, c), nn.LayerNorm(c), nn.ReLU(), nn.Linear(c, cfg.num_classes))
@@ -320,11 +321,14 @@ class DETR3DHead(nn.Module):
         ref_norm = self.normalise(ref_ego).detach()
         # the sampling reads rows of channels-last maps: one copy here for maps in another layout
         features = [f.permute(0, 1, 3, 4, 2).contiguous().permute(0, 1, 4, 2, 3) for f in features]
+        window = None
+        if self.lamp_window is not None:
+            window = self.lamp_window(features[0]).permute(0, 1, 3, 4, 2).contiguous().permute(0, 1, 4, 2, 3)
         for i, (layer, cls_branch, reg_branch) in enumerate(zip(self.layers, self.cls_branches, self.reg_branches)):
             ref_ego_l = self.denormalise(ref_norm)
             box = codes[-1].detach() if codes else None  # the previous layer's box, for its keypoints
             query = layer(query, self.query_pos(ref_norm), ref_norm, ref_ego_l, features, ego_to_image, image_hw,
-                          pad_mask, box)
+                          pad_mask, box, window)
             delta = reg_branch(query)
             centre_norm = torch.sigmoid(inverse_sigmoid(ref_norm) + delta[..., :3])
             codes.append(torch.cat([self.denormalise(centre_norm), delta[..., 3:]], dim=-1))

@@ -59,54 +59,52 @@ def _camera_along_x(size: int = 100, f: float = 50.0) -> torch.Tensor:
     return (K @ cam_from_ego)[None, None]
 
 
-def test_pixel_offsets_sample_the_projection_moved_by_each_offset():
-    """sample_multiview's window is grid_sample at the projected pixel plus each offset; a moved pixel
-    past the image's edge reads nothing."""
-    torch.manual_seed(0)
-    e2i = _camera_along_x()
-    feat = torch.randn(1, 1, 4, 25, 25)  # stride 4 on the 100 px image
-    point = torch.tensor([[[10.0, 1.0, 0.5]]])  # u = 50 - 5 = 45, v = 50 - 2.5 = 47.5
-    offsets = torch.tensor([[0.0, 0.0], [8.0, -4.0], [-46.0, 0.0]])
-    got = detr3d_head.sample_multiview([feat], point, e2i, (100, 100), torch.ones(1, 1, 1), offsets)
-    assert got.shape == (1, 3, 4)
-    for k, (du, dv) in enumerate(offsets[:2].tolist()):
-        grid = torch.tensor([[[[(45 + du) / 100 * 2 - 1, (47.5 + dv) / 100 * 2 - 1]]]])
-        want = torch.nn.functional.grid_sample(feat[0], grid, align_corners=False)[0, :, 0, 0]
-        assert torch.allclose(got[0, k], want, atol=1e-5)
-    assert torch.count_nonzero(got[0, 2]) == 0  # u = -1: outside
-
-
-def test_the_lamp_window_finds_a_lamp_the_keypoint_misses_and_starts_silent():
-    """A bright cell two cells from a keypoint's projection: the keypoint itself reads nothing there,
-    the window's attention (keys that score the bright channel) pools that cell's features; with its
-    zero-initialised projection the window adds nothing to the query until it has trained."""
+def test_the_lamp_window_finds_a_lamp_the_keypoint_misses():
+    """A bright cell two cells from a keypoint's projection: the finest level sampled at the keypoint
+    reads nothing of it, the window's map there (scores that favour the bright channel) reads the
+    bright cell's values, weighed by the bilinear share of the cells whose windows hold it."""
     c = 8
-    window = detr3d_head.LampWindow(c, radius=2)
-    assert window.cells.shape == (25, 2)
-    e2i = _camera_along_x()
-    k = len(detr3d_head.WINDOW_KEYPOINTS)
-    points = torch.tensor([10.0, 1.0, 0.5]).expand(1, 1, k, 3)  # every keypoint at pixel (45, 47.5)
-    feat = torch.zeros(1, 1, c, 25, 25)
-    # the keypoint's cell: x = 45 / 4 - 0.5 = 10.75, y = 11.375 -> a lamp at cells (13, 11) (+8 px in u)
+    window = detr3d_head.LampWindow(c, radius=2, dim=c, groups=2)
+    feat = torch.zeros(1, 1, c, 25, 25)  # stride 4 on a 100 px image
+    # a keypoint at pixel (45, 47.5) is at cell (x, y) = (10.75, 11.375); the lamp at cell (13, 11)
     feat[0, 0, :, 11, 13] = torch.arange(1.0, c + 1)
     with torch.no_grad():
-        window.key.weight.zero_()
-        window.key.bias.zero_()
-        window.key.weight[:, 0] = 10.0  # the key of a cell: 10 x its first channel on every dimension
-        window.query.weight.zero_()
-        window.query.bias.fill_(1.0)
-    query = torch.zeros(1, 1, c)
-    assert torch.count_nonzero(window(query, points, feat, e2i, (100, 100))) == 0  # starts silent
-    captured = {}
-    window.proj.register_forward_hook(lambda m, i, o: captured.update(x=i[0].detach()))
-    window(query, points, feat, e2i, (100, 100))
-    pooled = captured["x"].view(k, c)
-    # the sample at offset (+8, 0) px, (x, y) = (12.75, 11.375), weighs the bright cell most, 0.75 x 0.625
-    # (the next, at (12.75, 10.375), 0.75 x 0.375): the softmax of keys 10 x 32 x that / sqrt(32) is all on it
-    bright = 0.75 * 0.625 * torch.arange(1.0, c + 1)
-    assert torch.allclose(pooled, bright.expand(k, c), rtol=0.02)
-    bare = detr3d_head.sample_multiview([feat], points[0], e2i, (100, 100), torch.ones(1, k, 1))
-    assert torch.count_nonzero(bare) == 0  # the keypoint alone does not see it
+        window.value.weight.copy_(torch.eye(c)[:, :, None, None])
+        window.value.bias.zero_()
+        window.score.weight.zero_()
+        window.score.weight[:, 0] = 100.0  # both groups score a cell by its first channel: 10 (the bound) on the lamp
+        window.score.bias.zero_()
+    e2i = _camera_along_x()
+    point = torch.tensor([[[10.0, 1.0, 0.5]]])
+    ones = torch.ones(1, 1, 1)
+    pooled = window(feat)
+    read = detr3d_head.sample_multiview([pooled], point, e2i, (100, 100), ones)[0, 0]
+    # of the four bilinear taps (x 10 / 11, y 11 / 12) the cells at x = 11 (weight 0.75) hold the lamp in
+    # their windows (|13 - 11| <= 2); there its softmax weight is e^10 / (e^10 + 24)
+    share = 0.75 * torch.exp(torch.tensor(10.0)) / (torch.exp(torch.tensor(10.0)) + 24)
+    assert torch.allclose(read, share * torch.arange(1.0, c + 1), rtol=1e-3)
+    assert torch.count_nonzero(detr3d_head.sample_multiview([feat], point, e2i, (100, 100), ones)) == 0
+    # a window at the map's edge takes the cells inside only: a uniform map stays itself
+    flat = torch.full((1, 1, c, 6, 7), 2.0)
+    assert torch.allclose(window(flat), flat, atol=1e-5)
+
+
+def test_a_decoder_layer_with_a_lamp_window_starts_as_one_without():
+    torch.manual_seed(0)
+    cfg = replace(CPU_TINY.model.head, keypoints=True)
+    plain, windowed = DecoderLayer(cfg, num_levels=1), DecoderLayer(replace(cfg, lamp_window=2), num_levels=1)
+    windowed.load_state_dict(plain.state_dict(), strict=False)
+    c = cfg.hidden_dim
+    e2i = _camera_along_x()
+    codes = encode_boxes(torch.tensor([[[10.0, 0.0, 0.0, 2.0, 4.0, 1.5, 0.0, 0.0, 0.0]]]))
+    feat = torch.randn(1, 1, c, 25, 25)
+    args = (torch.randn(1, 1, c), torch.zeros(1, 1, c), torch.full((1, 1, 3), 0.5), codes[..., :3], [feat], e2i,
+            (100, 100), torch.zeros(1, 1, dtype=torch.bool), codes)
+    window = detr3d_head.LampWindow(c, 2)(feat)
+    assert torch.equal(plain(*args), windowed(*args, window=window))
+    with torch.no_grad():
+        windowed.lamp_window.weight.normal_()
+    assert not torch.allclose(plain(*args), windowed(*args, window=window))  # once trained it reads the window
 
 
 def test_a_lamp_window_needs_keypoints():
