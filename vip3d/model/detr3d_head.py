@@ -27,9 +27,10 @@ local maxima, once per frame: each cell the mean of a 1x1 projection W_v f of th
 around it weighted by softmax(s), s = S tanh(W_s f / S) a learned score per channel group
 (``LampWindow``; WINDOW_DIM channels), and each lamp corner and the top (``WINDOW_KEYPOINTS``)
 also samples that map; a zero-initialised W_w per layer adds what they read beside W_o's term, so a
-model started from weights without the window detects exactly as they do. Why: the keypoints of a detected box miss the lamps by the box's error
-(~0.65 m, 6-12 px at 15-30 m against a 3-12 px lamp; results/perception/README.md), where the
-finest level at the true lamp still holds the lit indicator.
+model started from weights without the window detects exactly as they do. Why: the keypoints of a
+detected box miss the lamps by the box's error (~0.65 m, 6-12 px at 15-30 m against a 3-12 px
+lamp; results/perception/README.md), where the finest level at the true lamp still holds the lit
+indicator.
 """
 from __future__ import annotations
 
@@ -221,7 +222,7 @@ class DecoderLayer(nn.Module):
                 window=None):
         """(B, Q, C) queries -> (B, Q, C); ``pad_mask`` (B, Q) True marks padded (ignored) slots;
         ``box_codes`` (B, Q, 10): the previous layer's boxes, where keypoints are sampled (None: none yet);
-        ``window``: the head's LampWindow map (B, N, C, h, w), with ``HeadConfig.lamp_window``."""
+        ``window``: the head's LampWindow map (B, N, WINDOW_DIM, h, w), with ``HeadConfig.lamp_window``."""
         qk = query + query_pos
         attn, _ = self.self_attn(qk, qk, query, key_padding_mask=pad_mask, need_weights=False)
         query = self.norm1(query + attn)
