@@ -26,6 +26,14 @@ GT agents it matches (same class, <= 2 m) are kept, and two more sets are probed
               box's error misses? (``fpn0_win2`` the same at the GT box's lamps: what the pooling costs;
               ``fpn0_pred_win3_unflipped`` with the oracle front / back)
 
+and the detected lamp points' pixel error against the GT box's (per matched agent: the median over its
+points of the distance between the two projections, averaged over the cameras that see both). How far
+off may a keypoint be? Without detections, too:
+
+    fpn0_shift{D}  the finest level at the lamp points of the GT box moved by D m (0.25, 0.5, 1) in a
+              random horizontal direction (one per agent and frame, seeded): the probe's fall with the
+              box's position error alone, its yaw and size kept
+
 ``--sets`` probes only the feature sets it names (each probe of 3000 features takes minutes).
 
 Lamp points: where SimScenes' car model puts them (``car_lamp_units``, after renderers/assets.py's
@@ -150,6 +158,31 @@ def pooled_level(level: torch.Tensor, radius: int) -> torch.Tensor:
     return pooled.reshape(b, n, c, h, w)
 
 
+#: [m] how far the ``fpn0_shift{D}`` sets move each GT box (the detected boxes' position error within
+#: 30 m: ~0.65 m)
+SHIFTS_M = (0.25, 0.5, 1.0)
+
+
+def shifted_points(pts: list[torch.Tensor], distance_m: float, rng: np.random.Generator) -> torch.Tensor:
+    """The points of each box in ``pts`` (per box (K, 3) ego [m]) moved together by ``distance_m`` in a
+    horizontal direction drawn from ``rng`` per box, concatenated."""
+    angle = rng.uniform(0.0, 2 * np.pi, size=len(pts))
+    moves = [torch.tensor([np.cos(a) * distance_m, np.sin(a) * distance_m, 0.0], dtype=p.dtype) for a, p in zip(angle, pts)]
+    return torch.cat([p + m for p, m in zip(pts, moves)])
+
+
+def pixel_error(points: torch.Tensor, reference: torch.Tensor, ego_to_image: torch.Tensor,
+                image_hw: tuple[int, int]) -> torch.Tensor:
+    """(P,) [px] distance between the projections of ``points`` (P, 3) and ``reference`` (P, 3) ego [m],
+    averaged over the cameras whose image holds both; NaN where none does."""
+    h, w = image_hw
+    uv, depth = project_points(torch.stack([points, reference]).float(), ego_to_image[None].expand(2, -1, -1, -1).float())
+    inside = (depth > MIN_DEPTH_M) & (uv[..., 0] >= 0) & (uv[..., 0] < w) & (uv[..., 1] >= 0) & (uv[..., 1] < h)
+    both = inside[0] & inside[1]  # (N, P)
+    gap = (uv[0] - uv[1]).norm(dim=-1) * both
+    return gap.sum(dim=0) / both.sum(dim=0)  # 0 / 0: NaN where no camera sees both
+
+
 def matched_detections(detector: DetectionPipeline, frame, agents: list, centre: np.ndarray):
     """Per agent (ego ``centre`` (A, 3)), the detection of its class matched to it (Hungarian, <=
     MATCH_THRESHOLD_M: `vip3d probe`'s rule) as (box (9,) ego [x, y, z, w, l, h, yaw, vx, vy], query (C,)),
@@ -190,6 +223,7 @@ def collect(model, cfg, reader, gt, scenes: list[str], source, watch_rad: float,
     a ``detector``: only the agents it matches, with its box's lamp features and its query)."""
     samples = []
     frames = 0
+    rng = np.random.default_rng(0)  # the fpn0_shift sets' directions
     with torch.no_grad():
         for frame in scene_frames(reader, "all", cfg.data, scenes=scenes):
             info = reader.sample(frame.sample_token[0])
@@ -218,6 +252,7 @@ def collect(model, cfg, reader, gt, scenes: list[str], source, watch_rad: float,
             found = pred_at = unflipped_at = None
             pooled = {r: [pooled_level(levels[0], r)] for r in WINDOWS}
             win_at = level_features(pooled[2], every, e2i, hw)[0]
+            shift_at = {d: level_features(levels[:1], shifted_points(pts, d, rng), e2i, hw)[0] for d in SHIFTS_M}
             if detector is not None:
                 found = matched_detections(detector, frame, [a for a, _, _ in keep], centre)
                 yaw_error = [None if f is None else float((f[0][6] - yaw[k] + np.pi) % (2 * np.pi) - np.pi)
@@ -228,6 +263,7 @@ def collect(model, cfg, reader, gt, scenes: list[str], source, watch_rad: float,
                 pred_at = level_features(levels, pred_points, e2i, hw)
                 pred_win = {r: level_features(pooled[r], pred_points, e2i, hw)[0] for r in WINDOWS}
                 pred_win["3_unflipped"] = level_features(pooled[3], unflipped_points, e2i, hw)[0]
+                px_error = pixel_error(pred_points, torch.cat(pts), e2i, hw)
             start = 0
             for k, (a, labels, dist) in enumerate(keep):
                 rows = slice(start, start + len(pts[k]))
@@ -239,7 +275,8 @@ def collect(model, cfg, reader, gt, scenes: list[str], source, watch_rad: float,
                     "scene": info.scene_name, "label": a.label, "distance_m": dist, "labels": labels,
                     "pixels": pixels[rows].reshape(-1).numpy(), "fpn0": at[0][rows].reshape(-1).numpy(),
                     "fpn_all": torch.cat([f[rows] for f in at], dim=-1).reshape(-1).numpy(),
-                    "centre": torch.cat([f[c] for f in at]).numpy(), "fpn0_win2": win_at[rows].reshape(-1).numpy()}
+                    "centre": torch.cat([f[c] for f in at]).numpy(), "fpn0_win2": win_at[rows].reshape(-1).numpy(),
+                    **{f"fpn0_shift{d:g}": f[rows].reshape(-1).numpy() for d, f in shift_at.items()}}
                 if found is not None:
                     sample["fpn_pred"] = torch.cat([f[rows] for f in pred_at], dim=-1).reshape(-1).numpy()
                     sample["fpn_pred_unflipped"] = torch.cat([f[rows] for f in unflipped_at], dim=-1).reshape(-1).numpy()
@@ -248,13 +285,14 @@ def collect(model, cfg, reader, gt, scenes: list[str], source, watch_rad: float,
                     for r, f in pred_win.items():
                         sample[f"fpn0_pred_win{r}"] = f[rows].reshape(-1).numpy()
                     sample["yaw_error"] = yaw_error[k]
+                    sample["lamp_px_error"] = float(px_error[rows].nanmedian())  # NaN: no point seen
                 samples.append(sample)
             if progress and frames % 100 == 0:
                 print(f"  {frames} frames, {len(samples)} samples", file=sys.stderr, flush=True)
     return samples
 
 
-FEATURE_SETS = ("pixels", "fpn0", "fpn_all", "centre", "fpn0_win2")
+FEATURE_SETS = ("pixels", "fpn0", "fpn_all", "centre", "fpn0_win2", *(f"fpn0_shift{d:g}" for d in SHIFTS_M))
 DETECTION_SETS = ("fpn_pred", "fpn_pred_unflipped", "queries", "fpn0_pred",
                   *(f"fpn0_pred_win{r}" for r in WINDOWS), "fpn0_pred_win3_unflipped")
 
@@ -267,6 +305,19 @@ def yaw_errors(samples: list[dict], label: int, max_m: float = 30.0) -> dict | N
         return None
     return {"n": int(len(e)), "mean": float(e.mean()), "median": float(np.median(e)),
             **{f"over_{d}deg": float(np.mean(e > np.radians(d))) for d in (30, 90, 150)}}
+
+
+def lamp_pixel_errors(samples: list[dict], label: int, max_m: float = 30.0) -> dict | None:
+    """The matched agents' ``lamp_px_error`` [px] (class ``label``, within ``max_m``, where a camera sees
+    both): n, quartiles, and the shares beyond 4 and 8 px (one and two cells of the stride-4 level);
+    None without detections."""
+    e = np.array([s["lamp_px_error"] for s in samples
+                  if s["label"] == label and s["distance_m"] < max_m and np.isfinite(s.get("lamp_px_error", np.nan))])
+    if not len(e):
+        return None
+    q25, q50, q75 = np.percentile(e, [25, 50, 75])
+    return {"n": int(len(e)), "q25": float(q25), "median": float(q50), "q75": float(q75),
+            "over_4px": float(np.mean(e > 4)), "over_8px": float(np.mean(e > 8))}
 
 
 def report(fit: list[dict], evaluate: list[dict], l2: float, bands_kept: tuple[str, ...] | None = None,
@@ -361,20 +412,29 @@ def main() -> None:
     print(f"lamp probes: {args.checkpoint} on {args.data}: fit {len(scenes['fit'])} scenes ({len(fit)} samples), "
           f"eval {len(scenes['eval'])} ({len(evaluate)}); {time.perf_counter() - t0:.0f} s, {args.threads} thread(s)")
     print(table(tasks, sets))
-    yaw = {role: {name: yaw_errors(part, label) for label, name in ((0, "vehicle"), (1, "pedestrian"))}
-           for role, part in (("fit", fit), ("eval", evaluate))} if detector is not None else None
-    if yaw is not None:
+    classes = ((0, "vehicle"), (1, "pedestrian"))
+    yaw = px = None
+    if detector is not None:
+        yaw = {role: {name: yaw_errors(part, label) for label, name in classes}
+               for role, part in (("fit", fit), ("eval", evaluate))}
+        px = {role: {name: lamp_pixel_errors(part, label) for label, name in classes}
+              for role, part in (("fit", fit), ("eval", evaluate))}
         v = yaw["eval"]["vehicle"]
         if v is not None:
             print(f"detected cars within 30 m (eval): |yaw error| mean {v['mean']:.3f} rad, median {v['median']:.3f}; "
                   f"beyond 90 deg {v['over_90deg']:.3f}, beyond 150 deg {v['over_150deg']:.3f}")
+        for name, e in px["eval"].items():
+            if e is not None:
+                print(f"detected {name}s within 30 m (eval): lamp points' pixel error median {e['median']:.1f} px "
+                      f"(quartiles {e['q25']:.1f}-{e['q75']:.1f}, n {e['n']}); beyond 4 px {e['over_4px']:.2f}, "
+                      f"beyond 8 px {e['over_8px']:.2f}")
     if args.out is not None:
         meta = {"checkpoint": str(args.checkpoint), "data": str(args.data), "scenes": scenes, "patch_px": PATCH,
                 "categories": PROBED_CATEGORIES, "head_point_box_units": HEAD, "l2": args.l2,
                 "feature_dims": {name: {f: next((int(x[f].shape[0]) for x in fit if x["label"] == label), None)
                                         for f in sets} for label, name in ((0, "vehicle"), (1, "pedestrian"))},
                 "detections": args.detections, "min_score": args.min_score if args.detections else None,
-                "yaw_error_within_30m": yaw,
+                "yaw_error_within_30m": yaw, "lamp_px_error_within_30m": px, "shifts_m": SHIFTS_M,
                 "seconds": time.perf_counter() - t0, "threads": args.threads}
         write_text_atomic(args.out, json.dumps({"meta": meta, "tasks": tasks}, indent=1))
 

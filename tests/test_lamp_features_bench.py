@@ -93,3 +93,30 @@ def test_pooled_level_is_the_max_over_the_window_of_cells_around_each_cell(bench
     assert (rows.min(), rows.max(), cols.min(), cols.max()) == (2, 5, 3, 6)  # within 2 cells of (4, 5), on the map
     assert int(lit.sum()) == 4 * 4 and torch.count_nonzero(pooled[0, 0, 2]) == 0  # the other camera: untouched
     assert torch.all(pooled[0, 0, 0] == -1.0)
+
+
+def test_shifted_points_move_each_box_rigidly_by_the_distance_in_the_horizontal_plane(bench):
+    boxes = [torch.tensor([[10.0, 0, 0], [11.0, 1, 0.5]], dtype=torch.float64), torch.tensor([[20.0, -3, 1]], dtype=torch.float64)]
+    got = bench.shifted_points(boxes, 0.5, np.random.default_rng(3))
+    moves = got - torch.cat(boxes)
+    assert moves[:, 2].abs().max() == 0  # horizontal
+    assert moves[:, :2].norm(dim=-1) == pytest.approx(torch.full((3,), 0.5, dtype=torch.float64))
+    assert moves[0] == pytest.approx(moves[1])  # one box's points together
+    assert not torch.allclose(moves[0], moves[2])  # each box its own direction
+
+
+def test_pixel_error_is_the_projections_distance_averaged_over_the_cameras_that_see_both(bench):
+    K = torch.tensor([[10.0, 0, 15], [0, 10.0, 10], [0, 0, 1]])
+    R = torch.tensor([[0.0, -1, 0], [0, 0, -1], [1, 0, 0]])  # optical z = ego x, u = -y, v = -z
+    e2i = torch.stack([K @ torch.cat([R, torch.zeros(3, 1)], 1),
+                       K @ torch.cat([R, (-R @ torch.tensor([0.0, 0.2, 0]))[:, None]], 1)])
+    reference = torch.tensor([[2.0, 0.0, 0.0], [2.0, 0.0, 0.0], [-2.0, 0.0, 0.0]], dtype=torch.float64)
+    points = reference + torch.tensor([[0.0, 0.0, 0.0], [0.0, -0.4, 0.0], [0.0, 0.0, 0.0]], dtype=torch.float64)
+    got = bench.pixel_error(points, reference, e2i, (20, 30))
+    assert got[0] == pytest.approx(0.0)
+    assert got[1] == pytest.approx(10 * 0.4 / 2)  # 0.4 m across at 2 m depth, f = 10 px, in both cameras
+    assert torch.isnan(got[2])  # behind both cameras
+    # a point that leaves one camera's image counts only the camera that sees both
+    far = torch.tensor([[2.0, -2.8, 0.0]], dtype=torch.float64)  # camera 0: u = 15 + 14 = 29; camera 1: u = 30
+    one = bench.pixel_error(far, torch.tensor([[2.0, -2.6, 0.0]], dtype=torch.float64), e2i, (20, 30))
+    assert one[0] == pytest.approx(10 * 0.2 / 2)
