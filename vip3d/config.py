@@ -56,6 +56,7 @@ class HeadConfig:
     cue_head: bool = False  # branch predicting each box's cue attributes (indicator, brake, head; data/cues.py)
     keypoints: bool = False  # sample the image at the box's centre, lamp corners, top and learned offsets
     lamp_window: int = 0  # half-side [cells of the finest FPN level] of the window each lamp / top keypoint searches (0: off)
+    lamp_target: bool = False  # the image head also predicts each lamp's / head's cue attributes from the finest level's cells (needs image_aux)
 
     def __post_init__(self):
         if self.hidden_dim % self.num_heads:
@@ -64,6 +65,8 @@ class HeadConfig:
             raise ValueError("HeadConfig: num_layers and num_queries must be >= 1, nms_radius_m >= 0")
         if self.num_proposals < 0 or (self.num_proposals and not self.image_aux):
             raise ValueError("HeadConfig: num_proposals must be >= 0 and needs image_aux")
+        if self.lamp_target and not self.image_aux:
+            raise ValueError("HeadConfig: lamp_target needs image_aux (the image head predicts it)")
         if self.lamp_window < 0 or (self.lamp_window and not self.keypoints):
             raise ValueError(f"HeadConfig: lamp_window must be >= 0 and needs keypoints, got {self.lamp_window} "
                              f"with keypoints={self.keypoints}")
@@ -222,6 +225,7 @@ class LossConfig:
     image_offset: float = 1.0  # image head's sub-cell offset term
     quality: float = 1.0  # quality branch's binary cross-entropy (with head.quality_branch)
     cue: float = 1.0  # cue head's class-weighted cross-entropy (with head.cue_head)
+    image_lamp: float = 1.0  # image head's class-weighted cue cross-entropy at the lamps (with head.lamp_target)
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,9 @@ feedback loop: the last layer learns large constant offsets, matching then pairs
 agents far from their reference points, the first layer is pulled there too, and on the small
 dataset every query collapsed to one image-independent offset (box loss rising 2 -> 10, AP 0).
     traj_*    the trajectory decoder's own terms on the matched queries with a future
-    image_*   the image auxiliary head's centre-heatmap, depth and offset terms (model/image_aux.py)
+    image_*   the image auxiliary head's centre-heatmap, depth and offset terms, and with
+              ``HeadConfig.lamp_target`` its cue term at the lamps (image_lamp; model/image_aux.py),
+              class-weighted as the cue term
     quality   binary cross-entropy of the quality branch on matched queries towards
               exp(-|centre_xy - agent_xy| / quality_scale_m), the distance taken without gradient
               (the branch learns to rate boxes, not to move them); averaged over layers like box
@@ -45,7 +47,7 @@ from vip3d.matcher import HungarianMatcher, build_matcher
 from vip3d.model.boxes import encode_boxes
 from vip3d.model.decoders import TrajectoryDecoder, TrajectoryTarget
 from vip3d.model.decoders.base import AgentContext
-from vip3d.model.image_aux import heatmap_loss, heatmap_targets
+from vip3d.model.image_aux import heatmap_loss, heatmap_targets, lamp_cue_loss, lamp_cue_targets
 from vip3d.model.tracker import TrackAssignment, TrackState
 from vip3d.model.vip3d import FrameOutput, ViP3D
 
@@ -96,7 +98,8 @@ class ViP3DCriterion:
         """The weight table: cls, box, traj_mode, and every other decoder term under traj."""
         table = {"cls": self.cfg.cls, "box": self.cfg.box, "traj_mode": self.cfg.traj_mode,
                  "image_heat": self.cfg.image_heat, "image_depth": self.cfg.image_depth,
-                 "image_offset": self.cfg.image_offset, "quality": self.cfg.quality, "cue": self.cfg.cue}
+                 "image_offset": self.cfg.image_offset, "image_lamp": self.cfg.image_lamp,
+                 "quality": self.cfg.quality, "cue": self.cfg.cue}
         return table.get(term, self.cfg.traj if term.startswith("traj_") else 0.0)
 
     @torch.no_grad()
@@ -235,7 +238,12 @@ class ViP3DCriterion:
         target = heatmap_targets(frame.gt_boxes, frame.gt_labels, frame.gt_valid, frame.ego_to_image,
                                  tuple(frame.images.shape[-2:]), tuple(out.image.heat.shape[-2:]), self.num_classes)
         heat_loss, depth_loss, offset_loss = heatmap_loss(out.image, target)
-        return {"image_heat": heat_loss, "image_depth": depth_loss, "image_offset": offset_loss}
+        terms = {"image_heat": heat_loss, "image_depth": depth_loss, "image_offset": offset_loss}
+        if out.image.lamp is not None:
+            lamps = lamp_cue_targets(frame.gt_boxes, frame.gt_labels, frame.gt_valid, frame.gt_cues, frame.gt_cues_valid,
+                                     frame.ego_to_image, tuple(frame.images.shape[-2:]), tuple(out.image.lamp.shape[-2:]))
+            terms["image_lamp"] = lamp_cue_loss(out.image.lamp, lamps, self.cue_class_weights)
+        return terms
 
     def clip_loss(self, results: list[tuple[FrameOutput, TrackAssignment]], clip: ClipBatch) -> ClipLoss:
         """Weighted terms summed over the frames of a clip."""

@@ -104,11 +104,11 @@ class TrainRun:
 def with_perception_of(cfg: ViP3DConfig, perception: ViP3DConfig) -> ViP3DConfig:
     """``cfg`` with the perception part of ``perception`` (a perception checkpoint's config): its
     backbone, DETR3D head, image precision and the images it learned on (size, rows kept), all but
-    the cue head, which stays ``cfg``'s (a fine-tuned ViP3D drops a cue head unless its own config
-    asks for one), and the lamp window, ``cfg``'s where it asks for one (it starts from scratch where
+    the cue head and the lamp target, which stay ``cfg``'s (a fine-tuned ViP3D drops them unless its
+    own config asks for them), and the lamp window, ``cfg``'s where it asks for one (it starts from scratch where
     the weights have none: weights.FRESH_PERCEPTION_MODULES), else the weights'."""
     try:
-        head = replace(perception.model.head, cue_head=cfg.model.head.cue_head,
+        head = replace(perception.model.head, cue_head=cfg.model.head.cue_head, lamp_target=cfg.model.head.lamp_target,
                        lamp_window=cfg.model.head.lamp_window or perception.model.head.lamp_window)
         model = replace(cfg.model, backbone=perception.model.backbone, head=head,
                         image_precision=perception.model.image_precision)
@@ -358,7 +358,7 @@ def _build(run: TrainRun, cfg: ViP3DConfig, seed: int, train_set: ClipDataset, r
                             "keeps that: drop --freeze-backbone / --feature-cache, or start a new run with --init")
         frozen = run.frozen or bool(started_frozen)
     cue_weights = None
-    if cfg.model.head.cue_head:  # balanced over the train split's agents (a lit indicator is rare)
+    if cfg.model.head.cue_head or cfg.model.head.lamp_target:  # balanced over the train split's agents (a lit indicator is rare)
         counts = cue_class_counts(train_set.reader, train_set.scene_names)
         cue_weights = [torch.tensor(balanced_weights(c), dtype=torch.float32) for c in counts]
     criterion = build_criterion(tc.loss, model, cue_weights)

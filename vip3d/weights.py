@@ -33,8 +33,9 @@ SHIPPED_PERCEPTION_NO_CUES = {"cpu-small": Path(__file__).resolve().parents[1] /
 PERCEPTION_PREFIXES = ("backbone.", "fpn.", "head.", "image_aux.", "det_query", "det_ref_norm",
                        "proposal_query", "proposal_proj.")
 #: perception modules of options that start from their own initialisation where the weights lack
-#: them (built so that the model then detects as the weights do: HeadConfig.lamp_window's)
-FRESH_PERCEPTION_MODULES = (".lamp_window.",)
+#: them (built so that the model then detects as the weights do: HeadConfig.lamp_window's, and the
+#: image head's HeadConfig.lamp_target map, which only feeds a loss)
+FRESH_PERCEPTION_MODULES = (".lamp_window.", ".lamp_cue.")
 
 
 def is_perception_key(key: str) -> bool:

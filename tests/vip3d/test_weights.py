@@ -217,3 +217,32 @@ def test_a_lamp_window_starts_fresh_detects_as_the_weights_and_trains_at_the_ful
     trained = torch.load(tmp_path / "ft" / "checkpoint.pt", weights_only=False)["model"]
     layer_weights = [k for k in window if k.startswith("head.layers.") and k.endswith("lamp_window.weight")]
     assert layer_weights and all(torch.count_nonzero(trained[k]) for k in layer_weights)  # it learned
+
+
+def test_a_lamp_target_starts_fresh_detects_as_the_weights_and_is_trained_by_the_perception_stage(perception, tmp_path):
+    """Weights without HeadConfig.lamp_target into a model with it: the lamp map's keys are fresh and
+    the boxes the weights' exactly (the map only feeds a loss); a perception run warm-started from the
+    weights trains it through its image_lamp term."""
+    det, cfg = load_checkpoint(perception / "run" / "checkpoint.pt")
+    torch.manual_seed(5)
+    full = build_model(replace(CPU_TINY.model, head=replace(cfg.model.head, lamp_target=True))).eval()
+    info = init_from_perception(full, perception / "shipped" / "tiny.pt")
+    lamp = sorted(k for k in full.state_dict() if ".lamp_cue." in k)
+    assert lamp == ["image_aux.lamp_cue.bias", "image_aux.lamp_cue.weight"] and info["fresh"] == lamp
+    frame = next(scene_frames(perception / "ds", "val", cfg.data))
+    with torch.no_grad():
+        a = det.forward_frame(frame, det.tracker.initial_state(1, torch.device("cpu")), predict=False)
+        b = full.forward_frame(frame, full.tracker.initial_state(1, torch.device("cpu")), predict=False)
+    assert torch.equal(a.codes, b.codes) and torch.equal(a.logits, b.logits)
+    assert a.image.lamp is None and b.image.lamp.shape[2] == 9
+    config = tmp_path / "lamp.json"
+    config.write_text(json.dumps({**FAST, "model": {"head": {**FAST["model"]["head"], "lamp_target": True}}}))
+    assert main(["train", "--data", str(perception / "ds"), "--preset", "cpu-tiny", "--config", str(config),
+                 "--stage", "perception", "--init", str(perception / "shipped" / "tiny.pt"), "--init-lr-scale", "1",
+                 "--out", str(tmp_path / "pt"), "--max-steps", "2"]) == 0
+    rows = [json.loads(line) for line in (tmp_path / "pt" / "metrics.jsonl").read_text().splitlines()]
+    assert all(r["image_lamp"] > 0 for r in rows)
+    trained = torch.load(tmp_path / "pt" / "checkpoint.pt", weights_only=False)["model"]
+    torch.manual_seed(0)  # the run's seed: the map's fresh draw
+    drawn = build_model(load_checkpoint(tmp_path / "pt" / "checkpoint.pt")[1].model).state_dict()
+    assert not torch.equal(trained["image_aux.lamp_cue.weight"], drawn["image_aux.lamp_cue.weight"])

@@ -29,6 +29,20 @@ Targets at FPN cell (i, j) of camera n, for each agent m whose centre projects i
     loss_dep  = |pred_depth - log depth_nm| at the cells where heat_nm >= 1/2, of the nearest such
                 agent; normalised by the number of those cells
     loss_off  = |pred_offset - (c_nm - floor(c_nm))|_1 at the centre cells, normalised by their number
+
+With ``HeadConfig.lamp_target`` a linear map of the finest level itself (the features the queries
+sample, not the head's trunk) also predicts, per cell, the cue attributes (vip3d/data/cues.py) of the
+agent whose lamp or head lies there: the cells within ``LAMP_TARGET_RADIUS_M`` (at least ``LAMP_TARGET_MIN_CELLS``; Chebyshev) of the
+projections of a vehicle's four lamp corners and of a pedestrian's top (detr3d_head.BOX_KEYPOINTS),
+the agent's with the nearest centre where several reach a cell (``lamp_cue_targets``). Why: a lit indicator covers
+2-3 px at 15-25 m; at the true lamps a linear probe on the finest level read it with balanced
+accuracy 0.71-0.74, at a detected box's lamps (a median 3.5-5 px off) 0.42-0.44, and from the
+detection queries, whose cue head was supervised, 0.46-0.51 (results/perception/lamp/). Box and cue
+losses on the queries alone train the features at the lamps only where a query happens to sample;
+this target trains them at every lamp, and around it, so that a point a cell off still reads the state.
+
+    loss_lamp = per attribute, the class-weighted cross-entropy over its target cells (the weighted
+                mean: sum of w_y ce over sum of w_y), summed over the attributes
 """
 from __future__ import annotations
 
@@ -39,11 +53,24 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from vip3d.distributed import batch_div
-from vip3d.model.detr3d_head import MIN_DEPTH_M, project_points
+from vip3d.data.cues import NUM_CUE_LOGITS, cue_logit_slices
+from vip3d.distributed import active, batch_div
+from vip3d.model.boxes import encode_boxes
+from vip3d.model.detr3d_head import BOX_KEYPOINTS, MIN_DEPTH_M, box_keypoints, project_points
 
 #: agents nearer than this to a camera plane get no heatmap target there [m].
 MIN_TARGET_DEPTH_M = 0.5
+#: the lamp target covers the cells within this Chebyshev distance of a projected lamp / top [cells
+#: of the finest level, 4 px on cpu-small], at least: a 3x3 patch holds the median detected lamp
+#: point's miss (3.5 px) and its lower half (results/perception/lamp/cues6000-small-val-errors.json)
+LAMP_TARGET_MIN_CELLS = 1
+#: ... and the cells within this many metres of it at its depth (a lamp is a patch, not a point: near
+#: ones span several cells, and BOX_KEYPOINTS' corners sit a few cm off SimScenes' lamps), up to
+#: LAMP_TARGET_MAX_CELLS (a lamp nearer than ~3 m)
+LAMP_TARGET_RADIUS_M, LAMP_TARGET_MAX_CELLS = 0.35, 4
+#: BOX_KEYPOINTS' indices of the points a class's cues show at: a vehicle's four lamp corners, a
+#: pedestrian's top (vip3d classes 0 and 1)
+LAMP_KEYPOINTS: tuple[tuple[int, ...], ...] = ((1, 2, 3, 4), (5,))
 
 
 @dataclass
@@ -54,11 +81,14 @@ class ImageAuxOutput:
         heat: (B, N, K, h, w) centre-heatmap logits per class.
         depth: (B, N, h, w) log depth [log m] of a centre in the cell.
         offset: (B, N, 2, h, w) (u, v) position of that centre inside its cell, in [0, 1] cells.
+        lamp: (B, N, NUM_CUE_LOGITS, h, w) cue-attribute logits of a lamp or head in the cell
+            (``HeadConfig.lamp_target``), else None.
     """
 
     heat: torch.Tensor
     depth: torch.Tensor
     offset: torch.Tensor
+    lamp: torch.Tensor | None = None
 
 
 class ImageAuxHead(nn.Module):
@@ -68,8 +98,10 @@ class ImageAuxHead(nn.Module):
     run in float32, so log depth and offsets are never rounded to bfloat16.
     """
 
-    def __init__(self, channels: int, num_classes: int, hidden: int = 64):
+    def __init__(self, channels: int, num_classes: int, hidden: int = 64, lamp_target: bool = False):
         super().__init__()
+        # a linear read of the features themselves: what it learns must be in what the queries sample
+        self.lamp_cue = nn.Conv2d(channels, NUM_CUE_LOGITS, 1) if lamp_target else None
         self.trunk = nn.Sequential(nn.Conv2d(channels + 3, hidden, 3, padding=1), nn.ReLU())
         self.heat = nn.Conv2d(hidden, num_classes, 1)
         self.depth = nn.Conv2d(hidden, 1, 1)
@@ -84,8 +116,12 @@ class ImageAuxHead(nn.Module):
         with torch.autocast(x.device.type, enabled=False):  # the outputs in float32 (model/precision.py)
             x = x.float()
             heat, depth, offset = self.heat(x), self.depth(x)[:, 0], self.offset(x).sigmoid()
+            lamp = None
+            if self.lamp_cue is not None:
+                lamp = self.lamp_cue(features.flatten(0, 1).float())
+                lamp = lamp.reshape(b, n, *lamp.shape[1:])
         return ImageAuxOutput(heat.reshape(b, n, *heat.shape[1:]), depth.reshape(b, n, *depth.shape[1:]),
-                              offset.reshape(b, n, *offset.shape[1:]))
+                              offset.reshape(b, n, *offset.shape[1:]), lamp)
 
 
 @torch.no_grad()
@@ -204,6 +240,89 @@ def heatmap_loss(pred: ImageAuxOutput, target: HeatmapTargets) -> tuple[torch.Te
                       min_count=1)
     off = (pred.offset - target.offset).abs().sum(dim=2)[target.centre].sum()
     return batch_div(pos_loss + neg_loss, num, min_count=1), depth, batch_div(off, num, min_count=1)
+
+
+@dataclass
+class LampCueTargets:
+    """Targets of ``ImageAuxOutput.lamp`` on an (h, w) map of N cameras for B samples.
+
+    Attributes:
+        classes: (B, N, 3, h, w) int64, per cue attribute the class of the cell's agent (0 elsewhere).
+        known: (B, N, 3, h, w) bool, the cells with a target for that attribute.
+    """
+
+    classes: torch.Tensor
+    known: torch.Tensor
+
+
+@torch.no_grad()
+def lamp_cue_targets(gt_boxes: torch.Tensor, gt_labels: torch.Tensor, gt_valid: torch.Tensor,
+                     gt_cues: torch.Tensor, gt_cues_valid: torch.Tensor, ego_to_image: torch.Tensor,
+                     image_hw: tuple[int, int], map_hw: tuple[int, int]) -> LampCueTargets:
+    """The lamp target of one frame of B samples (the module docstring).
+
+    Args:
+        gt_boxes: (B, M, 9) ego-frame boxes.  gt_labels: (B, M).  gt_valid: (B, M).
+        gt_cues, gt_cues_valid: (B, M, 3) (FrameBatch's).  ego_to_image: (B, N, 3, 4).
+        image_hw: (H, W) [px].  map_hw: (h, w) of the finest level.
+    """
+    (b, m), n, (h, w), a = gt_valid.shape, ego_to_image.shape[1], map_hw, gt_cues.shape[-1]
+    classes = gt_cues.new_zeros(b * n * h * w, a)
+    known = torch.zeros(b * n * h * w, a, dtype=torch.bool, device=gt_cues.device)
+    shaped = lambda t: t.reshape(b, n, h, w, a).permute(0, 1, 4, 2, 3)  # noqa: E731
+    if m == 0:
+        return LampCueTargets(shaped(classes), shaped(known))
+    first = min(min(k) for k in LAMP_KEYPOINTS)
+    kinds = range(first, max(max(k) for k in LAMP_KEYPOINTS) + 1)  # the keypoints any class uses
+    units = gt_boxes.new_tensor([BOX_KEYPOINTS[i] for i in kinds])  # (K, 3)
+    points = box_keypoints(gt_boxes[..., :3], encode_boxes(gt_boxes), units.expand(b, m, -1, -1))  # (B, M, K, 3)
+    of_class = gt_boxes.new_zeros(len(LAMP_KEYPOINTS), len(units), dtype=torch.bool)
+    for label, kps in enumerate(LAMP_KEYPOINTS):
+        of_class[label, [i - first for i in kps]] = True
+    use = of_class[gt_labels.clamp(0, len(LAMP_KEYPOINTS) - 1)] & (gt_valid & gt_cues_valid.any(-1))[..., None]
+    uv, depth = project_points(points.flatten(1, 2), ego_to_image)  # (B, N, M*K, 2), (B, N, M*K)
+    su, sv = image_hw[1] / w, image_hw[0] / h
+    cj, ci = (uv[..., 0] / su).floor(), (uv[..., 1] / sv).floor()
+    # each point's radius [cells]: LAMP_TARGET_RADIUS_M at its depth (fx as in heatmap_targets)
+    p0, p2 = ego_to_image[..., 0, :3], ego_to_image[..., 2, :3]
+    fx = (p0 - (p0 * p2).sum(-1, keepdim=True) * p2).norm(dim=-1)  # (B, N)
+    radius = (LAMP_TARGET_RADIUS_M * fx[..., None] / depth.clamp_min(MIN_TARGET_DEPTH_M) / su).ceil()
+    radius = radius.clamp(LAMP_TARGET_MIN_CELLS, LAMP_TARGET_MAX_CELLS)  # (B, N, M*K)
+    steps = torch.arange(-LAMP_TARGET_MAX_CELLS, LAMP_TARGET_MAX_CELLS + 1, device=uv.device, dtype=uv.dtype)
+    dj, di = steps.repeat(len(steps)), steps.repeat_interleave(len(steps))  # (R,) each: the square
+    jj, ii = cj[..., None] + dj, ci[..., None] + di  # (B, N, M*K, R)
+    ok = (depth > max(MIN_TARGET_DEPTH_M, MIN_DEPTH_M)) & use.flatten(1)[:, None, :]
+    ok = ok[..., None] & (dj.abs().maximum(di.abs()) <= radius[..., None])
+    ok &= (jj >= 0) & (jj < w) & (ii >= 0) & (ii < h)
+    bi, ni, pi, ri = torch.nonzero(ok, as_tuple=True)
+    cell = ((bi * n + ni) * h + ii[bi, ni, pi, ri].long()) * w + jj[bi, ni, pi, ri].long()
+    # where several agents reach a cell, the one whose centre is nearest (what it shows there: a car's
+    # hidden front lamps lie behind its own rear, and behind a car ahead's rear lamps too)
+    mi = pi // len(units)
+    dep = project_points(gt_boxes[..., :3], ego_to_image)[1][bi, ni, mi]
+    nearest = dep.new_full((b * n * h * w,), float("inf")).scatter_reduce(0, cell, dep, "amin")
+    win = dep == nearest[cell]
+    cell, bi, mi = cell[win], bi[win], mi[win]
+    classes[cell] = gt_cues[bi, mi]
+    known[cell] = gt_cues_valid[bi, mi]
+    return LampCueTargets(shaped(classes), shaped(known))
+
+
+def lamp_cue_loss(logits: torch.Tensor, target: LampCueTargets, class_weights: list[torch.Tensor]) -> torch.Tensor:
+    """Per attribute the class-weighted cross-entropy of (B, N, NUM_CUE_LOGITS, h, w) ``logits`` over
+    its target cells (their weighted mean), summed over the attributes."""
+    total = logits.new_zeros(())
+    for k, (part, weights) in enumerate(zip(cue_logit_slices(), class_weights)):
+        cells = target.known[:, :, k]
+        x = logits[:, :, part].permute(0, 1, 3, 4, 2)[cells]  # (C, classes)
+        y = target.classes[:, :, k][cells]
+        weights = weights.to(x)
+        if active():  # the weighted mean over the global batch
+            ce = F.cross_entropy(x, y, weight=weights, reduction="none")
+            total = total + batch_div(ce.sum(), weights[y].sum())
+        elif len(y):
+            total = total + F.cross_entropy(x, y, weight=weights)
+    return total
 
 
 @torch.no_grad()

@@ -160,7 +160,7 @@ class ViP3D(nn.Module):
         self.agent_proj = nn.Sequential(nn.Linear(c, cp), nn.LayerNorm(cp), nn.ReLU())
         # a frame without map input still needs a valid key for the agents (see map_encoder.py)
         self.no_map = nn.Parameter(torch.zeros(1, 1, cp)) if map_encoder is None else None
-        self.image_aux = ImageAuxHead(c, cfg.head.num_classes) if cfg.head.image_aux else None
+        self.image_aux = ImageAuxHead(c, cfg.head.num_classes, lamp_target=cfg.head.lamp_target) if cfg.head.image_aux else None
         if cfg.head.num_proposals:
             # content of a proposal query: a learned embedding plus the FPN feature at its peak
             self.proposal_query = nn.Parameter(torch.randn(1, 1, c))

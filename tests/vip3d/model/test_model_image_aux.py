@@ -1,12 +1,17 @@
-"""Image auxiliary head: centre-heatmap / depth targets from the rig's projection, and its loss by hand."""
+"""Image auxiliary head: centre-heatmap / depth targets from the rig's projection, and its loss by hand;
+the lamp target (HeadConfig.lamp_target) likewise."""
 import math
 
+import pytest
 import torch
 from vip3d_synthetic import RIG, make_frame
 
-from vip3d.model.detr3d_head import project_points
-from vip3d.model.image_aux import (DEPTH_TARGET_MIN_HEAT, HeatmapTargets, ImageAuxOutput, heatmap_loss,
-                                   heatmap_targets)
+from vip3d.config import HeadConfig
+from vip3d.data.cues import BRAKE, HEAD, INDICATOR, NUM_CUE_LOGITS
+from vip3d.model.detr3d_head import BOX_KEYPOINTS, project_points
+from vip3d.model.image_aux import (DEPTH_TARGET_MIN_HEAT, LAMP_TARGET_MAX_CELLS, LAMP_TARGET_RADIUS_M,
+                                   HeatmapTargets, ImageAuxHead, ImageAuxOutput, LampCueTargets, heatmap_loss,
+                                   heatmap_targets, lamp_cue_loss, lamp_cue_targets)
 
 torch.set_num_threads(1)
 
@@ -154,3 +159,95 @@ def test_targets_ignore_padded_and_unseen_agents_exactly():
     frame.gt_valid[:] = False
     none = heatmap_targets(frame.gt_boxes, frame.gt_labels, frame.gt_valid, frame.ego_to_image, HW, MAP_HW, 2)
     assert none.heat.shape == full.heat.shape and none.heat.max() == 0.0 and not none.depth_cells.any()
+
+
+def lamp_frame():
+    """A car 12 m ahead (indicator left, brake on), a pedestrian 8 m behind (head ahead), on a stride-4 map."""
+    frame = make_frame(0, hw=HW, agents={1: (0, 12.0, 0.0, 0.0, 0.0, 0.0, None), 2: (1, -8.0, 0.0, 0.0, 0.0, 0.0, None)},
+                       ego_speed_mps=0.0)
+    return frame
+
+
+def lamp_targets(frame, map_hw=(16, 28)):
+    return lamp_cue_targets(frame.gt_boxes, frame.gt_labels, frame.gt_valid, frame.gt_cues, frame.gt_cues_valid,
+                            frame.ego_to_image, HW, map_hw)
+
+
+def test_lamp_targets_label_the_squares_around_the_projected_lamps_with_the_agents_cues():
+    frame = lamp_frame()
+    t = lamp_targets(frame)
+    names = list(RIG)
+    front, back = names.index("CAM_FRONT"), names.index("CAM_BACK")
+    units = torch.tensor(BOX_KEYPOINTS)
+    for cam, agent, kps, attrs in ((front, 0, (1, 2, 3, 4), (INDICATOR, BRAKE)), (back, 1, (5,), (HEAD,))):
+        x, y, z, w, l, h = frame.gt_boxes[0, agent, :6].tolist()
+        # yaw 0: a keypoint (ux, uy, uz) in box units is (x + ux l, y + uy w, z + uz h)
+        pts = torch.tensor([[x + units[k, 0] * l, y + units[k, 1] * w, z + units[k, 2] * h] for k in kps])
+        uv, depth = project_points(pts[None], frame.ego_to_image)
+        expected = torch.zeros(16, 28, dtype=torch.bool)
+        for p in range(len(kps)):
+            i, j = int(uv[0, cam, p, 1] // 4), int(uv[0, cam, p, 0] // 4)
+            fx = float(frame.intrinsics[0, cam, 0, 0])
+            r = min(max(math.ceil(LAMP_TARGET_RADIUS_M * fx / float(depth[0, cam, p]) / 4), 1), LAMP_TARGET_MAX_CELLS)
+            expected[max(i - r, 0):i + r + 1, max(j - r, 0):j + r + 1] = True
+        for k in range(3):
+            want = expected if k in attrs else torch.zeros_like(expected)
+            assert t.known[0, cam, k].equal(want), (cam, k)
+            assert t.classes[0, cam, k][want].eq(frame.gt_cues[0, agent, k]).all()
+    assert frame.gt_cues[0, 0, INDICATOR] == 1 and frame.gt_cues[0, 0, BRAKE] == 1  # make_frame's iid 1: left, on
+    # the side cameras see neither agent's lamps
+    assert int(t.known.sum()) == int(t.known[0, front].sum() + t.known[0, back].sum())
+
+
+def test_lamp_targets_take_the_nearer_agent_and_skip_invalid_or_cueless_ones():
+    # two cars ahead, 8 m and 11 m, the far one showing other cues: where their squares meet, the near
+    # one's (also where its hidden front lamps meet the far car's rear ones, which are nearer the camera)
+    frame = make_frame(0, hw=HW, agents={1: (0, 8.0, 0.0, 0.0, 0.0, 0.0, None), 2: (0, 11.0, 0.4, 0.0, 0.0, 0.0, None)},
+                       ego_speed_mps=0.0)
+    def alone(m):
+        f = make_frame(0, hw=HW, agents={1: (0, 8.0, 0.0, 0.0, 0.0, 0.0, None), 2: (0, 11.0, 0.4, 0.0, 0.0, 0.0, None)},
+                       ego_speed_mps=0.0)
+        f.gt_valid[0, 1 - m] = False
+        return lamp_targets(f)
+    both, near, far = lamp_targets(frame), alone(0), alone(1)
+    assert frame.gt_cues[0, 0, INDICATOR] != frame.gt_cues[0, 1, INDICATOR]
+    assert both.known.equal(near.known | far.known)
+    overlap = near.known & far.known
+    assert overlap.any() and both.classes[overlap].equal(near.classes[overlap])
+    only_far = far.known & ~near.known
+    assert both.classes[only_far].equal(far.classes[only_far])
+    # no cue known (real nuScenes) or not annotated: no target at all
+    frame.gt_cues_valid[:] = False
+    assert not lamp_targets(frame).known.any()
+    frame = lamp_frame()
+    frame.gt_valid[:] = False
+    assert not lamp_targets(frame).known.any()
+
+
+def test_lamp_loss_by_hand_is_the_class_weighted_mean_per_attribute():
+    logits = torch.zeros(1, 1, NUM_CUE_LOGITS, 1, 3)
+    logits[0, 0, 1, 0, 0] = 2.0  # cell 0: indicator "left" favoured
+    logits[0, 0, 4, 0, 1] = -1.0  # cell 1: brake "off" disfavoured
+    classes = torch.zeros(1, 1, 3, 1, 3, dtype=torch.long)
+    known = torch.zeros(1, 1, 3, 1, 3, dtype=torch.bool)
+    classes[0, 0, INDICATOR, 0, 0], known[0, 0, INDICATOR, 0, :2] = 1, True  # cell 0 left, cell 1 none
+    classes[0, 0, BRAKE, 0, 1], known[0, 0, BRAKE, 0, 1] = 0, True  # cell 1 brake off
+    weights = [torch.tensor([1.0, 4.0, 4.0, 8.0]), torch.tensor([1.0, 3.0]), torch.ones(3)]
+    loss = lamp_cue_loss(logits, LampCueTargets(classes, known), weights)
+    ce_left = -math.log(math.exp(2) / (math.exp(2) + 3))  # cell 0: logits (0, 2, 0, 0), class 1
+    ce_none = -math.log(1 / 4)  # cell 1: all logits 0
+    indicator = (4 * ce_left + 1 * ce_none) / (4 + 1)
+    brake = -math.log(math.exp(-1) / (math.exp(-1) + 1))  # one cell: logits (-1, 0), class 0
+    assert loss.item() == pytest.approx(indicator + brake, rel=1e-6)
+
+
+def test_the_lamp_map_is_a_linear_read_of_the_features_and_needs_the_image_head():
+    head = ImageAuxHead(8, 2, hidden=4, lamp_target=True)
+    features, rays = torch.randn(1, 2, 8, 3, 5), torch.randn(1, 2, 3, 3, 5)
+    out = head(features, rays)
+    assert out.lamp.shape == (1, 2, NUM_CUE_LOGITS, 3, 5)
+    by_hand = torch.einsum("kc,bnchw->bnkhw", head.lamp_cue.weight[:, :, 0, 0], features)
+    assert torch.allclose(out.lamp, by_hand + head.lamp_cue.bias.view(1, 1, -1, 1, 1), atol=1e-5)
+    assert ImageAuxHead(8, 2, hidden=4)(features, rays).lamp is None
+    with pytest.raises(ValueError, match="lamp_target needs image_aux"):
+        HeadConfig(image_aux=False, lamp_target=True)
