@@ -269,7 +269,10 @@ def lamp_cue_targets(gt_boxes: torch.Tensor, gt_labels: torch.Tensor, gt_valid: 
     (b, m), n, (h, w), a = gt_valid.shape, ego_to_image.shape[1], map_hw, gt_cues.shape[-1]
     classes = gt_cues.new_zeros(b * n * h * w, a)
     known = torch.zeros(b * n * h * w, a, dtype=torch.bool, device=gt_cues.device)
-    shaped = lambda t: t.reshape(b, n, h, w, a).permute(0, 1, 4, 2, 3)  # noqa: E731
+
+    def shaped(t: torch.Tensor) -> torch.Tensor:  # (B*N*h*w, 3) rows -> (B, N, 3, h, w)
+        return t.reshape(b, n, h, w, a).permute(0, 1, 4, 2, 3)
+
     if m == 0:
         return LampCueTargets(shaped(classes), shaped(known))
     first = min(min(k) for k in LAMP_KEYPOINTS)
