@@ -32,10 +32,10 @@ Targets at FPN cell (i, j) of camera n, for each agent m whose centre projects i
 
 With ``HeadConfig.lamp_target`` a linear map of the finest level itself (the features the queries
 sample, not the head's trunk) also predicts, per cell, the cue attributes (vip3d/data/cues.py) of the
-agent whose lamp or head lies there: the cells within ``LAMP_TARGET_RADIUS_M`` (at least ``LAMP_TARGET_MIN_CELLS``; Chebyshev) of the
-projections of a vehicle's four lamp corners and of a pedestrian's top (detr3d_head.BOX_KEYPOINTS),
-the agent's with the nearest centre where several reach a cell (``lamp_cue_targets``). Why: a lit indicator covers
-2-3 px at 15-25 m; at the true lamps a linear probe on the finest level read it with balanced
+agent whose lamp or head lies there: the cells within ``LAMP_TARGET_RADIUS_M`` (at least
+``LAMP_TARGET_MIN_CELLS``; Chebyshev) of the projections of a vehicle's four lamp corners and of a
+pedestrian's top (detr3d_head.BOX_KEYPOINTS), the agent's with the nearest centre where several reach
+a cell (``lamp_cue_targets``). Why: a lit indicator covers 2-3 px at 15-25 m; at the true lamps a linear probe on the finest level read it with balanced
 accuracy 0.71-0.74, at a detected box's lamps (a median 3.5-5 px off) 0.42-0.44, and from the
 detection queries, whose cue head was supervised, 0.46-0.51 (results/perception/lamp/). Box and cue
 losses on the queries alone train the features at the lamps only where a query happens to sample;
@@ -141,6 +141,13 @@ def camera_rays(ego_to_image: torch.Tensor, image_hw: tuple[int, int], map_hw: t
     return F.normalize(dirs, dim=2).to(ego_to_image.dtype)
 
 
+def focal_x(ego_to_image: torch.Tensor) -> torch.Tensor:
+    """(B, N) horizontal focal lengths [px] of (B, N, 3, 4) projections P = K [R | t]: P's rows are
+    p0 = fx r0 + cx r2 and p2 = r2 (orthonormal rows r of R, K[2] = (0, 0, 1)), so fx = |p0 - (p0 . p2) p2|."""
+    p0, p2 = ego_to_image[..., 0, :3], ego_to_image[..., 2, :3]
+    return (p0 - (p0 * p2).sum(-1, keepdim=True) * p2).norm(dim=-1)
+
+
 @dataclass
 class HeatmapTargets:
     """Targets of ``ImageAuxHead`` on an (h, w) map of N cameras for B samples.
@@ -194,10 +201,7 @@ def heatmap_targets(gt_boxes: torch.Tensor, gt_labels: torch.Tensor, gt_valid: t
         keep = torch.nonzero(seen).squeeze(1) if seen.any() else seen.new_zeros(1, dtype=torch.long)
         gt_boxes, gt_labels, inside = gt_boxes[:, keep], gt_labels[:, keep], inside[..., keep]
         uv, depth, cu, cv = uv[:, :, keep], depth[..., keep], cu[..., keep], cv[..., keep]
-    # focal length [px] from the projection P = K [R | t]: its rows are p0 = fx r0 + cx r2 and p2 = r2
-    # (orthonormal rows r of R, K[2] = (0, 0, 1)), so fx = |p0 - (p0 . p2) p2|
-    p0, p2 = ego_to_image[..., 0, :3], ego_to_image[..., 2, :3]
-    fx = (p0 - (p0 * p2).sum(-1, keepdim=True) * p2).norm(dim=-1)  # (B, N)
+    fx = focal_x(ego_to_image)  # (B, N)
     extent = gt_boxes[..., 3:5].amax(dim=-1)  # (B, M) larger footprint side [m]
     width_cells = extent[:, None, :] * fx[..., None] / depth.clamp_min(MIN_TARGET_DEPTH_M) / su
     sigma = (width_cells / 6).clamp(0.5, 2.0)  # (B, N, M)
@@ -275,21 +279,17 @@ def lamp_cue_targets(gt_boxes: torch.Tensor, gt_labels: torch.Tensor, gt_valid: 
 
     if m == 0:
         return LampCueTargets(shaped(classes), shaped(known))
-    first = min(min(k) for k in LAMP_KEYPOINTS)
-    kinds = range(first, max(max(k) for k in LAMP_KEYPOINTS) + 1)  # the keypoints any class uses
-    units = gt_boxes.new_tensor([BOX_KEYPOINTS[i] for i in kinds])  # (K, 3)
+    units = gt_boxes.new_tensor(BOX_KEYPOINTS)  # (K, 3)
     points = box_keypoints(gt_boxes[..., :3], encode_boxes(gt_boxes), units.expand(b, m, -1, -1))  # (B, M, K, 3)
-    of_class = gt_boxes.new_zeros(len(LAMP_KEYPOINTS), len(units), dtype=torch.bool)
+    of_class = gt_boxes.new_zeros(len(LAMP_KEYPOINTS), len(units), dtype=torch.bool)  # which points each class uses
     for label, kps in enumerate(LAMP_KEYPOINTS):
-        of_class[label, [i - first for i in kps]] = True
+        of_class[label, list(kps)] = True
     use = of_class[gt_labels.clamp(0, len(LAMP_KEYPOINTS) - 1)] & (gt_valid & gt_cues_valid.any(-1))[..., None]
     uv, depth = project_points(points.flatten(1, 2), ego_to_image)  # (B, N, M*K, 2), (B, N, M*K)
     su, sv = image_hw[1] / w, image_hw[0] / h
     cj, ci = (uv[..., 0] / su).floor(), (uv[..., 1] / sv).floor()
-    # each point's radius [cells]: LAMP_TARGET_RADIUS_M at its depth (fx as in heatmap_targets)
-    p0, p2 = ego_to_image[..., 0, :3], ego_to_image[..., 2, :3]
-    fx = (p0 - (p0 * p2).sum(-1, keepdim=True) * p2).norm(dim=-1)  # (B, N)
-    radius = (LAMP_TARGET_RADIUS_M * fx[..., None] / depth.clamp_min(MIN_TARGET_DEPTH_M) / su).ceil()
+    # each point's radius [cells]: LAMP_TARGET_RADIUS_M at its depth
+    radius = (LAMP_TARGET_RADIUS_M * focal_x(ego_to_image)[..., None] / depth.clamp_min(MIN_TARGET_DEPTH_M) / su).ceil()
     radius = radius.clamp(LAMP_TARGET_MIN_CELLS, LAMP_TARGET_MAX_CELLS)  # (B, N, M*K)
     steps = torch.arange(-LAMP_TARGET_MAX_CELLS, LAMP_TARGET_MAX_CELLS + 1, device=uv.device, dtype=uv.dtype)
     dj, di = steps.repeat(len(steps)), steps.repeat_interleave(len(steps))  # (R,) each: the square
